@@ -1,0 +1,107 @@
+"""The plain-Python reference engine: readable, runs any controller, and is the yardstick
+the compiled engine must agree with (to 1e-12 rad on the built-in scenarios).
+
+Algorithm (shared with :mod:`._compiled`, documented in ``docs/simulation.md``):
+for k = 0..N: t_k = k dt; if k is a multiple of n = control_period/dt, sample the controller
+at (t_k, x_k), solve its algebraic loop (if any) with the plant, saturate, and hold the torque;
+log row k; then one RK4 step of the plant with the held torque and the disturbance F(t, x)
+evaluated at the RK4 stages.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..disturbances import total
+from ..model import TwoLinkLeg
+
+
+def resolve_torque(plant: TwoLinkLeg, x, F, tau0, B, limit):
+    """Saturated torque for ``tau = tau0 + B qdd`` with qdd the plant's actual acceleration.
+
+    Without saturation: tau = (I - W)^-1 (tau0 - W (n + F)), W = B M^-1, n = C qd + G. A joint
+    whose torque exceeds the limit is clamped and the other joint solved again with it fixed.
+    """
+    if B is None:
+        return np.clip(tau0, -limit, limit)
+    q, qd = x[:2], x[2:]
+    W = B @ np.linalg.inv(plant.mass_matrix(q))
+    c = tau0 - W @ (plant.bias(q, qd) + F)
+    tau = np.linalg.solve(np.eye(2) - W, c)
+    clamped = np.abs(tau) > limit
+    if clamped.all() or not clamped.any():
+        return np.clip(tau, -limit, limit)
+    i = int(np.argmax(clamped))
+    j = 1 - i
+    tau_i = np.clip(tau[i], -limit, limit)
+    tau_j = (c[j] + W[j, i] * tau_i) / (1.0 - W[j, j])
+    out = np.empty(2)
+    out[i] = tau_i
+    out[j] = np.clip(tau_j, -limit, limit)
+    return out
+
+
+def _deriv(plant, disturbances, t, x, tau):
+    qdd = plant.forward_dynamics(x[:2], x[2:], tau, total(disturbances, t, x))
+    return np.concatenate([x[2:], qdd])
+
+
+def rk4_step(plant, disturbances, t, x, tau, dt):
+    k1 = _deriv(plant, disturbances, t, x, tau)
+    k2 = _deriv(plant, disturbances, t + 0.5 * dt, x + 0.5 * dt * k1, tau)
+    k3 = _deriv(plant, disturbances, t + 0.5 * dt, x + 0.5 * dt * k2, tau)
+    k4 = _deriv(plant, disturbances, t + dt, x + dt * k3, tau)
+    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def run(scenario):
+    """Returns a dict of arrays (the rows that were reached) and the failure (k, x) or None."""
+    plant = scenario.model
+    ctrl = scenario.controller
+    ref = scenario.reference
+    dists = scenario.disturbances
+    dt = scenario.dt
+    N = scenario.n_steps
+    nsub = scenario.steps_per_control
+    Tc = scenario.control_period
+    lim = scenario.torque_limit
+    vmax = scenario.max_velocity
+
+    x = scenario.x0()
+    state = np.asarray(ctrl.initial_state(), dtype=float)
+    ns = state.size
+    t_log = np.empty(N + 1)
+    x_log = np.empty((N + 1, 4))
+    r_log = np.empty((N + 1, 4))
+    u_log = np.empty((N + 1, 2))
+    f_log = np.empty((N + 1, 2))
+    s_log = np.empty((N + 1, ns))
+    tau = np.zeros(2)
+    failure = None
+    rows = N + 1
+    for k in range(N + 1):
+        t = k * dt
+        r = ref(t)
+        F = total(dists, t, x)
+        if k % nsub == 0:
+            s_used = state
+            out = ctrl.step(t, x, r, state, Tc)
+            tau = resolve_torque(plant, x, F, np.asarray(out.tau, dtype=float), out.accel_gain, lim)
+            state = np.asarray(out.state, dtype=float)
+        t_log[k] = t
+        x_log[k] = x
+        r_log[k, :2] = r.q
+        r_log[k, 2:] = r.qd
+        u_log[k] = tau
+        f_log[k] = F
+        s_log[k] = s_used.ravel()
+        if k == N:
+            break
+        xn = rk4_step(plant, dists, t, x, tau, dt)
+        if not np.all(np.isfinite(xn)) or np.max(np.abs(xn[2:])) > vmax:
+            failure = (k + 1, xn)
+            rows = k + 1
+            break
+        x = xn
+    logs = dict(t=t_log[:rows], x=x_log[:rows], ref=r_log[:rows], tau=u_log[:rows], dist=f_log[:rows], state=s_log[:rows])
+    return logs, failure

@@ -1,0 +1,49 @@
+"""Scalar numba kernels of the leg dynamics, used by the compiled engine.
+
+They allocate nothing: the hot loop calls them 40 000 times per simulated 10 s. The
+packed parameter vector is ``p = [m1, m2, I1, I2, L1, L2, r1, r2, g, s]`` where ``s = +1``
+for gravity "up" (the paper's inverted convention) and ``s = -1`` for "down".
+They are tested against the numpy model in :mod:`kneelab.model.leg`.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+def pack(params, gravity: str) -> np.ndarray:
+    s = 1.0 if gravity == "up" else -1.0
+    return np.array(
+        [params.m1, params.m2, params.I1, params.I2, params.L1, params.L2, params.r1, params.r2, params.g, s]
+    )
+
+
+@njit(cache=True, fastmath=False)
+def terms(p, q1, q2, qd1, qd2):
+    """M11, M12, M22 and n = C(q, qd) qd + G(q): the bias vector (n1, n2)."""
+    m1 = p[0]
+    m2 = p[1]
+    L1 = p[4]
+    r1 = p[6]
+    r2 = p[7]
+    g = p[8] * p[9]
+    d = q1 - q2
+    k = m2 * L1 * r2
+    M11 = p[2] + m1 * r1 * r1 + m2 * L1 * L1
+    M22 = p[3] + m2 * r2 * r2
+    M12 = k * math.cos(d)
+    h = k * math.sin(d)
+    n1 = h * qd2 * qd2 - (m1 * r1 + m2 * L1) * g * math.sin(q1)
+    n2 = -h * qd1 * qd1 - m2 * r2 * g * math.sin(q2)
+    return M11, M12, M22, n1, n2
+
+
+@njit(cache=True, fastmath=False)
+def accel(p, q1, q2, qd1, qd2, u1, u2):
+    """Forward dynamics: qdd = M^-1 (u - C qd - G), where u = tau - F (net generalised force)."""
+    M11, M12, M22, n1, n2 = terms(p, q1, q2, qd1, qd2)
+    b1 = u1 - n1
+    b2 = u2 - n2
+    det = M11 * M22 - M12 * M12
+    return (M22 * b1 - M12 * b2) / det, (M11 * b2 - M12 * b1) / det

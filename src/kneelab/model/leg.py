@@ -1,0 +1,124 @@
+"""The paper's 2-DOF thigh + shank model, derived by Lagrange from its eqs. (1) and (5).
+
+Conventions (``docs/conventions.md``): ``q = [theta1, theta2]`` are *absolute* link angles
+measured from the vertical (eq. 1), ``x = [q, qd]``, torques in N m, and
+
+    M(q) qdd + C(q, qd) qd + G(q) + F = tau.
+
+With ``k = m2 L1 r2`` and ``d = theta1 - theta2``::
+
+    M = [[I1 + m1 r1^2 + m2 L1^2, k cos d], [k cos d, I2 + m2 r2^2]]
+    C = [[0, k sin d * qd2], [-k sin d * qd1, 0]]          (Christoffel: Mdot - 2C is skew)
+    G = -s g [(m1 r1 + m2 L1) sin theta1, m2 r2 sin theta2]
+
+``gravity="up"`` (s = +1) is the paper's model: y points up and PE = +m g y, so the leg is an
+inverted double pendulum balanced at q = 0 (open loop unstable). ``gravity="down"`` (s = -1)
+is a hanging leg with angles from the downward vertical (open loop stable at q = 0).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ConfigError
+from .params import LegParams
+
+GRAVITY_CONVENTIONS = ("up", "down")
+
+
+class TwoLinkLeg:
+    """The rigid two-link leg. All methods take SI arrays ``q``, ``qd`` of shape (2,)."""
+
+    def __init__(self, params: LegParams | None = None, gravity: str = "up"):
+        if params is None:
+            params = LegParams.paper()
+        if not isinstance(params, LegParams):
+            raise ConfigError(f"params must be a LegParams, got {type(params).__name__}")
+        if gravity not in GRAVITY_CONVENTIONS:
+            raise ConfigError(f"gravity = {gravity!r} is not allowed; use 'up' (the paper's) or 'down'")
+        self.params = params
+        self.gravity_convention = gravity
+        self._s = 1.0 if gravity == "up" else -1.0
+
+    def __repr__(self):
+        return f"TwoLinkLeg({self.params!r}, gravity={self.gravity_convention!r})"
+
+    def __eq__(self, other):
+        return (
+            isinstance(other, TwoLinkLeg)
+            and self.params == other.params
+            and self.gravity_convention == other.gravity_convention
+        )
+
+    def __hash__(self):
+        return hash((self.params, self.gravity_convention))
+
+    # -- the terms of the equation of motion -------------------------------------------------
+    def mass_matrix(self, q) -> np.ndarray:
+        """M(q), (2, 2) [kg m^2], symmetric positive definite."""
+        p = self.params
+        q = np.asarray(q, dtype=float)
+        m12 = p.m2 * p.L1 * p.r2 * np.cos(q[0] - q[1])
+        return np.array(
+            [[p.I1 + p.m1 * p.r1**2 + p.m2 * p.L1**2, m12], [m12, p.I2 + p.m2 * p.r2**2]]
+        )
+
+    def coriolis(self, q, qd) -> np.ndarray:
+        """Christoffel C(q, qd), (2, 2) [kg m^2/s]; C qd is the Coriolis/centripetal torque."""
+        p = self.params
+        q = np.asarray(q, dtype=float)
+        qd = np.asarray(qd, dtype=float)
+        h = p.m2 * p.L1 * p.r2 * np.sin(q[0] - q[1])
+        return np.array([[0.0, h * qd[1]], [-h * qd[0], 0.0]])
+
+    def mass_matrix_dot(self, q, qd) -> np.ndarray:
+        """dM/dt along the motion, (2, 2)."""
+        p = self.params
+        h = p.m2 * p.L1 * p.r2 * np.sin(q[0] - q[1])
+        v = -h * (qd[0] - qd[1])
+        return np.array([[0.0, v], [v, 0.0]])
+
+    def gravity(self, q) -> np.ndarray:
+        """G(q) = dPE/dq, (2,) [N m]."""
+        p = self.params
+        q = np.asarray(q, dtype=float)
+        return -self._s * p.g * np.array(
+            [(p.m1 * p.r1 + p.m2 * p.L1) * np.sin(q[0]), p.m2 * p.r2 * np.sin(q[1])]
+        )
+
+    def bias(self, q, qd) -> np.ndarray:
+        """C(q, qd) qd + G(q), (2,) [N m]."""
+        return self.coriolis(q, qd) @ np.asarray(qd, dtype=float) + self.gravity(q)
+
+    def forward_dynamics(self, q, qd, tau, disturbance=(0.0, 0.0)) -> np.ndarray:
+        """qdd (2,) [rad/s^2] from M qdd + C qd + G + F = tau."""
+        rhs = np.asarray(tau, dtype=float) - np.asarray(disturbance, dtype=float) - self.bias(q, qd)
+        return np.linalg.solve(self.mass_matrix(q), rhs)
+
+    def inverse_dynamics(self, q, qd, qdd, disturbance=(0.0, 0.0)) -> np.ndarray:
+        """tau (2,) [N m] that produces qdd."""
+        return self.mass_matrix(q) @ np.asarray(qdd, dtype=float) + self.bias(q, qd) + np.asarray(disturbance, dtype=float)
+
+    # -- energy -------------------------------------------------------------------------------
+    def kinetic_energy(self, q, qd) -> float:
+        qd = np.asarray(qd, dtype=float)
+        return 0.5 * float(qd @ self.mass_matrix(q) @ qd)
+
+    def potential_energy(self, q) -> float:
+        """+s g (m1 y1 + m2 y2) with y from eq. (1); zero at q = 0 would be s g (m1 r1 + m2 (L1 + r2))."""
+        p = self.params
+        q = np.asarray(q, dtype=float)
+        y1 = p.r1 * np.cos(q[0])
+        y2 = p.L1 * np.cos(q[0]) + p.r2 * np.cos(q[1])
+        return float(self._s * p.g * (p.m1 * y1 + p.m2 * y2))
+
+    def energy(self, x) -> float:
+        """Total mechanical energy [J] of the state x = [q1, q2, qd1, qd2]."""
+        x = np.asarray(x, dtype=float)
+        return self.kinetic_energy(x[:2], x[2:]) + self.potential_energy(x[:2])
+
+    def packed(self) -> np.ndarray:
+        """The parameter vector used by the compiled kernels."""
+        from ._kernels import pack
+
+        return pack(self.params, self.gravity_convention)

@@ -1,0 +1,82 @@
+"""Physical parameters of the two-link (thigh + shank) leg."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+from ..errors import ConfigError
+
+_FIELDS_DOC = {
+    "m1": "thigh mass [kg]",
+    "m2": "shank (+ foot) mass [kg]",
+    "I1": "thigh moment of inertia about its centre of mass [kg m^2]",
+    "I2": "shank moment of inertia about its centre of mass [kg m^2]",
+    "L1": "thigh length, hip to knee [m]",
+    "L2": "shank length, knee to ankle [m]",
+    "r1": "hip to thigh centre of mass [m]",
+    "r2": "knee to shank centre of mass [m]",
+    "g": "gravitational acceleration [m/s^2]",
+}
+
+
+@dataclass(frozen=True)
+class LegParams:
+    """Frozen, validated SI parameters of the paper's 2-DOF leg (its Table I by ``paper()``).
+
+    Every field must be finite and positive, and each centre of mass must lie on its link
+    (``r1 <= L1``, ``r2 <= L2``). ``g`` may be zero (no gravity) but not negative: the
+    direction of gravity is the model's ``gravity="up"|"down"`` convention, not a sign here.
+    """
+
+    m1: float  #: [kg]
+    m2: float  #: [kg]
+    I1: float  #: [kg m^2] about the centre of mass
+    I2: float  #: [kg m^2] about the centre of mass
+    L1: float  #: [m]
+    L2: float  #: [m]
+    r1: float  #: [m]
+    r2: float  #: [m]
+    g: float = 9.81  #: [m/s^2]
+
+    def __post_init__(self):
+        for name in _FIELDS_DOC:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(
+                    f"LegParams.{name} = {value!r} is not a number; give the {_FIELDS_DOC[name]}"
+                )
+            value = float(value)
+            object.__setattr__(self, name, value)
+            if not math.isfinite(value):
+                raise ConfigError(f"LegParams.{name} = {value} is not finite; give a finite {_FIELDS_DOC[name]}")
+            if name == "g":
+                if value < 0:
+                    raise ConfigError(
+                        f"LegParams.g = {value} is negative; give g >= 0 and choose the direction "
+                        "with gravity='up' or 'down'"
+                    )
+            elif value <= 0:
+                raise ConfigError(f"LegParams.{name} = {value} must be positive ({_FIELDS_DOC[name]})")
+        for r, L in (("r1", "L1"), ("r2", "L2")):
+            if getattr(self, r) > getattr(self, L):
+                raise ConfigError(
+                    f"LegParams.{r} = {getattr(self, r)} m exceeds {L} = {getattr(self, L)} m; "
+                    "the centre of mass must lie on the link"
+                )
+
+    @classmethod
+    def paper(cls) -> "LegParams":
+        """Table I of the paper (I1 = I2 = 0.033 kg m^2 about each link's centre of mass)."""
+        return cls(m1=5.28, m2=2.23, I1=0.033, I2=0.033, L1=0.302, L2=0.332, r1=0.236, r2=0.189, g=9.81)
+
+    def replace(self, **changes) -> "LegParams":
+        """A copy with some fields changed (validated again)."""
+        unknown = set(changes) - set(_FIELDS_DOC)
+        if unknown:
+            raise ConfigError(f"unknown LegParams field(s) {sorted(unknown)}; allowed: {list(_FIELDS_DOC)}")
+        return dataclasses.replace(self, **changes)
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
