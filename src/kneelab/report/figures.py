@@ -1,0 +1,93 @@
+"""Figures from Results (compute first, plot here). Angles are shown in degrees; that is the
+only place they are converted."""
+
+from __future__ import annotations
+
+import io
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+DEG = 180.0 / np.pi
+
+
+def to_png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def open_loop(up, down=None):
+    """The paper's Fig. 3: positions and velocities of both links, open loop from 10 deg."""
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
+    for j in range(2):
+        axes[0, j].plot(up.t, up.q[:, j] * DEG, label='gravity="up" (paper)')
+        axes[1, j].plot(up.t, up.qd[:, j] * DEG, label='gravity="up" (paper)')
+        if down is not None:
+            axes[0, j].plot(down.t, down.q[:, j] * DEG, "--", label='gravity="down" (hanging)')
+            axes[1, j].plot(down.t, down.qd[:, j] * DEG, "--", label='gravity="down" (hanging)')
+        axes[0, j].set_title(f"({'ab'[j]}) position, link {j + 1}")
+        axes[1, j].set_title(f"({'cd'[j]}) velocity, link {j + 1}")
+        axes[0, j].set_ylabel(f"theta{j + 1} [deg]")
+        axes[1, j].set_ylabel(f"dtheta{j + 1}/dt [deg/s]")
+        axes[1, j].set_xlabel("t [s]")
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle("Open-loop response from theta1 = theta2 = 10 deg (tau = 0)")
+    if not up.success:
+        fig.text(0.5, 0.01, f"up: {up.message}", ha="center", fontsize=7)
+    return fig
+
+
+def torque(results: dict, joint: int, limit: float):
+    fig, ax = plt.subplots(figsize=(9, 3.5))
+    for label, r in results.items():
+        ax.plot(r.t, r.tau[:, joint], label=label)
+    ax.axhline(limit, color="k", lw=0.5, ls=":")
+    ax.axhline(-limit, color="k", lw=0.5, ls=":")
+    lo = min(r.tau[:, joint].min() for r in results.values())
+    hi = max(r.tau[:, joint].max() for r in results.values())
+    pad = 0.1 * (hi - lo + 1e-9)
+    ax.set_ylim(lo - pad, hi + pad)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(f"tau{joint + 1} [N m]")
+    ax.set_title(f"Control torque, link {joint + 1} (saturation +-{limit:g} N m, outside the axes)")
+    ax.legend()
+    return fig
+
+
+def tracking(results: dict, joint: int, what: str = "position"):
+    """(a), (b), ... one column per controller: desired vs actual, and the error below."""
+    n = len(results)
+    fig, axes = plt.subplots(2, n, figsize=(5 * n, 5.5), sharex=True, squeeze=False)
+    for c, (label, r) in enumerate(results.items()):
+        if what == "position":
+            act, des, unit = r.q[:, joint] * DEG, r.q_ref[:, joint] * DEG, "deg"
+        else:
+            act, des, unit = r.qd[:, joint] * DEG, r.qd_ref[:, joint] * DEG, "deg/s"
+        axes[0, c].plot(r.t, des, "k--", lw=1, label="desired")
+        axes[0, c].plot(r.t, act, lw=1, label="actual")
+        axes[0, c].set_title(f"({'abcd'[c]}) {label}")
+        axes[0, c].set_ylabel(f"{what} link {joint + 1} [{unit}]")
+        axes[0, c].legend(fontsize=8)
+        axes[1, c].plot(r.t, act - des)
+        axes[1, c].set_ylabel(f"error [{unit}]")
+        axes[1, c].set_xlabel("t [s]")
+    fig.suptitle(f"{what.capitalize()} tracking, link {joint + 1}")
+    return fig
+
+
+def estimate(result):
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
+    for j in range(2):
+        axes[j].plot(result.t, result.disturbance[:, j], "k--", label="true F")
+        axes[j].plot(result.t, result.estimate[:, j], label="estimate F^")
+        axes[j].set_title(f"Disturbance, link {j + 1}")
+        axes[j].set_xlabel("t [s]")
+        axes[j].set_ylabel("[N m]")
+        axes[j].legend()
+    fig.suptitle("Adaptive backstepping: disturbance estimate")
+    return fig
