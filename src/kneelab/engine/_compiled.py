@@ -2,8 +2,10 @@
 
 It runs the same algorithm as :mod:`.python` (see that module's docstring) for the built-in
 model, controllers, references and disturbances, encoded as integer codes and float vectors by
-their ``compiled_spec()``. Nothing is allocated inside the loop; with ``log=False`` it only
-accumulates the metrics, which is what the batch entry point (prange over gain sets) uses.
+their ``compiled_spec()``. Nothing is allocated inside the loop and every helper is inlined
+(``inline="always"``: numba's calls between separately compiled functions cost about 2x here);
+with ``log=False`` it only accumulates the metrics, which is what the batch entry point
+(prange over gain sets) uses.
 """
 
 import math
@@ -16,7 +18,7 @@ from ..model._kernels import accel, terms
 TWO_PI = 2.0 * math.pi
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def ref_eval(kind, rp, t):
     if kind == 0:  # sine: amplitude(2), frequency(2), phase(2), offset(2)
         w1 = TWO_PI * rp[2]
@@ -24,12 +26,18 @@ def ref_eval(kind, rp, t):
         a1 = w1 * t + rp[4]
         a2 = w2 * t + rp[5]
         s1 = math.sin(a1)
-        s2 = math.sin(a2)
+        c1 = math.cos(a1)
+        if a2 == a1:  # the usual case: one sin/cos pair serves both joints
+            s2 = s1
+            c2 = c1
+        else:
+            s2 = math.sin(a2)
+            c2 = math.cos(a2)
         return (
             rp[6] + rp[0] * s1,
             rp[7] + rp[1] * s2,
-            rp[0] * w1 * math.cos(a1),
-            rp[1] * w2 * math.cos(a2),
+            rp[0] * w1 * c1,
+            rp[1] * w2 * c2,
             -rp[0] * w1 * w1 * s1,
             -rp[1] * w2 * w2 * s2,
         )
@@ -45,7 +53,7 @@ def ref_eval(kind, rp, t):
     return rp[0] + d1 * pos, rp[1] + d2 * pos, d1 * vel, d2 * vel, d1 * acc, d2 * acc
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def dist_eval(rows, t):
     f1 = 0.0
     f2 = 0.0
@@ -65,20 +73,21 @@ def dist_eval(rows, t):
     return f1, f2
 
 
-@njit(cache=True)
-def control(codes, gains, gamma, pn, x1, x2, v1, v2, r):
-    """Returns tau0 (2), the per-link acceleration gains B12, B21 and dF^/dt (2)."""
+@njit(cache=True, error_model="numpy", inline="always")
+def control(codes, gains, gamma, pn, x1, x2, v1, v2, r0, r1, r2, r3, r4, r5):
+    """tau0 (2), the per-link acceleration gains B12, B21 and dF^/dt (2) at state x, reference
+    sample r = (q_d1, q_d2, qd_d1, qd_d2, qdd_d1, qdd_d2)."""
     kind = codes[0]
     if kind == 0:
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    e11 = x1 - r[0]
-    e12 = x2 - r[1]
-    ed1 = v1 - r[2]
-    ed2 = v2 - r[3]
+    e11 = x1 - r0
+    e12 = x2 - r1
+    ed1 = v1 - r2
+    ed2 = v2 - r3
     e21 = ed1 + gains[0] * e11
     e22 = ed2 + gains[2] * e12
-    w1 = r[4] - gains[0] * ed1 - e11 - gains[1] * e21
-    w2 = r[5] - gains[2] * ed2 - e12 - gains[3] * e22
+    w1 = r4 - gains[0] * ed1 - e11 - gains[1] * e21
+    w2 = r5 - gains[2] * ed2 - e12 - gains[3] * e22
     M11, M12, M22, n1, n2 = terms(pn, x1, x2, v1, v2)
     per_link = codes[1] == 1
     if per_link:
@@ -111,12 +120,12 @@ def control(codes, gains, gamma, pn, x1, x2, v1, v2, r):
     return t1, t2, B12, B21, d1, d2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def clip(v, lim):
     return min(max(v, -lim), lim)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def resolve(pp, x1, x2, v1, v2, f1, f2, t1, t2, B12, B21, lim):
     """Scalar version of python.resolve_torque for B = [[0, B12], [B21, 0]]."""
     if B12 == 0.0 and B21 == 0.0:
@@ -150,13 +159,13 @@ def resolve(pp, x1, x2, v1, v2, f1, f2, t1, t2, B12, B21, lim):
     return u1, u2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def deriv(pp, rows, t, x1, x2, v1, v2, u1, u2):
     f1, f2 = dist_eval(rows, t)
     return accel(pp, x1, x2, v1, v2, u1 - f1, u2 - f2)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def simulate_loop(pp, codes, gains, gamma, pn, s0, ref_kind, rp, rows, x0, dt, N, nsub, Tc, lim, vmax,
                   log, t_log, x_log, r_log, u_log, f_log, s_log, out_x):
     """Runs the scenario; returns (rows reached, failed, sum e1^2, sum e2^2).
@@ -175,22 +184,15 @@ def simulate_loop(pp, codes, gains, gamma, pn, s0, ref_kind, rp, rows, x0, dt, N
     su2 = F2
     se1 = 0.0
     se2 = 0.0
-    r = np.empty(6)
     h = 0.5 * dt
     for k in range(N + 1):
         t = k * dt
         q1d, q2d, qd1d, qd2d, qdd1d, qdd2d = ref_eval(ref_kind, rp, t)
-        r[0] = q1d
-        r[1] = q2d
-        r[2] = qd1d
-        r[3] = qd2d
-        r[4] = qdd1d
-        r[5] = qdd2d
         f1, f2 = dist_eval(rows, t)
         if k % nsub == 0:
             su1 = F1
             su2 = F2
-            t1, t2, B12, B21, d1, d2 = control(codes, gains, gamma, pn, x1, x2, v1, v2, r)
+            t1, t2, B12, B21, d1, d2 = control(codes, gains, gamma, pn, x1, x2, v1, v2, q1d, q2d, qd1d, qd2d, qdd1d, qdd2d)
             if codes[0] == 2:
                 t1 += F1
                 t2 += F2
@@ -245,7 +247,7 @@ def simulate_loop(pp, codes, gains, gamma, pn, s0, ref_kind, rp, rows, x0, dt, N
     return N + 1, False, se1, se2
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def batch_loop(pp, codes, gains_set, gamma_set, pn, s0, ref_kind, rp, rows, x0, dt, N, nsub, Tc, lim, vmax):
     """RMS tracking error (n, 2) and success (n,) for n gain sets, in parallel."""
     n = gains_set.shape[0]

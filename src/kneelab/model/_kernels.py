@@ -19,7 +19,7 @@ def pack(params, gravity: str) -> np.ndarray:
     )
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, error_model="numpy", inline="always")
 def terms(p, q1, q2, qd1, qd2):
     """M11, M12, M22 and n = C(q, qd) qd + G(q): the bias vector (n1, n2)."""
     m1 = p[0]
@@ -39,7 +39,7 @@ def terms(p, q1, q2, qd1, qd2):
     return M11, M12, M22, n1, n2
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, error_model="numpy", inline="always")
 def accel(p, q1, q2, qd1, qd2, u1, u2):
     """Forward dynamics: qdd = M^-1 (u - C qd - G), where u = tau - F (net generalised force)."""
     M11, M12, M22, n1, n2 = terms(p, q1, q2, qd1, qd2)
