@@ -205,3 +205,14 @@ def test_controllers_reject_unknown_form_and_law():
         AdaptiveBackstepping(adaptive_law="magic")
     with pytest.raises(ConfigError, match="gamma"):
         AdaptiveBackstepping(gamma=[-1, 2])
+
+
+def test_per_link_paper_law_is_the_lyapunov_law_with_rescaled_gain():
+    """dF^_i/dt = -gamma_i e2_i (paper, sign fixed) equals -(gamma_i M_ii) e2_i / M_ii (derived)."""
+    M = np.diag(TwoLinkLeg().mass_matrix([0, 0]))
+    g = np.array([765.1, 989.0])
+    F = (1.212, 0.5843)
+    ref = Sine(amplitude=(0.5, 0.5), frequency=(1 / (2 * np.pi),) * 2)
+    a = kneelab.simulate(scenario(AdaptiveBackstepping(gamma=g, adaptive_law="paper", form="per-link"), F=F, ref=ref))
+    b = kneelab.simulate(scenario(AdaptiveBackstepping(gamma=g * M, adaptive_law="lyapunov", form="per-link"), F=F, ref=ref))
+    np.testing.assert_allclose(a.q, b.q, atol=1e-12)

@@ -44,6 +44,17 @@ def test_bc_ratio_between_links_forces_the_disturbance_ratio():
     np.testing.assert_allclose(PAPER_DISTURBANCE[1] / PAPER_DISTURBANCE[0], ratio, rtol=1e-3)
 
 
+def test_no_common_adaptation_gain_fits_both_links():
+    """A finding of the fit, not an input: gamma1 = gamma2 cannot give both ABC values within 5 %."""
+    sc = kneelab.scenarios.paper("abc")
+    g = np.linspace(300, 1400, 111)
+    rms, ok = kneelab.simulate_batch(sc, np.tile([11.0, 12, 15, 20], (g.size, 1)), np.column_stack([g, g]))
+    assert ok.all()
+    worst = np.max(np.abs(rms / TABLE3_ABC - 1), axis=1)
+    assert worst.min() > 0.08
+    assert 800 < g[np.argmin(worst)] < 950
+
+
 def test_vector_form_differs_from_per_link_on_the_same_scenario(table):
     v = table3("vector")
     assert abs(v["bc_rms"][0] / table["bc_rms"][0] - 1) > 0.2
