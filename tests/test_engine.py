@@ -104,23 +104,21 @@ def test_divergence_to_nan_is_caught():
     assert np.all(np.isfinite(r.x)) and len(r.t) == 501
 
 
-class GravityCompPD:
-    """A user-written controller: PD plus gravity compensation (plain Python, no compiled path)."""
+def _example_controller():
+    """The user-written PD + gravity compensation controller of examples/custom_controller.py."""
+    import importlib.util
+    from pathlib import Path
 
-    def __init__(self, model, kp=(60.0, 30.0), kd=(8.0, 4.0)):
-        self.model, self.kp, self.kd = model, np.array(kp), np.array(kd)
-
-    def initial_state(self):
-        return np.zeros(0)
-
-    def step(self, t, x, ref, state, period):
-        tau = self.model.gravity(x[:2]) - self.kp * (x[:2] - ref.q) - self.kd * (x[2:] - ref.qd)
-        return ControlOutput(tau, state)
+    path = Path(__file__).resolve().parents[1] / "examples" / "custom_controller.py"
+    spec = importlib.util.spec_from_file_location("custom_controller", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.GravityCompPD
 
 
 def test_user_written_controller_runs_in_the_python_engine():
     leg = TwoLinkLeg()
-    sc = Scenario(model=leg, controller=GravityCompPD(leg), reference=Sine(amplitude=0.0, offset=(0.1, -0.1)),
+    sc = Scenario(model=leg, controller=_example_controller()(leg), reference=Sine(amplitude=0.0, offset=(0.1, -0.1)),
                   duration=3.0, initial_state=(0.0, 0.0, 0.0, 0.0))
     r = kneelab.simulate(sc)
     assert r.engine == "python"
@@ -179,3 +177,22 @@ def test_reference_kernels_match_python(rng=np.random.default_rng(3)):
             r = ref(t)
             np.testing.assert_allclose(got, [*r.q, *r.qd, *r.qdd], rtol=1e-13, atol=1e-13)
         np.testing.assert_allclose(dist_eval(rows, t), kneelab.disturbances.total(loads, t, None), atol=1e-14)
+
+
+def test_replacing_the_plant_rebinds_only_a_controller_without_its_own_model():
+    heavy = TwoLinkLeg(kneelab.LegParams.paper().replace(m2=3.0))
+    sc = kneelab.scenarios.paper("bc").replace(model=heavy)
+    assert sc.controller.model == heavy  # it took the plant as nominal, so it takes the new plant
+    nominal = TwoLinkLeg()
+    own = kneelab.scenarios.paper("bc").replace(controller=Backstepping(model=nominal)).replace(model=heavy)
+    assert own.controller.model == nominal and own.model == heavy  # model mismatch is kept
+
+
+def test_model_mismatch_changes_the_result():
+    heavy = TwoLinkLeg(kneelab.LegParams.paper().replace(m2=3.0))
+    matched = kneelab.simulate(kneelab.scenarios.paper("bc", form="vector").replace(model=heavy))
+    mismatched = kneelab.simulate(kneelab.scenarios.paper("bc", form="vector").replace(
+        controller=Backstepping((9, 9, 9, 9), model=TwoLinkLeg()), model=heavy))
+    e_m, e_x = kneelab.metrics.rms_error(matched), kneelab.metrics.rms_error(mismatched)
+    # a controller that underestimates the shank's weight lets it sag: link 2's error doubles
+    assert e_x[1] > 1.5 * e_m[1]

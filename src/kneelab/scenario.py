@@ -52,6 +52,7 @@ class Scenario:
                 f"controller {ctrl!r} does not follow the Controller protocol: it needs "
                 "initial_state() and step(t, x, ref, state, period)"
             )
+        object.__setattr__(self, "_given_controller", ctrl)  # before binding: see replace()
         if hasattr(ctrl, "bind"):
             ctrl = ctrl.bind(self.model)
         object.__setattr__(self, "controller", ctrl)
@@ -110,4 +111,8 @@ class Scenario:
         return np.array(self.initial_state, dtype=float)
 
     def replace(self, **changes) -> "Scenario":
+        """A copy with some fields changed (validated again). A controller that took the plant as
+        its nominal model takes the new plant when ``model`` changes; one given its own model keeps it."""
+        if "model" in changes and "controller" not in changes:
+            changes["controller"] = self._given_controller
         return replace(self, **changes)
