@@ -167,3 +167,10 @@ def test_load_scenario_error_names_the_file(tmp_path):
     p.write_text("[reference]\ntype = 'square'")
     with pytest.raises(ConfigError, match=r"x\.toml: reference\.type = 'square' is unknown"):
         load_scenario(p)
+
+
+def test_absurd_duration_is_refused_before_allocating(tmp_path, capsys):
+    p = tmp_path / "long.toml"
+    p.write_text("[simulation]\nduration = 1e9\ndt = 0.001")
+    assert main(["simulate", str(p), "--out", str(tmp_path / "o")]) == 2
+    assert "steps is more than" in capsys.readouterr().err

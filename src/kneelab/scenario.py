@@ -12,6 +12,9 @@ from .model import TwoLinkLeg
 from .references import Sine
 
 
+MAX_STEPS = 20_000_000  #: one run logs ~17 doubles per step: 2.7 GB at this limit
+
+
 def _ratio(a: float, b: float, what: str) -> int:
     n = a / b
     k = int(round(n))
@@ -79,6 +82,12 @@ class Scenario:
             self.dt,
             f"simulation.duration = {self.duration:g} s is not an integer multiple of dt = {self.dt:g} s",
         )
+        steps = int(round(self.duration / self.dt))
+        if steps > MAX_STEPS:
+            raise ConfigError(
+                f"simulation.duration / dt = {steps} steps is more than {MAX_STEPS} (the logs would not fit in "
+                "memory); shorten the duration or use a larger dt"
+            )
         if isinstance(self.initial_state, str):
             if self.initial_state != "on-reference":
                 raise ConfigError(

@@ -11,6 +11,7 @@ import numpy as np
 from .. import scenarios
 from .._io import write_all
 from ..engine import simulate
+from ..model import TwoLinkLeg
 from ..paper import TABLE3_ABC, TABLE3_BC, TABLE3_PRINTED_BOTH, TABLE3_PRINTED_RATES, table3
 from . import figures
 
@@ -30,21 +31,24 @@ def compute() -> dict:
     """Everything the reproduction reports, computed before anything is written."""
     main = table3("per-link")
     vector = table3("vector")
-    up = simulate(scenarios.paper("open-loop"), throw=False)
-    down_sc = scenarios.paper("open-loop")
-    from ..model import TwoLinkLeg
-
-    down = simulate(down_sc.replace(model=TwoLinkLeg(down_sc.model.params, gravity="down")), throw=False)
+    open_loop = scenarios.paper("open-loop")
+    up = simulate(open_loop, throw=False)
+    down = simulate(open_loop.replace(model=TwoLinkLeg(open_loop.model.params, gravity="down")), throw=False)
     return {"per-link": main, "vector": vector, "open_loop_up": up, "open_loop_down": down}
 
 
 def _table_rows(t):
+    """Rows [label, bc, abc, enhancement %, paper bc, paper abc, paper's printed rate %]."""
     bc, abc, enh = t["bc_rms"], t["abc_rms"], t["enhancement_pct"]
+    nan = float("nan")
     rows = []
     for j in range(2):
         rows.append([f"link {j + 1}", bc[j], abc[j], enh[j], TABLE3_BC[j], TABLE3_ABC[j], 100 * TABLE3_PRINTED_RATES[j]])
+    sb, sa = bc[0] + bc[1], abc[0] + abc[1]
+    rows.append(["both links (sum of the two RMS, as the paper)", sb, sa, 100 * (sb - sa) / sb,
+                 TABLE3_PRINTED_BOTH[0], TABLE3_PRINTED_BOTH[1], 100 * TABLE3_PRINTED_RATES[2]])
     rows.append(["both links (RMS over both)", t["both_links_rms"][0], t["both_links_rms"][1],
-                 t["both_links_enhancement_pct"], TABLE3_PRINTED_BOTH[0], TABLE3_PRINTED_BOTH[1], 100 * TABLE3_PRINTED_RATES[2]])
+                 t["both_links_enhancement_pct"], nan, nan, nan])
     return rows
 
 
@@ -55,7 +59,8 @@ def _md_table(t) -> str:
     lines = ["| | BC RMS [rad] | ABC RMS [rad] | enhancement | paper BC | paper ABC | paper's printed rate |",
              "|---|---|---|---|---|---|---|"]
     for r in _table_rows(t):
-        lines.append(f"| {r[0]} | {r[1]:.5g} | {r[2]:.4g} | {r[3]:.3f} % | {r[4]:.5g} | {r[5]:.4g} | {r[6]:.4f} % |")
+        paper = ["—"] * 3 if np.isnan(r[4]) else [f"{r[4]:.5g}", f"{r[5]:.4g}", f"{r[6]:.4f} %"]
+        lines.append(f"| {r[0]} | {r[1]:.5g} | {r[2]:.4g} | {r[3]:.3f} % | {paper[0]} | {paper[1]} | {paper[2]} |")
     return "\n".join(lines)
 
 
@@ -73,9 +78,10 @@ def _assumptions() -> str:
 - Simulation (not stated; assumed): 10 s, fixed-step RK4 at dt = 1 ms, controller sampled at 1 kHz with
   zero-order hold, torques saturated at +-100 N m (never reached here). RMS over all 10 001 samples.
 - Four numbers are fitted with four parameters, so agreement on those is by construction. What is *not* by
-  construction: that a single constant load reproduces both BC values only with F2/F1 = 0.482 (the BC ratio
-  between links fixes it, whatever the disturbance's shape), and that adaptation gains of the same order
-  (765 and 989) give both ABC values."""
+  construction: a single constant load reproduces both BC values only with F2/F1 = 0.482 (the BC ratio
+  between the links fixes it, whatever the disturbance's shape), and no *common* adaptation gain reproduces
+  both ABC values (the best, about 868, misses both by about 11 %): the paper must have used different
+  gains per link. See `docs/table3.md`."""
 
 
 def render(data: dict) -> dict:
@@ -87,7 +93,7 @@ def render(data: dict) -> dict:
     w.writerow(["form"] + HEAD)
     for form, tt in (("per-link", t), ("vector", tv)):
         for r in _table_rows(tt):
-            w.writerow([form, r[0]] + [f"{v:.10g}" for v in r[1:]])
+            w.writerow([form, r[0]] + ["" if np.isnan(v) else f"{v:.10g}" for v in r[1:]])
     files["table3.csv"] = buf.getvalue()
     files["table3.md"] = (
         "# Table III, reproduced (per-link form, the paper's)\n\n" + _md_table(t)
@@ -145,15 +151,15 @@ and `docs/paper-errata.md` in the repository for the derivations and the paper's
 
 {_md_table(t)}
 
-Deviation from the paper: BC {t['relative_deviation_bc'][0]:+.2%} / {t['relative_deviation_bc'][1]:+.2%},
-ABC {t['relative_deviation_abc'][0]:+.2%} / {t['relative_deviation_abc'][1]:+.2%} (link 1 / link 2).
+Deviation from the paper (link 1 / link 2): BC {t['relative_deviation_bc'][0]:+.3%} / {t['relative_deviation_bc'][1]:+.3%},
+ABC {t['relative_deviation_abc'][0]:+.3%} / {t['relative_deviation_abc'][1]:+.3%}.
 
 **The paper's printed rates are inconsistent with its own RMS values.** (BC - ABC)/BC from its RMS values is
 {100 * (1 - TABLE3_ABC[0] / TABLE3_BC[0]):.3f} % for link 1 (printed 94.887 %) and
 {100 * (1 - TABLE3_ABC[1] / TABLE3_BC[1]):.4f} % for link 2 (printed 99.1857 %). Its "both links" row is the *sum*
 of the two links' RMS values (0.02744 + 0.06229 = 0.08973, printed 0.08974; 1.403e-4 + 5.072e-5 = 1.910e-4,
-printed 1.911e-4), not an RMS; its 99.7871 % follows from those sums. The "both links" row above is the RMS over
-both links together. The abstract's "improvement rate 7.84 / 5.75" and "9 % / 7.4 %, 1.16 % / 1.65 %" match none
+printed 1.911e-4), not an RMS; its 99.7871 % follows from those sums. The last row above is the RMS over
+both links together, which the paper does not report. The abstract's "improvement rate 7.84 / 5.75" and "9 % / 7.4 %, 1.16 % / 1.65 %" match none
 of these numbers.
 
 ## The same scenario in the vector form
