@@ -71,5 +71,8 @@ class ZeroTorque:
     def __eq__(self, other):
         return isinstance(other, ZeroTorque)
 
+    def __hash__(self):
+        return hash(ZeroTorque)
+
     def __repr__(self):
         return "ZeroTorque()"

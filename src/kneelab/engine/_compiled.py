@@ -127,7 +127,7 @@ def clip(v, lim):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def resolve(pp, x1, x2, v1, v2, f1, f2, t1, t2, B12, B21, lim):
-    """Scalar version of python.resolve_torque for B = [[0, B12], [B21, 0]]."""
+    """Scalar version of python.resolve_torque for B = [[0, B12], [B21, 0]] (same case order)."""
     if B12 == 0.0 and B21 == 0.0:
         return clip(t1, lim), clip(t2, lim)
     M11, M12, M22, n1, n2 = terms(pp, x1, x2, v1, v2)
@@ -143,20 +143,30 @@ def resolve(pp, x1, x2, v1, v2, f1, f2, t1, t2, B12, B21, lim):
     c2 = t2 - (W21 * b1 + W22 * b2)
     A11 = 1.0 - W11
     A22 = 1.0 - W22
+    for case in range(9):
+        s1 = (0.0, 1.0, -1.0, 0.0, 0.0, 1.0, 1.0, -1.0, -1.0)[case]
+        s2 = (0.0, 0.0, 0.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0)[case]
+        if s1 == 0.0 and s2 == 0.0:
+            dA = A11 * A22 - W12 * W21
+            u1 = (A22 * c1 + W12 * c2) / dA
+            u2 = (A11 * c2 + W21 * c1) / dA
+        elif s1 == 0.0:
+            u2 = s2 * lim
+            u1 = (c1 + W12 * u2) / A11
+        elif s2 == 0.0:
+            u1 = s1 * lim
+            u2 = (c2 + W21 * u1) / A22
+        else:
+            u1 = s1 * lim
+            u2 = s2 * lim
+        g1 = c1 + W11 * u1 + W12 * u2
+        g2 = c2 + W21 * u1 + W22 * u2
+        ok1 = abs(u1) <= lim if s1 == 0.0 else s1 * g1 >= lim
+        ok2 = abs(u2) <= lim if s2 == 0.0 else s2 * g2 >= lim
+        if ok1 and ok2:
+            return u1, u2
     dA = A11 * A22 - W12 * W21
-    u1 = (A22 * c1 + W12 * c2) / dA
-    u2 = (A11 * c2 + W21 * c1) / dA
-    s1 = abs(u1) > lim
-    s2 = abs(u2) > lim
-    if s1 == s2:
-        return clip(u1, lim), clip(u2, lim)
-    if s1:
-        u1 = clip(u1, lim)
-        u2 = clip((c2 + W21 * u1) / A22, lim)
-    else:
-        u2 = clip(u2, lim)
-        u1 = clip((c1 + W12 * u2) / A11, lim)
-    return u1, u2
+    return clip((A22 * c1 + W12 * c2) / dA, lim), clip((A11 * c2 + W21 * c1) / dA, lim)
 
 
 @njit(cache=True, error_model="numpy", inline="always")

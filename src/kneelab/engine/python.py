@@ -16,29 +16,35 @@ from ..disturbances import total
 from ..model import TwoLinkLeg
 
 
-def resolve_torque(plant: TwoLinkLeg, x, F, tau0, B, limit):
-    """Saturated torque for ``tau = tau0 + B qdd`` with qdd the plant's actual acceleration.
+# Which joints are clamped, tried in this order: none, one, both (+1/-1: at +limit/-limit).
+SATURATION_CASES = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1))
 
-    Without saturation: tau = (I - W)^-1 (tau0 - W (n + F)), W = B M^-1, n = C qd + G. A joint
-    whose torque exceeds the limit is clamped and the other joint solved again with it fixed.
+
+def resolve_torque(plant: TwoLinkLeg, x, F, tau0, B, limit):
+    """Saturated torque for ``tau = sat(tau0 + B qdd)`` with qdd the plant's actual acceleration.
+
+    With n = C qd + G and W = B M^-1, the law reads tau = sat(c + W tau), c = tau0 - W (n + F).
+    Each joint is either free (|tau_j| <= limit, tau_j = (c + W tau)_j) or clamped at +-limit
+    (with the law pushing beyond it); the first of the nine cases that is consistent is the
+    solution (for the per-link law I - W = diag(M) M^-1 is a P-matrix, so there is exactly one).
     """
     if B is None:
         return np.clip(tau0, -limit, limit)
     q, qd = x[:2], x[2:]
     W = B @ np.linalg.inv(plant.mass_matrix(q))
     c = tau0 - W @ (plant.bias(q, qd) + F)
-    tau = np.linalg.solve(np.eye(2) - W, c)
-    clamped = np.abs(tau) > limit
-    if clamped.all() or not clamped.any():
-        return np.clip(tau, -limit, limit)
-    i = int(np.argmax(clamped))
-    j = 1 - i
-    tau_i = np.clip(tau[i], -limit, limit)
-    tau_j = (c[j] + W[j, i] * tau_i) / (1.0 - W[j, j])
-    out = np.empty(2)
-    out[i] = tau_i
-    out[j] = np.clip(tau_j, -limit, limit)
-    return out
+    A = np.eye(2) - W
+    for case in SATURATION_CASES:
+        sat = np.array(case, dtype=float)
+        free = sat == 0
+        tau = sat * limit
+        if free.any():  # A_ff tau_f = c_f + W_fs tau_s
+            rhs = c[free] + W[np.ix_(free, ~free)] @ tau[~free]
+            tau[free] = np.linalg.solve(A[np.ix_(free, free)], rhs)
+        g = c + W @ tau
+        if np.all(np.abs(tau[free]) <= limit) and np.all(sat[~free] * g[~free] >= limit):
+            return tau
+    return np.clip(np.linalg.solve(A, c), -limit, limit)  # not reached for a P-matrix
 
 
 def _deriv(plant, disturbances, t, x, tau):
