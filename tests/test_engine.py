@@ -196,3 +196,20 @@ def test_model_mismatch_changes_the_result():
     e_m, e_x = kneelab.metrics.rms_error(matched), kneelab.metrics.rms_error(mismatched)
     # a controller that underestimates the shank's weight lets it sag: link 2's error doubles
     assert e_x[1] > 1.5 * e_m[1]
+
+
+class Mutating:
+    """Breaks the protocol by writing into the state it is given."""
+
+    def initial_state(self):
+        return np.zeros(2)
+
+    def step(self, t, x, ref, state, period):
+        state += 1.0
+        return ControlOutput(np.zeros(2), state)
+
+
+def test_a_controller_that_mutates_its_input_state_is_stopped():
+    sc = kneelab.scenarios.paper("bc").replace(controller=Mutating(), duration=0.1)
+    with pytest.raises(ValueError, match="read-only"):
+        kneelab.simulate(sc)

@@ -74,7 +74,9 @@ def run(scenario):
     vmax = scenario.max_velocity
 
     x = scenario.x0()
-    state = np.asarray(ctrl.initial_state(), dtype=float)
+    x.setflags(write=False)  # the protocol: a controller must not mutate x or its state
+    state = np.array(ctrl.initial_state(), dtype=float)
+    state.setflags(write=False)
     ns = state.size
     t_log = np.empty(N + 1)
     x_log = np.empty((N + 1, 4))
@@ -93,7 +95,8 @@ def run(scenario):
             s_used = state
             out = ctrl.step(t, x, r, state, Tc)
             tau = resolve_torque(plant, x, F, np.asarray(out.tau, dtype=float), out.accel_gain, lim)
-            state = np.asarray(out.state, dtype=float)
+            state = np.array(out.state, dtype=float)
+            state.setflags(write=False)
         t_log[k] = t
         x_log[k] = x
         r_log[k, :2] = r.q
@@ -109,5 +112,6 @@ def run(scenario):
             rows = k + 1
             break
         x = xn
+        x.setflags(write=False)
     logs = dict(t=t_log[:rows], x=x_log[:rows], ref=r_log[:rows], tau=u_log[:rows], dist=f_log[:rows], state=s_log[:rows])
     return logs, failure
