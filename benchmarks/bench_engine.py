@@ -33,11 +33,14 @@ def best_of(fn, repeats):
     return best
 
 
-def c_baseline(repeats):
-    with tempfile.TemporaryDirectory() as d:
-        exe = Path(d) / "bc_loop"
-        subprocess.run(["gcc", "-O2", "-o", str(exe), str(HERE / "c" / "bc_loop.c"), "-lm"], check=True)
-        out = subprocess.run([str(exe), str(repeats)], check=True, capture_output=True, text=True).stdout.split()
+def build_c(d):
+    exe = Path(d) / "bc_loop"
+    subprocess.run(["gcc", "-O2", "-o", str(exe), str(HERE / "c" / "bc_loop.c"), "-lm"], check=True)
+    return exe
+
+
+def c_run(exe, repeats):
+    out = subprocess.run([str(exe), str(repeats)], check=True, capture_output=True, text=True).stdout.split()
     return float(out[0]), np.array([float(v) for v in out[1:5]])
 
 
@@ -76,11 +79,19 @@ def main():
     warmup()
     sc = kneelab.scenarios.paper("bc", form="vector")
 
-    t_c, x_c = c_baseline(args.repeats)
+    # C and the compiled engine alternate in rounds, so that a slow spell of this shared machine
+    # hits both; each keeps its best time
+    rounds = 5
+    t_c = t_kernel = t_api = np.inf
+    with tempfile.TemporaryDirectory() as d:
+        exe = build_c(d)
+        for _ in range(rounds):
+            tc, x_c = c_run(exe, max(1, args.repeats // rounds))
+            t_c = min(t_c, tc)
+            t_kernel = min(t_kernel, best_of(lambda: _run_compiled(sc), max(1, args.repeats // rounds)))
+            t_api = min(t_api, best_of(lambda: kneelab.simulate(sc), max(1, args.repeats // rounds)))
     r = kneelab.simulate(sc)
     same = np.max(np.abs(r.x[-1] - x_c))
-    t_kernel = best_of(lambda: _run_compiled(sc), args.repeats)
-    t_api = best_of(lambda: kneelab.simulate(sc), args.repeats)
     t_py = best_of(lambda: kneelab.simulate(sc, engine="python"), 1)
     t0 = time.perf_counter()
     ivp = solve_ivp_run(sc)

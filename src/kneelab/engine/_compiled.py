@@ -125,11 +125,10 @@ def clip(v, lim):
     return min(max(v, -lim), lim)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def resolve(pp, x1, x2, v1, v2, f1, f2, t1, t2, B12, B21, lim):
-    """Scalar version of python.resolve_torque for B = [[0, B12], [B21, 0]] (same case order)."""
-    if B12 == 0.0 and B21 == 0.0:
-        return clip(t1, lim), clip(t2, lim)
+    """Scalar version of python.resolve_torque for B = [[0, B12], [B21, 0]] (same case order).
+    Not inlined: only the per-link form calls it, once per control sample."""
     M11, M12, M22, n1, n2 = terms(pp, x1, x2, v1, v2)
     det = M11 * M22 - M12 * M12
     # W = B M^-1 with M^-1 = [[M22, -M12], [-M12, M11]] / det
@@ -208,7 +207,11 @@ def simulate_loop(pp, codes, gains, gamma, pn, s0, ref_kind, rp, rows, x0, dt, N
                 t2 += F2
                 F1 += Tc * d1
                 F2 += Tc * d2
-            u1, u2 = resolve(pp, x1, x2, v1, v2, f1, f2, t1, t2, B12, B21, lim)
+            if B12 == 0.0 and B21 == 0.0:
+                u1 = clip(t1, lim)
+                u2 = clip(t2, lim)
+            else:
+                u1, u2 = resolve(pp, x1, x2, v1, v2, f1, f2, t1, t2, B12, B21, lim)
         e1 = x1 - q1d
         e2 = x2 - q2d
         se1 += e1 * e1
