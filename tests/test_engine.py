@@ -162,7 +162,8 @@ def test_batch_rejects_bad_gains():
         simulate_batch(sc, np.array([[9, -9, 9, 9]]))
 
 
-def test_reference_kernels_match_python(rng=np.random.default_rng(3)):
+def test_reference_kernels_match_python():
+    rng = np.random.default_rng(3)
     from kneelab.engine._compiled import dist_eval, ref_eval
     from kneelab.disturbances import compiled_rows
 
