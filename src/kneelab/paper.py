@@ -30,7 +30,8 @@ def fit_table3(form: str = "per-link") -> dict:
     F = TABLE3_BC / unit
     gamma = np.array(PAPER_GAMMA, dtype=float)
     # The links are (nearly) decoupled: alternate 1-D solves. The bracket stays below the gain
-    # (about 1500 at 1 kHz) beyond which the sampled adaptation loop of link 2 loses stability.
+    # (about 1650 at 1 kHz) beyond which link 2's RMS rises again as the sampled adaptation
+    # loop rings (it diverges from about 2400 on), so the root is unique in it.
     for _ in range(3):
         for i in range(2):
             def f(g, i=i):
