@@ -214,3 +214,8 @@ def test_a_controller_that_mutates_its_input_state_is_stopped():
     sc = kneelab.scenarios.paper("bc").replace(controller=Mutating(), duration=0.1)
     with pytest.raises(ValueError, match="read-only"):
         kneelab.simulate(sc)
+
+
+def test_simulate_needs_a_scenario():
+    with pytest.raises(ConfigError, match="load_scenario"):
+        kneelab.simulate("examples/scenarios/paper-bc.toml")

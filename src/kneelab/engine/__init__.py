@@ -19,6 +19,16 @@ from . import python as _python
 ENGINES = ("auto", "compiled", "python")
 
 
+def _check_scenario(scenario):
+    from ..scenario import Scenario
+
+    if not isinstance(scenario, Scenario):
+        raise ConfigError(
+            f"simulate() takes a Scenario, got {type(scenario).__name__}; build one with kneelab.Scenario(...), "
+            "kneelab.scenarios.paper(...) or kneelab.load_scenario(path)"
+        )
+
+
 def _compilable(scenario) -> bool:
     parts = [scenario.controller, scenario.reference, *scenario.disturbances]
     return all(hasattr(p, "compiled_spec") for p in parts)
@@ -67,6 +77,7 @@ def simulate(scenario, *, engine: str = "auto", throw: bool = True) -> Result:
     With ``throw=True`` (default) that raises :class:`SimulationError` (its ``.result`` holds
     what was computed); with ``throw=False`` it is recorded in ``result.success``/``message``.
     """
+    _check_scenario(scenario)
     if engine not in ENGINES:
         raise ConfigError(f"engine = {engine!r} is not allowed; use one of {', '.join(map(repr, ENGINES))}")
     if engine == "auto":
@@ -107,6 +118,7 @@ def simulate_batch(scenario, gains, gamma=None) -> tuple[np.ndarray, np.ndarray]
     cores. A diverging run gets an infinite RMS (what tuning wants), never an exception."""
     from ._compiled import batch_loop
 
+    _check_scenario(scenario)
     if not _compilable(scenario) or scenario.controller.compiled_spec()[0][0] == 0:
         raise ConfigError("simulate_batch needs a built-in backstepping or adaptive-backstepping controller")
     g = np.ascontiguousarray(np.atleast_2d(np.asarray(gains, dtype=float)))

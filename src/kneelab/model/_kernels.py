@@ -4,6 +4,10 @@ They allocate nothing: the hot loop calls them 40 000 times per simulated 10 s. 
 packed parameter vector is ``p = [m1, m2, I1, I2, L1, L2, r1, r2, g, s]`` where ``s = +1``
 for gravity "up" (the paper's inverted convention) and ``s = -1`` for "down".
 They are tested against the numpy model in :mod:`kneelab.model.leg`.
+
+They are inlined into the engine's loop, and numba's on-disk cache does not notice edits to
+this file: after changing it in a development checkout, delete the ``__pycache__`` folders
+(a fresh install has fresh file times, so users are not affected).
 """
 
 import math
