@@ -10,7 +10,7 @@ with ``x = [q1, q2, qd1, qd2]`` (4,), ``ref`` a :class:`~kneelab.references.RefS
 control period in s. It returns the torque command (2,) [N m], the next state and optionally
 ``accel_gain`` B (2, 2): then the commanded torque is ``tau + B @ qdd`` with ``qdd`` the plant's
 *actual* acceleration at that instant (the algebraic loop of the paper's per-link law), which
-the engine solves exactly together with the plant before saturating. The torque is then held
+the engine solves exactly together with the plant, saturation included. The torque is then held
 (zero-order hold) until the next sample. ``step`` must not mutate ``self`` or ``state``.
 """
 
