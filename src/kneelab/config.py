@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 from pathlib import Path
 
@@ -129,6 +130,11 @@ def _fmt(v):
     return repr(float(v)) if isinstance(v, float) else repr(v)
 
 
+def _fields(obj) -> list[str]:
+    """``key = value`` lines for a built-in reference or disturbance (its dataclass fields)."""
+    return [f"{f.name} = {_fmt(getattr(obj, f.name))}" for f in dataclasses.fields(obj)]
+
+
 def scenario_to_toml(sc: Scenario) -> str:
     """A TOML text that ``load_scenario`` reads back into an equivalent scenario (built-ins only)."""
     lines = [f"name = {_fmt(sc.name)}", "", "[model]"]
@@ -144,17 +150,11 @@ def scenario_to_toml(sc: Scenario) -> str:
         lines += [f"gains = {_fmt(c.gains)}", f"form = {_fmt(c.form)}"]
     if c.name == "adaptive-backstepping":
         lines += [f"gamma = {_fmt(c.gamma)}", f"adaptive_law = {_fmt(c.adaptive_law)}"]
-    r = sc.reference
-    lines += ["", "[reference]"]
-    if isinstance(r, references.Sine):
-        lines += ['type = "sine"'] + [f"{k} = {_fmt(getattr(r, k))}" for k in ("amplitude", "frequency", "phase", "offset")]
-    else:
-        lines += ['type = "minimum-jerk"'] + [f"{k} = {_fmt(getattr(r, k))}" for k in ("start", "end", "duration", "t0")]
-    names = {disturbances.Constant: ("constant", ("value",)), disturbances.Sine: ("sine", ("amplitude", "frequency", "phase")),
-             disturbances.Step: ("step", ("value", "time"))}
+    ref_names = {cls: name for name, cls in references.REFERENCES.items()}
+    lines += ["", "[reference]", f"type = {_fmt(ref_names[type(sc.reference)])}"] + _fields(sc.reference)
+    dist_names = {cls: name for name, cls in disturbances.DISTURBANCES.items()}
     for dist in sc.disturbances:
-        kind, keys = names[type(dist)]
-        lines += ["", "[[disturbance]]", f"type = {_fmt(kind)}"] + [f"{k} = {_fmt(getattr(dist, k))}" for k in keys]
+        lines += ["", "[[disturbance]]", f"type = {_fmt(dist_names[type(dist)])}"] + _fields(dist)
     lines += ["", "[simulation]"] + [f"{k} = {_fmt(getattr(sc, k))}" for k in ("duration", "dt", "control_period", "torque_limit", "max_velocity")]
     lines.append(f"initial_state = {_fmt(sc.initial_state)}")
     return "\n".join(lines) + "\n"

@@ -46,16 +46,22 @@ def compiled_spec(kind, form, law, gains, gamma, model, state0):
     return codes, np.asarray(gains, dtype=float), np.asarray(gamma, dtype=float), nominal, np.asarray(state0, dtype=float)
 
 
+def _errors(gains, x, ref):
+    """e1 = q - q_d, its rate, and e2 = qd - alpha = e1dot + K1 e1."""
+    x = np.asarray(x, dtype=float)
+    K1 = np.array([gains[0], gains[2]])
+    e1 = x[:2] - ref.q
+    e1dot = x[2:] - ref.qd
+    return e1, e1dot, e1dot + K1 * e1
+
+
 def _signals(model: TwoLinkLeg, gains, x, ref):
-    q, qd = x[:2], x[2:]
+    e1, e1dot, e2 = _errors(gains, x, ref)
     K1 = np.array([gains[0], gains[2]])
     K2 = np.array([gains[1], gains[3]])
-    e1 = q - ref.q
-    e1dot = qd - ref.qd
-    e2 = e1dot + K1 * e1  # qd - alpha
     v = ref.qdd - K1 * e1dot - e1 - K2 * e2  # alpha_dot - e1 - K2 e2
-    M = model.mass_matrix(q)
-    n = model.bias(q, qd)
+    M = model.mass_matrix(x[:2])
+    n = model.bias(x[:2], x[2:])
     return e1, e2, v, M, n
 
 
@@ -98,10 +104,7 @@ class Backstepping:
 
     def lyapunov(self, x, ref) -> float:
         """V = 1/2 |e1|^2 + 1/2 |e2|^2."""
-        q, qd = np.asarray(x[:2]), np.asarray(x[2:])
-        K1 = np.array([self.gains[0], self.gains[2]])
-        e1 = q - ref.q
-        e2 = qd - ref.qd + K1 * e1
+        e1, _, e2 = _errors(self.gains, x, ref)
         return 0.5 * float(e1 @ e1 + e2 @ e2)
 
     def _model(self):
@@ -160,10 +163,7 @@ class AdaptiveBackstepping:
 
     def lyapunov(self, x, ref, Fhat, F) -> float:
         """V = 1/2|e1|^2 + 1/2|e2|^2 + 1/2 F~' Gamma^-1 F~ (needs the true constant F)."""
-        q, qd = np.asarray(x[:2]), np.asarray(x[2:])
-        K1 = np.array([self.gains[0], self.gains[2]])
-        e1 = q - ref.q
-        e2 = qd - ref.qd + K1 * e1
+        e1, _, e2 = _errors(self.gains, x, ref)
         Ft = np.asarray(F) - np.asarray(Fhat)
         return 0.5 * float(e1 @ e1 + e2 @ e2 + np.sum(Ft * Ft / self.gamma))
 

@@ -35,14 +35,16 @@ def _compilable(scenario) -> bool:
 
 
 def _specs(scenario):
-    from ..disturbances import compiled_rows
+    from ..disturbances import DIST_CONSTANT, compiled_rows
 
     codes, gains, gamma, pn, s0 = scenario.controller.compiled_spec()
     ref_kind, rp = scenario.reference.compiled_spec()
     rows = compiled_rows(scenario.disturbances)
+    constant = rows[:, 0] == DIST_CONSTANT  # summed once; the rest is evaluated at each RK4 stage
     return dict(
         pp=scenario.model.packed(), codes=codes, gains=gains, gamma=gamma, pn=pn, s0=s0,
-        ref_kind=int(ref_kind), rp=np.asarray(rp, dtype=float), rows=rows,
+        ref_kind=int(ref_kind), rp=np.asarray(rp, dtype=float),
+        fc=rows[constant, 1:3].sum(axis=0), rows=np.ascontiguousarray(rows[~constant]),
         x0=scenario.x0(), dt=scenario.dt, N=scenario.n_steps, nsub=scenario.steps_per_control,
         Tc=scenario.control_period, lim=scenario.torque_limit, vmax=scenario.max_velocity,
     )
@@ -61,7 +63,7 @@ def _run_compiled(scenario):
     s_log = np.empty((N + 1, 2))
     out_x = np.full(4, np.nan)
     rows, failed, _, _ = simulate_loop(
-        s["pp"], s["codes"], s["gains"], s["gamma"], s["pn"], s["s0"], s["ref_kind"], s["rp"], s["rows"],
+        s["pp"], s["codes"], s["gains"], s["gamma"], s["pn"], s["s0"], s["ref_kind"], s["rp"], s["fc"], s["rows"],
         s["x0"], s["dt"], N, s["nsub"], s["Tc"], s["lim"], s["vmax"],
         True, t_log, x_log, r_log, u_log, f_log, s_log, out_x,
     )
@@ -132,7 +134,7 @@ def simulate_batch(scenario, gains, gamma=None) -> tuple[np.ndarray, np.ndarray]
         if gm.shape != (g.shape[0], 2) or np.any(gm < 0):
             raise ConfigError(f"gamma must be an (n, 2) array of non-negative numbers matching gains, got {gm.shape}")
     return batch_loop(
-        s["pp"], s["codes"], g, gm, s["pn"], s["s0"], s["ref_kind"], s["rp"], s["rows"],
+        s["pp"], s["codes"], g, gm, s["pn"], s["s0"], s["ref_kind"], s["rp"], s["fc"], s["rows"],
         s["x0"], s["dt"], s["N"], s["nsub"], s["Tc"], s["lim"], s["vmax"],
     )
 

@@ -175,28 +175,15 @@ def deriv(pp, rows, fc1, fc2, t, x1, x2, v1, v2, u1, u2):
 
 
 @njit(cache=True, error_model="numpy")
-def simulate_loop(pp, codes, gains, gamma, pn, s0, ref_kind, rp, rows, x0, dt, N, nsub, Tc, lim, vmax,
+def simulate_loop(pp, codes, gains, gamma, pn, s0, ref_kind, rp, fc, rows, x0, dt, N, nsub, Tc, lim, vmax,
                   log, t_log, x_log, r_log, u_log, f_log, s_log, out_x):
     """Runs the scenario; returns (rows reached, failed, sum e1^2, sum e2^2).
 
-    With ``log`` the (N+1, .) arrays are filled; ``out_x`` receives the failing state.
+    ``fc`` (2,) is the sum of the constant loads, ``rows`` the time-varying ones. With ``log`` the
+    (N+1, .) arrays are filled; ``out_x`` receives the failing state.
     """
-    # constant loads are summed once; only time-varying rows are evaluated at each RK4 stage
-    fc1 = 0.0
-    fc2 = 0.0
-    n_tv = 0
-    for i in range(rows.shape[0]):
-        if rows[i, 0] == 0.0:
-            fc1 += rows[i, 1]
-            fc2 += rows[i, 2]
-        else:
-            n_tv += 1
-    tv = np.empty((n_tv, rows.shape[1]))
-    j = 0
-    for i in range(rows.shape[0]):
-        if rows[i, 0] != 0.0:
-            tv[j] = rows[i]
-            j += 1
+    fc1 = fc[0]
+    fc2 = fc[1]
     x1 = x0[0]
     x2 = x0[1]
     v1 = x0[2]
@@ -213,7 +200,7 @@ def simulate_loop(pp, codes, gains, gamma, pn, s0, ref_kind, rp, rows, x0, dt, N
     for k in range(N + 1):
         t = k * dt
         q1d, q2d, qd1d, qd2d, qdd1d, qdd2d = ref_eval(ref_kind, rp, t)
-        f1, f2 = dist_eval(tv, t)
+        f1, f2 = dist_eval(rows, t)
         f1 += fc1
         f2 += fc2
         if k % nsub == 0:
@@ -252,14 +239,14 @@ def simulate_loop(pp, codes, gains, gamma, pn, s0, ref_kind, rp, rows, x0, dt, N
             s_log[k, 1] = su2
         if k == N:
             break
-        a1, a2 = deriv(pp, tv, fc1, fc2, t, x1, x2, v1, v2, u1, u2)
-        b1, b2 = deriv(pp, tv, fc1, fc2, t + h, x1 + h * v1, x2 + h * v2, v1 + h * a1, v2 + h * a2, u1, u2)
-        c1, c2 = deriv(pp, tv, fc1, fc2, t + h, x1 + h * (v1 + h * a1), x2 + h * (v2 + h * a2), v1 + h * b1, v2 + h * b2, u1, u2)
+        a1, a2 = deriv(pp, rows, fc1, fc2, t, x1, x2, v1, v2, u1, u2)
+        b1, b2 = deriv(pp, rows, fc1, fc2, t + h, x1 + h * v1, x2 + h * v2, v1 + h * a1, v2 + h * a2, u1, u2)
+        c1, c2 = deriv(pp, rows, fc1, fc2, t + h, x1 + h * (v1 + h * a1), x2 + h * (v2 + h * a2), v1 + h * b1, v2 + h * b2, u1, u2)
         w1 = v1 + h * b1
         w2 = v2 + h * b2
         y1 = v1 + dt * c1
         y2 = v2 + dt * c2
-        d1, d2 = deriv(pp, tv, fc1, fc2, t + dt, x1 + dt * (v1 + h * b1), x2 + dt * (v2 + h * b2), y1, y2, u1, u2)
+        d1, d2 = deriv(pp, rows, fc1, fc2, t + dt, x1 + dt * (v1 + h * b1), x2 + dt * (v2 + h * b2), y1, y2, u1, u2)
         nx1 = x1 + (dt / 6.0) * (v1 + 2.0 * (v1 + h * a1) + 2.0 * w1 + y1)
         nx2 = x2 + (dt / 6.0) * (v2 + 2.0 * (v2 + h * a2) + 2.0 * w2 + y2)
         nv1 = v1 + (dt / 6.0) * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
@@ -279,7 +266,7 @@ def simulate_loop(pp, codes, gains, gamma, pn, s0, ref_kind, rp, rows, x0, dt, N
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def batch_loop(pp, codes, gains_set, gamma_set, pn, s0, ref_kind, rp, rows, x0, dt, N, nsub, Tc, lim, vmax):
+def batch_loop(pp, codes, gains_set, gamma_set, pn, s0, ref_kind, rp, fc, rows, x0, dt, N, nsub, Tc, lim, vmax):
     """RMS tracking error (n, 2) and success (n,) for n gain sets, in parallel."""
     n = gains_set.shape[0]
     rms = np.empty((n, 2))
@@ -290,7 +277,7 @@ def batch_loop(pp, codes, gains_set, gamma_set, pn, s0, ref_kind, rp, rows, x0, 
     for i in prange(n):
         out_x = np.empty(4)
         reached, failed, se1, se2 = simulate_loop(
-            pp, codes, gains_set[i], gamma_set[i], pn, s0, ref_kind, rp, rows, x0, dt, N, nsub, Tc, lim, vmax,
+            pp, codes, gains_set[i], gamma_set[i], pn, s0, ref_kind, rp, fc, rows, x0, dt, N, nsub, Tc, lim, vmax,
             False, e0, e2d, e2d, e22, e22, e22, out_x,
         )
         ok[i] = not failed
