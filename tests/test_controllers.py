@@ -1,14 +1,19 @@
 """Closed-loop physics of BC and ABC: Lyapunov decrease, analytic steady state, adaptation."""
 
+from dataclasses import dataclass
+
 import numpy as np
 import pytest
 from conftest import lyapunov_bc
+from numba import njit
 
 import kneelab
 from kneelab import AdaptiveBackstepping, Backstepping, ConfigError, Scenario, SimulationError, TwoLinkLeg
-from kneelab.controllers import CONTROLLERS, ControlOutput
+from kneelab.controllers import CONTROLLERS
+from kneelab.controllers.backstepping import GAINS, bs_core
 from kneelab.disturbances import Constant
 from kneelab.references import Sine
+from kneelab.schema import param
 
 SINE = Sine(amplitude=(0.5, 0.4), frequency=(0.5, 0.5), phase=(0.0, -0.6), offset=(0.1, -0.3))
 
@@ -121,76 +126,106 @@ def test_paper_printed_adaptive_law_diverges():
     assert fixed.success
 
 
-class DelayedPerLink:
+@kneelab.register("controller", "test-delayed-per-link")
+@dataclass(frozen=True, eq=False)
+class DelayedPerLink(kneelab.Controller):
     """The per-link BC with the other link's acceleration taken from the previous sample
     (backward difference of the measured velocity): what one gets without solving the loop."""
 
-    def __init__(self, gains, model):
-        self.inner = Backstepping(gains, form="per-link", model=model)
-
-    def initial_state(self):
-        return np.full(3, np.nan)
-
-    def step(self, t, x, ref, state, period):
-        out = self.inner.step(t, x, ref, np.zeros(0), period)
-        acc = np.zeros(2) if np.isnan(state[0]) else (x[2:] - state[:2]) / period
-        return ControlOutput(out.tau + out.accel_gain @ acc, np.array([x[2], x[3], 0.0]))
+    gains: np.ndarray = param((9.0, 9.0, 9.0, 9.0), GAINS)
+    state_names = ("v1_prev", "v2_prev", "started")
 
 
-def test_per_link_with_delayed_acceleration_is_unstable_near_a_straight_knee():
+@njit(cache=True)
+def _delayed_kernel(p, s, t, y, r, Tc, lim):
+    e21, e22, t1, t2, b12, b21, M11, M12, M22 = bs_core(p, 11, True, y, r)
+    a1 = 0.0
+    a2 = 0.0
+    if s[2] != 0.0:
+        a1 = (y[2] - s[0]) / Tc
+        a2 = (y[3] - s[1]) / Tc
+    s[0] = y[2]
+    s[1] = y[3]
+    s[2] = 1.0
+    return t1 + b12 * a2, t2 + b21 * a1, 0.0, 0.0
+
+
+DelayedPerLink.kernel = _delayed_kernel
+
+
+def test_per_link_with_delayed_acceleration_is_unstable_within_16_degrees_of_a_straight_knee():
+    """The delayed loop iterates tau_k = ... + B M^-1 tau_{k-1}, whose eigenvalues have modulus
+    |M12| / (sqrt(M11 M22) - |M12|) > 1 exactly when 2 k cos(phi) > sqrt(M11 M22), phi = q1 - q2,
+    k = m2 L1 r2: within phi* = arccos(sqrt(M11 M22) / (2 k)) = 16.2 deg of a straight knee."""
     leg = TwoLinkLeg()
-    # the delayed loop iterates tau_k = ... + B M^-1 tau_{k-1}: eigenvalue -M12/(sqrt(M11 M22) - M12)
-    for knee, unstable in ((0.0, True), (np.deg2rad(40), False)):
-        M = leg.mass_matrix([knee, 0.0])
-        B = np.array([[0, M[0, 1]], [M[0, 1], 0]])
-        rho = max(abs(np.linalg.eigvals(B @ np.linalg.inv(M))))
-        assert (rho > 1) == unstable
-    straight = Sine(amplitude=(0.5, 0.5), frequency=(1 / (2 * np.pi),) * 2)
-    bent = Sine(amplitude=(0.5, 0.5), frequency=(1 / (2 * np.pi),) * 2, offset=(0.3, -0.4))
+    p = leg.params
+    M = leg.mass_matrix([0.0, 0.0])
+    k = p.m2 * p.L1 * p.r2
+    phi_star = np.arccos(np.sqrt(M[0, 0] * M[1, 1]) / (2 * k))
+    assert 16.0 < np.degrees(phi_star) < 16.4  # the value docs/derivation.md states
 
-    def run(ctrl, ref):
-        return kneelab.simulate(scenario(ctrl, F=(1.2, 0.6), ref=ref, duration=5.0))
+    def rho(phi):
+        Mq = leg.mass_matrix([phi, 0.0])
+        B = np.array([[0, Mq[0, 1]], [Mq[0, 1], 0]])
+        return max(abs(np.linalg.eigvals(B @ np.linalg.inv(Mq))))
 
-    delayed_straight = run(DelayedPerLink((9, 9, 9, 9), leg), straight)
-    exact_straight = run(Backstepping((9, 9, 9, 9), form="per-link"), straight)
-    delayed_bent = run(DelayedPerLink((9, 9, 9, 9), leg), bent)
-    exact_bent = run(Backstepping((9, 9, 9, 9), form="per-link"), bent)
-    # straight knee: the torque grows sample by sample until it chatters at the +-100 N m limit
-    sat = kneelab.metrics.saturated_fraction(delayed_straight)
-    assert sat[0] > 0.3
-    assert np.all(np.abs(np.diff(np.sign(delayed_straight.tau[-100:, 0]))) == 2)  # sign flips every sample
-    assert kneelab.metrics.rms_error(delayed_straight)[0] > 5 * kneelab.metrics.rms_error(exact_straight)[0]
-    # bent knee: the same delayed loop is stable and close to the exact one; the exact one never saturates
-    assert np.all(kneelab.metrics.saturated_fraction(delayed_bent) == 0)
-    np.testing.assert_allclose(kneelab.metrics.rms_error(delayed_bent), kneelab.metrics.rms_error(exact_bent), rtol=1e-2)
-    assert np.all(kneelab.metrics.saturated_fraction(exact_straight) == 0)
+    assert rho(phi_star - 0.01) > 1 > rho(phi_star + 0.01)
 
+    def run(ctrl, phi):  # both links swing together, so the knee angle q1 - q2 stays at phi
+        ref = Sine(amplitude=(0.3, 0.3), frequency=(1 / (2 * np.pi),) * 2, offset=(phi / 2, -phi / 2))
+        return kneelab.simulate(scenario(ctrl, F=(1.2, 0.6), ref=ref, duration=3.0))
 
-BUILTIN = [("backstepping", {"gains": [9, 9, 9, 9]}), ("adaptive-backstepping", {"gains": [11, 12, 15, 20], "gamma": [500, 500]}),
-           ("none", {})]
-
-
-@pytest.mark.parametrize("kind,kw", BUILTIN, ids=[k for k, _ in BUILTIN])
-def test_controller_contract(kind, kw):
-    """Every registered controller: shapes, finiteness, no hidden mutation, determinism."""
-    assert set(CONTROLLERS) == {k for k, _ in BUILTIN}
-    ctrl = CONTROLLERS[kind](**kw)
-    if hasattr(ctrl, "bind"):
-        ctrl = ctrl.bind(TwoLinkLeg())
-    s0 = np.array(ctrl.initial_state(), dtype=float)
-    s_copy = s0.copy()
-    ref = SINE(0.3)
-    x = np.array([0.1, -0.2, 0.3, 0.4])
-    out1 = ctrl.step(0.3, x, ref, s0, 1e-3)
-    out2 = ctrl.step(0.3, x, ref, s0, 1e-3)
-    assert np.shape(out1.tau) == (2,) and np.all(np.isfinite(out1.tau))
-    np.testing.assert_array_equal(out1.tau, out2.tau)
-    np.testing.assert_array_equal(out1.state, out2.state)
-    np.testing.assert_array_equal(s0, s_copy)
-    assert np.shape(out1.state) == np.shape(s0)
+    inside = run(DelayedPerLink(), phi_star - np.deg2rad(3))
+    outside = run(DelayedPerLink(), phi_star + np.deg2rad(3))
+    exact = run(Backstepping((9, 9, 9, 9), form="per-link"), phi_star - np.deg2rad(3))
+    # 3 deg inside: the torque grows sample by sample until it chatters at the +-100 N m limit
+    assert kneelab.metrics.saturated_fraction(inside)[0] > 0.3
+    assert np.all(np.abs(np.diff(np.sign(inside.tau[-100:, 0]))) == 2)  # sign flips every sample
+    assert kneelab.metrics.rms_torque(inside)[0] > 10 * kneelab.metrics.rms_torque(exact)[0]
+    # 3 deg outside: the same delayed loop is stable, never saturates, and is close to the exact one
+    assert np.all(kneelab.metrics.saturated_fraction(outside) == 0)
+    exact_out = run(Backstepping((9, 9, 9, 9), form="per-link"), phi_star + np.deg2rad(3))
+    np.testing.assert_allclose(kneelab.metrics.rms_error(outside), kneelab.metrics.rms_error(exact_out), rtol=0.05)
+    assert np.all(kneelab.metrics.saturated_fraction(exact) == 0)
 
 
-@pytest.mark.parametrize("bad", [[9, 9, 9], [9, -1, 9, 9], [9, 9, float("nan"), 9], "fast"])
+BUILTIN = sorted(k for k, c in CONTROLLERS.items() if c.__module__.startswith("kneelab."))
+
+
+def test_the_builtin_registry():
+    assert set(BUILTIN) == {"none", "backstepping", "adaptive-backstepping", "pid", "computed-torque", "sliding-mode",
+                            "backstepping-sliding-mode"}
+
+
+@pytest.mark.parametrize("kind", BUILTIN)
+def test_controller_contract(kind):
+    """Every registered controller passes the public contract check (kneelab.check_controller)."""
+    passed = kneelab.check_controller(CONTROLLERS[kind])
+    assert len(passed) == 6
+
+
+@pytest.mark.parametrize("kind", BUILTIN)
+def test_every_default_runs_the_paper_scenario(kind):
+    """`type = "..."` alone must run: each default controller on the paper's 10 s scenario."""
+    if kind == "none":
+        return  # open loop: the inverted leg falls (test_model shows it)
+    sc = kneelab.scenario_from_dict({"controller": {"type": kind}, "disturbance": [{"type": "constant", "value": [1.212, 0.5843]}]})
+    r = kneelab.simulate(sc)
+    assert r.success and np.all(kneelab.metrics.rms_error(r) < 0.1)
+
+
+class _NoKernel(kneelab.Controller):
+    pass
+
+
+def test_the_contract_check_catches_a_broken_controller():
+    with pytest.raises(ConfigError, match="not registered"):
+        kneelab.check_controller(dataclass(frozen=True, eq=False)(type("Unregistered", (kneelab.Controller,), {"kernel": _delayed_kernel})))
+    with pytest.raises(ConfigError, match="no kernel"):
+        kneelab.simulate(kneelab.scenarios.paper("bc").replace(controller=dataclass(frozen=True, eq=False)(_NoKernel)()))
+
+
+@pytest.mark.parametrize("bad", [[9, 9, 9], [9, -1, 9, 9], [9, 9, float("nan"), 9], "fast", [True, 9, 9, 9], ["9", 9, 9, 9]])
 def test_controllers_reject_bad_gains(bad):
     with pytest.raises(ConfigError, match="gains"):
         Backstepping(bad)

@@ -1,53 +1,101 @@
-"""The simulator: compiled vs reference engine, sampling, divergence, user controllers, batch."""
+"""The simulator against an independent plain-numpy simulator, sampling and logging, divergence,
+sensors, seeds, model mismatch, batch runs."""
 
 import numpy as np
 import pytest
+from reference_sim import dist_numpy, ref_numpy, replay_numpy, simulate_numpy
 
 import kneelab
-from kneelab import ConfigError, ControlOutput, Scenario, SimulationError, TwoLinkLeg
-from kneelab.controllers import AdaptiveBackstepping, Backstepping
+from kneelab import ConfigError, Scenario, SimulationError, TwoLinkLeg
+from kneelab.controllers import AdaptiveBackstepping, Backstepping, ComputedTorque
 from kneelab.disturbances import Constant, Sine as SineLoad, Step
-from kneelab.engine import simulate_batch
 from kneelab.references import MinimumJerk, Sine
 
-EXTRA = {
+CASES = {
+    "paper-bc": lambda: kneelab.scenarios.paper("bc").replace(duration=3.0),
+    "paper-abc": lambda: kneelab.scenarios.paper("abc").replace(duration=3.0),
+    "paper-abc-vector": lambda: kneelab.scenarios.paper("abc", form="vector").replace(duration=3.0),
+    # control period 2 dt: F^ must advance by the control period, not by dt
     "abc-vector-lyapunov-2ms": lambda: kneelab.scenarios.paper("abc", form="vector").replace(
-        controller=AdaptiveBackstepping((11, 12, 15, 20), gamma=(100, 20)), control_period=2e-3, duration=3.0),
+        controller=AdaptiveBackstepping((11, 12, 15, 20), gamma=(100, 20)), control_period=2e-3, duration=2.0),
+    # a fast time-varying load: the disturbance must be evaluated at the RK4 stage times
     "bc-per-link-saturating": lambda: kneelab.scenarios.paper("bc").replace(
-        torque_limit=6.0, disturbances=(Constant((4.0, -2.0)), SineLoad((3.0, 1.0), (1.5, 3.0))), duration=3.0),
+        torque_limit=6.0, disturbances=(Constant((4.0, -2.0)), SineLoad((3.0, 1.0), (1.5, 3.0))), duration=2.0),
+    # minimum jerk with T != 1: its acceleration is divided by T^2
     "abc-per-link-lyapunov-minjerk-down": lambda: Scenario(
         model=TwoLinkLeg(gravity="down"), controller=AdaptiveBackstepping(form="per-link", gamma=(200, 40)),
         reference=MinimumJerk(start=(0, 0), end=(0.4, -0.6), duration=0.7, t0=0.3),
         disturbances=(Step((2.0, 1.0), (0.5, 1.0)),), duration=2.0, initial_state=(0.05, -0.05, 0.0, 0.0)),
     "bc-vector-saturating-both": lambda: kneelab.scenarios.paper("bc", form="vector").replace(
-        torque_limit=2.0, duration=2.0, initial_state=(0.3, -0.3, 0.0, 0.0)),
+        torque_limit=2.0, duration=1.0, initial_state=(0.3, -0.3, 0.0, 0.0)),
+    "computed-torque-mismatch": lambda: kneelab.scenarios.paper("bc").replace(
+        controller=ComputedTorque(), plant=TwoLinkLeg(kneelab.LegParams.paper().replace(m2=2.9, I2=0.04)), duration=2.0),
 }
-ALL = {**kneelab.scenarios.REGISTRY, **EXTRA}
 
 
-@pytest.mark.parametrize("name", sorted(ALL))
-def test_compiled_and_python_engines_agree(name):
-    sc = ALL[name]()
-    if name == "paper-open-loop":  # chaotic: agreement only before the fall amplifies round-off
-        sc = sc.replace(duration=0.5)
-    a = kneelab.simulate(sc, engine="compiled", throw=False)
-    b = kneelab.simulate(sc, engine="python", throw=False)
-    assert a.engine == "compiled" and b.engine == "python"
-    assert a.success == b.success and len(a.t) == len(b.t)
-    np.testing.assert_array_equal(a.t, b.t)
-    assert np.max(np.abs(a.q - b.q)) < 1e-12
-    assert np.max(np.abs(a.qd - b.qd)) < 1e-9
-    np.testing.assert_allclose(a.tau, b.tau, atol=1e-8)
-    np.testing.assert_allclose(a.controller_state, b.controller_state, atol=1e-8)
-    np.testing.assert_allclose(a.disturbance, b.disturbance, atol=1e-14)
-    np.testing.assert_allclose(a.q_ref, b.q_ref, atol=1e-14)
+@pytest.fixture(scope="module")
+def runs():
+    return {name: (kneelab.simulate(f(), throw=False), simulate_numpy(f())) for name, f in CASES.items()}
 
 
-def test_saturating_scenarios_do_saturate():
-    r = kneelab.simulate(EXTRA["bc-per-link-saturating"]())
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_engine_agrees_with_the_independent_numpy_simulator(runs, name):
+    r, ref = runs[name]
+    assert len(r.t) == len(ref["t"])
+    np.testing.assert_array_equal(r.t, ref["t"])
+    # identical algorithm, independent code: only round-off differs
+    assert np.max(np.abs(r.x - ref["x"])) < 1e-10
+    np.testing.assert_allclose(r.tau, ref["tau"], rtol=0, atol=1e-8)
+    if r.state_names:
+        np.testing.assert_allclose(r.controller_state, ref["state"], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_logged_torques_replayed_through_the_numpy_plant_give_the_logged_states(runs, name):
+    r, _ = runs[name]
+    sc = r.scenario
+    # one RK4 step of the numpy plant from each logged state with that row's torque gives the
+    # next logged state (step by step, so that the open-loop unstable leg cannot amplify
+    # round-off); a torque or load shifted by one sample moves it by ~dt^2 |d tau| / M >> 1e-12
+    for k in range(0, len(r.t) - 1, 7):
+        x = replay_numpy(sc.true_plant, sc.disturbances, r.x[k], r.tau[k:k + 2], sc.dt, t0=r.t[k])
+        assert np.max(np.abs(x[1] - r.x[k + 1])) < 1e-12
+    for k in (0, len(r.t) // 2, len(r.t) - 1):  # the logged load and reference are those of t[k]
+        np.testing.assert_allclose(r.disturbance[k], dist_numpy(sc.disturbances, r.t[k]), atol=1e-14)
+        q, qd, _ = ref_numpy(sc.reference, r.t[k])
+        np.testing.assert_allclose(np.concatenate([r.q_ref[k], r.qd_ref[k]]), np.concatenate([q, qd]), atol=1e-14)
+
+
+def test_logged_estimate_is_the_one_in_force():
+    """Row k holds the F^ the torque at t_k used: recomputed from the logged e2 with the paper's
+    law, F^_{k+1} = F^_k - gamma T e2_k. A log one sample late (or early) breaks this."""
+    r = kneelab.simulate(kneelab.scenarios.paper("abc").replace(duration=1.0))
+    c = r.scenario.controller
+    K1 = np.array([c.gains[0], c.gains[2]])
+    e2 = r.qd - r.qd_ref + K1 * r.error
+    Fhat = np.zeros_like(e2)
+    for k in range(1, len(r.t)):
+        Fhat[k] = Fhat[k - 1] - c.gamma * 1e-3 * e2[k - 1]
+    np.testing.assert_allclose(r.estimate, Fhat, rtol=0, atol=1e-12)
+    assert np.max(np.abs(Fhat[1:] - Fhat[:-1])) > 1e-4  # it moves: a shift would show
+
+
+@pytest.mark.parametrize("ref", [Sine(amplitude=(0.3, -0.2), frequency=(0.7, 1.3), phase=(0.1, 2.0), offset=(0.2, -0.5)),
+                                 MinimumJerk(start=(0.1, -0.2), end=(0.5, -0.9), duration=0.7, t0=0.2)])
+def test_reference_derivatives_are_consistent(ref):
+    """qd is the derivative of q and qdd of qd (central differences, error O(h^2))."""
+    h = 1e-5
+    for t in np.linspace(0.013, 1.19, 41):  # not on the minimum jerk's kinks (its jerk jumps there)
+        a, b, c = ref(t - h), ref(t), ref(t + h)
+        np.testing.assert_allclose((c.q - a.q) / (2 * h), b.qd, atol=1e-6)
+        np.testing.assert_allclose((c.qd - a.qd) / (2 * h), b.qdd, atol=1e-4)
+
+
+def test_saturating_scenarios_do_saturate(runs):
+    r, _ = runs["bc-per-link-saturating"]
     assert 0 < kneelab.metrics.saturated_fraction(r)[0] < 1
     assert np.max(np.abs(r.tau)) <= 6.0
-    r = kneelab.simulate(EXTRA["bc-vector-saturating-both"](), throw=False)
+    r, _ = runs["bc-vector-saturating-both"]
     assert np.all(kneelab.metrics.saturated_fraction(r) > 0)
 
 
@@ -55,6 +103,13 @@ def test_same_scenario_gives_the_same_bits():
     sc = kneelab.scenarios.paper("abc")
     a, b = kneelab.simulate(sc), kneelab.simulate(sc)
     assert a.q.tobytes() == b.q.tobytes() and a.tau.tobytes() == b.tau.tobytes()
+
+
+def test_interpreted_engine_runs_the_same_loop():
+    sc = kneelab.scenarios.paper("abc").replace(duration=0.3)
+    a, b = kneelab.simulate(sc), kneelab.simulate(sc, engine="python")
+    assert b.engine == "python"
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-13)
 
 
 def test_torque_is_held_between_control_samples():
@@ -73,6 +128,24 @@ def test_control_period_must_be_a_multiple_of_dt(cp, dt):
         kneelab.scenarios.paper("bc").replace(control_period=cp, dt=dt)
 
 
+def test_log_every_keeps_every_kth_row_and_metrics_over_every_sample():
+    sc = kneelab.scenarios.paper("abc").replace(duration=2.0)
+    full = kneelab.simulate(sc)
+    thin = kneelab.simulate(sc.replace(log_every=10))
+    assert len(thin.t) == 201
+    np.testing.assert_array_equal(thin.x, full.x[::10])
+    np.testing.assert_array_equal(thin.controller_state, full.controller_state[::10])
+    for m in (kneelab.metrics.rms_error, kneelab.metrics.max_abs_error, kneelab.metrics.rms_torque,
+              kneelab.metrics.rms_torque_rate, kneelab.metrics.saturated_fraction):
+        np.testing.assert_array_equal(m(thin), m(full))
+    # with every sample logged the engine's sums equal the statistics of the arrays
+    np.testing.assert_allclose(kneelab.metrics.rms_error(full), np.sqrt(np.mean(full.error**2, axis=0)), rtol=1e-12)
+    np.testing.assert_allclose(kneelab.metrics.max_abs_error(full), np.max(np.abs(full.error), axis=0), rtol=0)
+    np.testing.assert_allclose(kneelab.metrics.rms_torque(full), np.sqrt(np.mean(full.tau**2, axis=0)), rtol=1e-12)
+    rate = np.diff(full.tau, axis=0) / sc.control_period
+    np.testing.assert_allclose(kneelab.metrics.rms_torque_rate(full), np.sqrt(np.mean(rate**2, axis=0)), rtol=1e-12)
+
+
 def test_divergence_is_reported_with_time_and_state():
     sc = kneelab.scenarios.paper("open-loop").replace(max_velocity=3.0)
     with pytest.raises(SimulationError, match=r"diverged at t = [0-9.]+ s .*\|qd\| > 3 rad/s.*x = \[") as info:
@@ -86,134 +159,147 @@ def test_divergence_is_reported_with_time_and_state():
     assert r2.message == r.message and not r2.success
 
 
-class Broken:
-    """A user controller that starts returning NaN at t = 0.5 s."""
-
-    def initial_state(self):
-        return np.zeros(0)
-
-    def step(self, t, x, ref, state, period):
-        return ControlOutput(np.full(2, np.nan) if t >= 0.5 else np.zeros(2), state)
-
-
 def test_divergence_to_nan_is_caught():
-    sc = kneelab.scenarios.paper("bc").replace(controller=Broken(), torque_limit=1e300, duration=1.0,
-                                               model=TwoLinkLeg(gravity="down"))
+    sc = kneelab.scenarios.paper("bc").replace(controller=Backstepping(form="vector"), torque_limit=1e300,
+                                               duration=1.0, disturbances=(Step(1e308, 0.5),))
     r = kneelab.simulate(sc, throw=False)
-    assert not r.success and "non-finite" in r.message and "t = 0.501 s" in r.message
-    assert np.all(np.isfinite(r.x)) and len(r.t) == 501
+    assert not r.success and "non-finite" in r.message
+    assert np.all(np.isfinite(r.x)) and 0.49 < r.failure_time <= 0.502
 
 
-def _example_controller():
-    """The user-written PD + gravity compensation controller of examples/custom_controller.py."""
-    import importlib.util
-    from pathlib import Path
+def test_model_mismatch_needs_the_plant_and_model_to_differ():
+    heavy = TwoLinkLeg(kneelab.LegParams.paper().replace(m2=3.0))
+    base = kneelab.scenarios.paper("bc", form="vector")
+    matched = kneelab.simulate(base.replace(model=heavy))
+    assert matched.scenario.controller.model == heavy
+    mismatched = kneelab.simulate(base.replace(plant=heavy))
+    assert mismatched.scenario.controller.model == TwoLinkLeg() and mismatched.scenario.true_plant == heavy
+    # a controller that underestimates the shank's weight lets it sag: link 2's error grows
+    assert kneelab.metrics.rms_error(mismatched)[1] > 1.5 * kneelab.metrics.rms_error(matched)[1]
 
-    path = Path(__file__).resolve().parents[1] / "examples" / "custom_controller.py"
-    spec = importlib.util.spec_from_file_location("custom_controller", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod.GravityCompPD
+
+def test_replacing_the_model_rebinds_only_a_controller_without_its_own_model():
+    heavy = TwoLinkLeg(kneelab.LegParams.paper().replace(m2=3.0))
+    sc = kneelab.scenarios.paper("bc").replace(model=heavy)
+    assert sc.controller.model == heavy
+    nominal = TwoLinkLeg()
+    own = kneelab.scenarios.paper("bc").replace(controller=Backstepping(model=nominal)).replace(model=heavy)
+    assert own.controller.model == nominal and own.model == heavy
 
 
-def test_user_written_controller_runs_in_the_python_engine():
-    leg = TwoLinkLeg()
-    sc = Scenario(model=leg, controller=_example_controller()(leg), reference=Sine(amplitude=0.0, offset=(0.1, -0.1)),
-                  duration=3.0, initial_state=(0.0, 0.0, 0.0, 0.0))
+def test_plant_must_share_gravity_and_actuation():
+    with pytest.raises(ConfigError, match="gravity_convention"):
+        Scenario(plant=TwoLinkLeg(gravity="down"))
+    with pytest.raises(ConfigError, match="actuated"):
+        Scenario(plant=TwoLinkLeg(actuated="knee"))
+
+
+# -- sensors and seeds ------------------------------------------------------------------------------
+NOISY = kneelab.Sensors(position_noise=(1e-3, 2e-3), velocity="measured", velocity_noise=(0.01, 0.02))
+
+
+def test_sensor_noise_is_the_documented_stream():
+    """Per control sample: position noise joint 1, 2, then velocity noise joint 1, 2, drawn from
+    MT19937 seeded with seed32(seed): the same numbers as numpy's RandomState."""
+    sc = kneelab.scenarios.paper("bc").replace(sensors=NOISY, seed=7, duration=0.5)
     r = kneelab.simulate(sc)
-    assert r.engine == "python"
-    np.testing.assert_allclose(r.q[-1], [0.1, -0.1], atol=1e-6)
-    with pytest.raises(ConfigError, match="engine='python'"):
-        kneelab.simulate(sc, engine="compiled")
+    from kneelab.scenario import seed32
+
+    z = np.random.RandomState(seed32(7)).standard_normal((len(r.t), 4))
+    noise = (r.measured - r.x) / np.array([1e-3, 2e-3, 0.01, 0.02])
+    np.testing.assert_allclose(noise, z, atol=1e-9)
 
 
-def test_user_written_disturbance_depending_on_state():
-    viscous = lambda t, x: 0.5 * x[2:]  # noqa: E731  (a damper resisting the motion)
-    base = kneelab.scenarios.paper("bc").replace(duration=2.0)
-    r = kneelab.simulate(base.replace(disturbances=(viscous,)))
-    assert r.engine == "python"
-    np.testing.assert_allclose(r.disturbance, 0.5 * r.qd, atol=1e-15)
+def test_same_seed_same_bits_other_seed_other_noise():
+    sc = kneelab.scenarios.paper("abc").replace(sensors=NOISY, duration=1.0)
+    a, b, c = kneelab.simulate(sc), kneelab.simulate(sc), kneelab.simulate(sc.replace(seed=1))
+    assert a.x.tobytes() == b.x.tobytes() and a.measured.tobytes() == b.measured.tobytes()
+    assert not np.array_equal(a.x, c.x)
 
 
+def test_quantization_rounds_to_the_nearest_count():
+    counts = 4096
+    sc = kneelab.scenarios.paper("bc").replace(sensors=kneelab.Sensors(encoder_counts=counts), duration=0.5)
+    r = kneelab.simulate(sc)
+    step = 2 * np.pi / counts
+    k = r.measured[:, :2] / step
+    np.testing.assert_allclose(k, np.round(k), atol=1e-9)
+    assert np.max(np.abs(r.measured[:, :2] - r.q)) <= step / 2 + 1e-15
+    assert np.max(np.abs(r.measured[:, :2] - r.q)) > 0.3 * step
+
+
+def test_differentiated_velocity_is_the_filtered_backward_difference():
+    fc, T = 20.0, 1e-3
+    sc = kneelab.scenarios.paper("bc").replace(sensors=kneelab.Sensors(velocity="differentiated", velocity_cutoff_hz=fc),
+                                               duration=1.0)
+    r = kneelab.simulate(sc)
+    a = 1 - np.exp(-2 * np.pi * fc * T)
+    v = r.qd[0].copy()
+    expect = [v.copy()]
+    for k in range(1, len(r.t)):
+        v = v + a * ((r.q[k] - r.q[k - 1]) / T - v)
+        expect.append(v.copy())
+    np.testing.assert_allclose(r.measured[:, 2:], np.array(expect), atol=1e-10)
+    # a first-order filter lags a 1 rad/s sine by about 1/(2 pi fc) s: visibly, but boundedly
+    lag = np.max(np.abs(r.measured[100:, 2:] - r.qd[100:]))
+    assert 0.5 * 0.5 / (2 * np.pi * fc) < lag < 2 * 0.5 / (2 * np.pi * fc)
+
+
+def test_controllers_see_the_measurement_not_the_state():
+    clean = kneelab.scenarios.paper("bc").replace(duration=1.0)
+    noisy = clean.replace(sensors=kneelab.Sensors(position_noise=1e-2))
+    assert not np.array_equal(kneelab.simulate(clean).tau, kneelab.simulate(noisy).tau)
+
+
+# -- batch -------------------------------------------------------------------------------------------
 def test_batch_matches_single_runs():
     sc = kneelab.scenarios.paper("abc").replace(duration=2.0)
     gains = np.array([[11, 12, 15, 20], [5, 6, 7, 8], [20, 20, 20, 20.0]])
     gamma = np.array([[765.1, 989.0], [300, 300], [100, 50.0]])
-    rms, ok = simulate_batch(sc, gains, gamma)
+    b = kneelab.simulate_batch(sc, params={"gains": gains, "gamma": gamma}, plant={"m2": [2.23, 2.5, 2.0]})
     for i in range(3):
         c = AdaptiveBackstepping(gains[i], gamma=gamma[i], adaptive_law="paper", form="per-link")
-        r = kneelab.simulate(sc.replace(controller=c))
-        np.testing.assert_allclose(rms[i], kneelab.metrics.rms_error(r), rtol=1e-12)
-    assert ok.all()
+        plant = TwoLinkLeg(kneelab.LegParams.paper().replace(m2=[2.23, 2.5, 2.0][i]))
+        r = kneelab.simulate(sc.replace(controller=c, plant=plant))
+        np.testing.assert_array_equal(b.rms_error[i], kneelab.metrics.rms_error(r))
+        np.testing.assert_array_equal(b.rms_torque_rate[i], kneelab.metrics.rms_torque_rate(r))
+        np.testing.assert_array_equal(b.saturated_fraction[i], kneelab.metrics.saturated_fraction(r))
+    assert b.success.all() and b.status == ["ok"] * 3
 
 
-def test_batch_marks_diverging_runs_with_infinite_cost():
+def test_batch_seeds_are_the_documented_child_seeds():
+    sc = kneelab.scenarios.paper("bc").replace(sensors=NOISY, duration=1.0, seed=3)
+    b = kneelab.simulate_batch(sc, seeds=None, params={"gains": np.full((3, 4), 9.0)})
+    expect = np.random.SeedSequence(3).generate_state(3, np.uint32)
+    np.testing.assert_array_equal(b.seeds, expect)
+    for i in range(3):
+        r = kneelab.simulate(sc.replace(seed=int(b.seeds[i])))
+        np.testing.assert_array_equal(b.rms_error[i], kneelab.metrics.rms_error(r))
+    assert len(set(map(tuple, b.rms_error))) == 3
+
+
+def test_batch_records_diverging_runs():
     sc = kneelab.scenarios.paper("abc").replace(duration=3.0)
-    rms, ok = simulate_batch(sc, np.array([[11, 12, 15, 20.0], [11, 12, 15, 20.0]]), np.array([[765.1, 989.0], [5000, 5000.0]]))
-    assert ok.tolist() == [True, False]
-    assert np.all(np.isinf(rms[1])) and np.all(np.isfinite(rms[0]))
+    b = kneelab.simulate_batch(sc, params={"gamma": [[765.1, 989.0], [5000, 5000.0]]})
+    assert b.success.tolist() == [True, False] and b.n_diverged == 1
+    assert np.isnan(b.failure_time[0]) and 0 < b.failure_time[1] < 3.0
+    assert np.all(np.isnan(b.rms_error[1])) and np.all(np.isfinite(b.rms_error[0]))
+    assert b.status[1].startswith("diverged at t = ")
 
 
-def test_batch_rejects_bad_gains():
-    sc = kneelab.scenarios.paper("bc")
-    with pytest.raises(ConfigError, match="gains"):
-        simulate_batch(sc, np.array([[9, 9, 9]]))
-    with pytest.raises(ConfigError, match="gains"):
-        simulate_batch(sc, np.array([[9, -9, 9, 9]]))
-
-
-def test_reference_kernels_match_python():
-    rng = np.random.default_rng(3)
-    from kneelab.engine._compiled import dist_eval, ref_eval
-    from kneelab.disturbances import compiled_rows
-
-    refs = [Sine(amplitude=(0.3, -0.2), frequency=(0.7, 1.3), phase=(0.1, 2.0), offset=(0.2, -0.5)),
-            MinimumJerk(start=(0.1, -0.2), end=(0.5, -0.9), duration=0.8, t0=0.2)]
-    loads = (Constant((1.0, -2.0)), SineLoad((0.5, 0.2), (2.0, 3.0), (0.3, 0.0)), Step((3.0, 4.0), (0.5, 0.9)))
-    rows = compiled_rows(loads)
-    for t in rng.uniform(0, 1.5, 200):
-        for ref in refs:
-            kind, rp = ref.compiled_spec()
-            got = ref_eval(kind, rp, t)
-            r = ref(t)
-            np.testing.assert_allclose(got, [*r.q, *r.qd, *r.qdd], rtol=1e-13, atol=1e-13)
-        np.testing.assert_allclose(dist_eval(rows, t), kneelab.disturbances.total(loads, t, None), atol=1e-14)
-
-
-def test_replacing_the_plant_rebinds_only_a_controller_without_its_own_model():
-    heavy = TwoLinkLeg(kneelab.LegParams.paper().replace(m2=3.0))
-    sc = kneelab.scenarios.paper("bc").replace(model=heavy)
-    assert sc.controller.model == heavy  # it took the plant as nominal, so it takes the new plant
-    nominal = TwoLinkLeg()
-    own = kneelab.scenarios.paper("bc").replace(controller=Backstepping(model=nominal)).replace(model=heavy)
-    assert own.controller.model == nominal and own.model == heavy  # model mismatch is kept
-
-
-def test_model_mismatch_changes_the_result():
-    heavy = TwoLinkLeg(kneelab.LegParams.paper().replace(m2=3.0))
-    matched = kneelab.simulate(kneelab.scenarios.paper("bc", form="vector").replace(model=heavy))
-    mismatched = kneelab.simulate(kneelab.scenarios.paper("bc", form="vector").replace(
-        controller=Backstepping((9, 9, 9, 9), model=TwoLinkLeg()), model=heavy))
-    e_m, e_x = kneelab.metrics.rms_error(matched), kneelab.metrics.rms_error(mismatched)
-    # a controller that underestimates the shank's weight lets it sag: link 2's error doubles
-    assert e_x[1] > 1.5 * e_m[1]
-
-
-class Mutating:
-    """Breaks the protocol by writing into the state it is given."""
-
-    def initial_state(self):
-        return np.zeros(2)
-
-    def step(self, t, x, ref, state, period):
-        state += 1.0
-        return ControlOutput(np.zeros(2), state)
-
-
-def test_a_controller_that_mutates_its_input_state_is_stopped():
-    sc = kneelab.scenarios.paper("bc").replace(controller=Mutating(), duration=0.1)
-    with pytest.raises(ValueError, match="read-only"):
-        kneelab.simulate(sc)
+@pytest.mark.parametrize("params,plant,match", [
+    ({"gains": [[9, 9, 9]]}, None, "shape"),
+    ({"gains": [[9, -9, 9, 9]]}, None, "> 0"),
+    ({"form": ["vector"]}, None, "not numeric"),
+    ({"nope": [1.0]}, None, "no key 'nope'"),
+    (None, {"m2": [-1.0]}, "m2"),
+    (None, {"r2": [0.5]}, "r2 exceeds L2"),
+    (None, {"mass": [1.0]}, "no parameter 'mass'"),
+    ({"gains": np.ones((2, 4))}, {"m2": [1.0, 2.0, 3.0]}, "same first dimension"),
+])
+def test_batch_rejects_bad_input(params, plant, match):
+    with pytest.raises(ConfigError, match=match):
+        kneelab.simulate_batch(kneelab.scenarios.paper("bc"), params=params, plant=plant)
 
 
 def test_simulate_needs_a_scenario():

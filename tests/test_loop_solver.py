@@ -4,9 +4,10 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
+from reference_sim import resolve_numpy as resolve_torque
+
 from kneelab import Backstepping, TwoLinkLeg
-from kneelab.engine._compiled import resolve
-from kneelab.engine.python import resolve_torque
+from kneelab.engine._core import resolve
 from kneelab.references import RefSample
 
 ang = st.floats(-1.5, 1.5)
@@ -24,6 +25,7 @@ def test_on_the_reference_bc_commands_the_inverse_dynamics(q1, q2, v1, v2, a1, a
     expected = LEG.inverse_dynamics(ref.q, ref.qd, ref.qdd)
     for form in ("vector", "per-link"):
         out = Backstepping(form=form, model=LEG).step(0.0, x, ref, np.zeros(0), 1e-3)
+        assert (out.accel_gain is None) == (form == "vector")
         tau = resolve_torque(LEG, x, np.zeros(2), out.tau, out.accel_gain, 1e9)
         np.testing.assert_allclose(tau, expected, rtol=1e-10, atol=1e-9)
 
@@ -42,6 +44,6 @@ def test_loop_solution_is_consistent_with_the_plant(q1, q2, v1, v2, t1, t2, f1, 
     np.testing.assert_allclose(tau[free], wanted[free], rtol=1e-9, atol=1e-9)
     sat = ~free  # a clamped joint is clamped on the side the law pushes towards
     assert np.all(np.sign(wanted[sat]) == np.sign(tau[sat]))
-    # and the compiled kernel gives the same answer
+    # and the compiled kernel (independent code) gives the same answer
     got = resolve(LEG.packed(), q1, q2, v1, v2, f1, f2, t1, t2, B[0, 1], B[1, 0], lim)
     np.testing.assert_allclose(got, tau, rtol=1e-10, atol=1e-10)

@@ -46,12 +46,55 @@ def test_compiled_kernels_match_numpy_model(a, b, u, v, t1, t2):
         np.testing.assert_allclose(acc, leg.forward_dynamics([a, b], [u, v], [t1, t2]), rtol=1e-10, atol=1e-9)
 
 
-@given(angle, angle, rate, rate, st.floats(-100, 100), st.floats(-100, 100))
-def test_forward_inverse_dynamics_round_trip(a, b, u, v, t1, t2):
+def _lagrangian(p, s, q, qd):
+    """L = KE - PE written directly from the paper's eq. (1) coordinates (y up, PE = s g m y)."""
+    x1d = p.r1 * qd[0] * np.cos(q[0])
+    y1d = -p.r1 * qd[0] * np.sin(q[0])
+    x2d = p.L1 * qd[0] * np.cos(q[0]) + p.r2 * qd[1] * np.cos(q[1])
+    y2d = -p.L1 * qd[0] * np.sin(q[0]) - p.r2 * qd[1] * np.sin(q[1])
+    ke = 0.5 * p.m1 * (x1d**2 + y1d**2) + 0.5 * p.I1 * qd[0] ** 2 + 0.5 * p.m2 * (x2d**2 + y2d**2) + 0.5 * p.I2 * qd[1] ** 2
+    pe = s * p.g * (p.m1 * p.r1 * np.cos(q[0]) + p.m2 * (p.L1 * np.cos(q[0]) + p.r2 * np.cos(q[1])))
+    return ke - pe
+
+
+@given(angle, angle, st.floats(-5, 5), st.floats(-5, 5), st.floats(-50, 50), st.floats(-50, 50))
+def test_kernel_acceleration_satisfies_euler_lagrange_of_eq_1(a, b, u, v, t1, t2):
+    """tau - F = d/dt dL/dqd - dL/dq, evaluated by finite differences of the Lagrangian itself
+    (no M, C or G from the code): checks the compiled forward dynamics independently."""
+    for gravity, s in (("up", 1.0), ("down", -1.0)):
+        leg = TwoLinkLeg(gravity=gravity)
+        p = leg.params
+        q, qd = np.array([a, b]), np.array([u, v])
+        qdd = np.array(_kernels.accel(leg.packed(), a, b, u, v, t1, t2))
+        h = 1e-4
+
+        def dL_dqd(qq, vv):
+            return np.array([(_lagrangian(p, s, qq, vv + h * e) - _lagrangian(p, s, qq, vv - h * e)) / (2 * h) for e in np.eye(2)])
+
+        # d/dt dL/dqd along (q, qd, qdd): the directional derivative in (qd, qdd)
+        ddt = (dL_dqd(q + h * qd, qd + h * qdd) - dL_dqd(q - h * qd, qd - h * qdd)) / (2 * h)
+        dL_dq = np.array([(_lagrangian(p, s, q + h * e, qd) - _lagrangian(p, s, q - h * e, qd)) / (2 * h) for e in np.eye(2)])
+        np.testing.assert_allclose(ddt - dL_dq, [t1, t2], atol=2e-5 * (1 + abs(t1) + abs(t2) + u * u + v * v))
+
+
+@given(angle, angle, rate, rate, st.floats(-50, 50), st.floats(-50, 50))
+def test_knee_only_kernels_solve_the_shank_equation(a, b, u, v, qdd1, t2):
+    """accel_knee gives the qdd2 for which the second row of M qdd + n = tau holds with qdd1
+    prescribed, and hip_torque is then the first row."""
     leg = TwoLinkLeg()
-    q, qd, F = [a, b], [u, v], [0.3, -0.2]
-    qdd = leg.forward_dynamics(q, qd, [t1, t2], F)
-    np.testing.assert_allclose(leg.inverse_dynamics(q, qd, qdd, F), [t1, t2], atol=1e-9)
+    p = leg.packed()
+    qdd2 = _kernels.accel_knee(p, a, b, u, v, t2, qdd1)
+    M = leg.mass_matrix([a, b])
+    n = leg.bias([a, b], [u, v])
+    np.testing.assert_allclose(M[1] @ [qdd1, qdd2] + n[1], t2, rtol=1e-10, atol=1e-9)
+    hip = _kernels.hip_torque(p, a, b, u, v, qdd1, qdd2, 0.7)
+    np.testing.assert_allclose(hip, M[0] @ [qdd1, qdd2] + n[0] + 0.7, rtol=1e-10, atol=1e-9)
+
+
+@pytest.mark.parametrize("bad,match", [([1, 2, 3], "shape"), ([np.nan, 0], "finite"), ("ab", "2 numbers"), (1.0, "shape")])
+def test_model_methods_validate_their_arguments(bad, match):
+    with pytest.raises(ConfigError, match=match):
+        TwoLinkLeg().mass_matrix(bad)
 
 
 def test_table_i_values():

@@ -48,8 +48,9 @@ def test_no_common_adaptation_gain_fits_both_links():
     """A finding of the fit, not an input: gamma1 = gamma2 cannot give both ABC values within 5 %."""
     sc = kneelab.scenarios.paper("abc")
     g = np.linspace(300, 1400, 111)
-    rms, ok = kneelab.simulate_batch(sc, np.tile([11.0, 12, 15, 20], (g.size, 1)), np.column_stack([g, g]))
-    assert ok.all()
+    b = kneelab.simulate_batch(sc, params={"gamma": np.column_stack([g, g])})
+    rms = b.rms_error
+    assert b.success.all()
     worst = np.max(np.abs(rms / TABLE3_ABC - 1), axis=1)
     assert worst.min() > 0.08
     assert 800 < g[np.argmin(worst)] < 950

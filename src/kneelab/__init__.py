@@ -4,21 +4,38 @@ Conventions (docs/conventions.md): q = [theta1, theta2] absolute link angles fro
 (the paper's eq. 1), x = [q, qd], arrays time-first (N, 2), SI units throughout.
 """
 
-from . import controllers, disturbances, metrics, references, scenarios
+from . import controllers, disturbances, metrics, references, scenarios, schema
+from .check import check_controller
 from .config import load_scenario, scenario_from_dict, scenario_to_toml
-from .controllers import AdaptiveBackstepping, Backstepping, ControlOutput, Controller, ZeroTorque
+from .controllers import (
+    PID,
+    AdaptiveBackstepping,
+    Backstepping,
+    BacksteppingSlidingMode,
+    ComputedTorque,
+    ControlOutput,
+    Controller,
+    SlidingMode,
+    ZeroTorque,
+)
 from .engine import simulate, simulate_batch
 from .errors import ConfigError, KneelabError, SimulationError
 from .model import LegParams, TwoLinkLeg
 from .references import RefSample
-from .result import Result
+from .result import BatchResult, Result
 from .scenario import Scenario
+from .schema import register
+from .sensors import Sensors
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
+    "PID",
     "AdaptiveBackstepping",
     "Backstepping",
+    "BacksteppingSlidingMode",
+    "BatchResult",
+    "ComputedTorque",
     "ConfigError",
     "ControlOutput",
     "Controller",
@@ -27,17 +44,22 @@ __all__ = [
     "RefSample",
     "Result",
     "Scenario",
+    "Sensors",
     "SimulationError",
+    "SlidingMode",
     "TwoLinkLeg",
     "ZeroTorque",
+    "check_controller",
     "controllers",
     "disturbances",
     "load_scenario",
     "metrics",
     "references",
+    "register",
     "scenario_from_dict",
     "scenario_to_toml",
     "scenarios",
+    "schema",
     "simulate",
     "simulate_batch",
 ]

@@ -25,16 +25,15 @@ def _cmd_reproduce(args) -> int:
 def _cmd_simulate(args) -> int:
     from . import metrics
     from ._io import write_all
-    from .config import load_scenario
+    from .config import load_scenario, scenario_to_toml
     from .engine import simulate
 
     scenario = load_scenario(args.scenario)
+    resolved = scenario_to_toml(scenario)
     result = simulate(scenario, engine=args.engine, throw=False)
     summary = metrics.summary(result)
-    if not result.success:
-        summary["failure_time"] = result.failure_time
-        summary["failure_state"] = result.failure_state.tolist()
-    write_all(args.out, {"result.csv": result.to_csv(), "metrics.json": json.dumps(summary, indent=2) + "\n"})
+    write_all(args.out, {"result.csv": result.to_csv(), "metrics.json": json.dumps(summary, indent=2, allow_nan=False) + "\n",
+                         "scenario.toml": resolved})
     rms = summary["rms_error"]
     print(f"{scenario.name}: {result.message}; RMS error [{rms[0]:.4g}, {rms[1]:.4g}] rad; wrote {args.out}/")
     if not result.success:
@@ -65,10 +64,11 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="write the paper's Table III, figures and a report")
     r.add_argument("--out", default="paper-results", help="output directory (default: paper-results)")
     r.set_defaults(func=_cmd_reproduce)
-    s = sub.add_parser("simulate", help="run a scenario TOML file; writes result.csv and metrics.json")
+    s = sub.add_parser("simulate", help="run a scenario TOML file; writes result.csv, metrics.json and the resolved scenario.toml")
     s.add_argument("scenario", help="path of the scenario .toml file (docs/scenario-files.md)")
     s.add_argument("--out", required=True, help="output directory")
-    s.add_argument("--engine", default="auto", choices=["auto", "compiled", "python"])
+    s.add_argument("--engine", default="compiled", choices=["compiled", "python"],
+                   help="compiled (default) or python: the same loop, uncompiled, for debugging")
     s.set_defaults(func=_cmd_simulate)
     c = sub.add_parser("scenario", help="print a built-in scenario as TOML")
     from .scenarios import REGISTRY

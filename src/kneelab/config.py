@@ -1,108 +1,123 @@
 """Scenario files (TOML): load, validate, and write. Every key is documented in
-``docs/scenario-files.md``; unknown keys are errors (a typo must not be silently ignored)."""
+``docs/scenario-files.md``. The component tables (``[controller]``, ``[reference]``,
+``[[disturbance]]``, ``[sensors]``) are read and written from the registry's schema
+(:mod:`kneelab.schema`), so a new component needs no edit here. Unknown keys are errors.
+"""
 
 from __future__ import annotations
 
-import dataclasses
 import tomllib
 from pathlib import Path
 
 import numpy as np
+import tomli_w
 
-from . import controllers, disturbances, references
 from .errors import ConfigError
-from .model import GRAVITY_CONVENTIONS, LegParams, TwoLinkLeg
+from .model import ACTUATION, GRAVITY_CONVENTIONS, LegParams, TwoLinkLeg
 from .scenario import Scenario
+from .schema import _kind_of, _safe, from_table, spec_fields, to_table
+from .sensors import Sensors
 
-_TOP = {"name", "description", "model", "controller", "reference", "disturbance", "simulation"}
-_MODEL = {"preset", "gravity", *LegParams.__dataclass_fields__}
-_CONTROLLER = {
-    "backstepping": {"type", "gains", "form"},
-    "adaptive-backstepping": {"type", "gains", "gamma", "adaptive_law", "form", "initial_estimate"},
-    "none": {"type"},
-}
-_REFERENCE = {
-    "sine": {"type", "amplitude", "frequency", "phase", "offset"},
-    "minimum-jerk": {"type", "start", "end", "duration", "t0"},
-}
-_DISTURBANCE = {
-    "constant": {"type", "value"},
-    "sine": {"type", "amplitude", "frequency", "phase"},
-    "step": {"type", "value", "time"},
-}
-_SIMULATION = {"duration", "dt", "control_period", "torque_limit", "initial_state", "max_velocity"}
+TOP_KEYS = ("name", "description", "model", "plant", "controller", "reference", "disturbance", "sensors", "simulation")
+PARAM_KEYS = tuple(LegParams.__dataclass_fields__)
+MODEL_KEYS = ("preset", "gravity", "actuated", *PARAM_KEYS)
+PLANT_TABLE_KEYS = (*PARAM_KEYS, "scale")
+SIMULATION_KEYS = ("duration", "dt", "control_period", "torque_limit", "initial_state", "max_velocity", "seed", "log_every")
 PRESETS = {"paper": LegParams.paper}
 
 
-def _check_keys(table: dict, allowed: set, where: str):
-    if not isinstance(table, dict):
-        raise ConfigError(f"[{where}] must be a table, got {type(table).__name__}")
+def _table(d, where: str) -> dict:
+    if not isinstance(d, dict):
+        raise ConfigError(f"[{where}] must be a table, got {_kind_of(d)}")
+    return d
+
+
+def _check_keys(table: dict, allowed, where: str):
+    _table(table, where)
     for key in table:
         if key not in allowed:
-            raise ConfigError(f"unknown key {where}.{key}; allowed keys: {', '.join(sorted(allowed))}")
+            raise ConfigError(f"unknown key {where}.{_safe(key)}; allowed keys: {', '.join(sorted(allowed))}")
 
 
-def _typed(table: dict, where: str, registry: dict, default=None):
-    kind = table.get("type", default)
-    if kind is None:
-        raise ConfigError(f"[{where}] needs a type; use one of {', '.join(map(repr, registry))}")
-    if kind not in registry:
-        raise ConfigError(f"{where}.type = {kind!r} is unknown; use one of {', '.join(map(repr, registry))}")
-    _check_keys(table, registry[kind], where)
-    return kind, {k: v for k, v in table.items() if k != "type"}
+def _params(base: LegParams, overrides: dict, where: str) -> LegParams:
+    from .schema import Real
+
+    vals = {k: Real().check(v, f"{where}.{k}") for k, v in overrides.items()}
+    try:
+        return base.replace(**vals) if vals else base
+    except ConfigError as exc:
+        raise ConfigError(str(exc).replace("LegParams.", f"{where}.")) from None
+
+
+def _choice(table, key, allowed, default, where):
+    v = table.get(key, default)
+    if not isinstance(v, str) or v not in allowed:
+        raise ConfigError(f"{where}.{key} = {v!r} is not allowed; use one of {', '.join(map(repr, allowed))}")
+    return v
 
 
 def scenario_from_dict(d: dict, name: str = "scenario") -> Scenario:
     """Build and validate a Scenario from the parsed TOML table ``d``."""
-    _check_keys(d, _TOP, "scenario")
-    model_t = d.get("model", {})
-    _check_keys(model_t, _MODEL, "model")
+    _check_keys(d, TOP_KEYS, "scenario")
+    model_t = _table(d.get("model", {}), "model")
+    _check_keys(model_t, MODEL_KEYS, "model")
     preset = model_t.get("preset", "paper")
-    if preset not in PRESETS:
+    if not isinstance(preset, str) or preset not in PRESETS:
         raise ConfigError(f"model.preset = {preset!r} is unknown; use one of {', '.join(map(repr, PRESETS))}")
-    gravity = model_t.get("gravity", "up")
-    if gravity not in GRAVITY_CONVENTIONS:
-        raise ConfigError(f"model.gravity = {gravity!r} is not allowed; use 'up' (the paper's) or 'down'")
-    overrides = {k: v for k, v in model_t.items() if k not in ("preset", "gravity")}
-    params = PRESETS[preset]()
-    if overrides:
-        for k, v in overrides.items():
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ConfigError(f"model.{k} = {v!r} is not a number")
-        try:
-            params = params.replace(**overrides)
-        except ConfigError as exc:
-            raise ConfigError(str(exc).replace("LegParams.", "model.")) from None
-    plant = TwoLinkLeg(params, gravity=gravity)
+    gravity = _choice(model_t, "gravity", GRAVITY_CONVENTIONS, "up", "model")
+    actuated = _choice(model_t, "actuated", ACTUATION, "both", "model")
+    params = _params(PRESETS[preset](), {k: v for k, v in model_t.items() if k in PARAM_KEYS}, "model")
+    model = TwoLinkLeg(params, gravity=gravity, actuated=actuated)
 
-    ctrl_t = d.get("controller", {"type": "none"})
-    kind, kw = _typed(ctrl_t, "controller", _CONTROLLER)
-    ctrl = controllers.make_controller(kind, **kw)
+    plant = None
+    if "plant" in d:
+        plant_t = _table(d["plant"], "plant")
+        _check_keys(plant_t, PLANT_TABLE_KEYS, "plant")
+        absolute = {k: v for k, v in plant_t.items() if k in PARAM_KEYS}
+        pp = _params(params, absolute, "plant")
+        scale = plant_t.get("scale", {})
+        _check_keys(scale, PARAM_KEYS, "plant.scale")
+        scaled = {}
+        for k, v in scale.items():
+            from .schema import Real
 
-    ref_t = d.get("reference", {"type": "sine"})
-    kind, kw = _typed(ref_t, "reference", _REFERENCE)
-    ref = references.make_reference(kind, **kw)
+            f = Real(positive=True).check(v, f"plant.scale.{k}")
+            if k in absolute:
+                raise ConfigError(f"plant.{k} and plant.scale.{k} are both given; give one of them")
+            scaled[k] = getattr(params, k) * f
+        pp = _params(pp, scaled, "plant")
+        plant = TwoLinkLeg(pp, gravity=gravity, actuated=actuated)
+
+    ctrl = from_table("controller", d.get("controller", {"type": "none"}), "controller")
+    ref = from_table("reference", d.get("reference", {"type": "sine"}), "reference", default_type=None)
 
     dist_t = d.get("disturbance", [])
     if isinstance(dist_t, dict):
         dist_t = [dist_t]
     if not isinstance(dist_t, list):
-        raise ConfigError("disturbance must be written as [[disturbance]] tables")
-    dists = []
-    for i, table in enumerate(dist_t):
-        kind, kw = _typed(table, f"disturbance[{i}]", _DISTURBANCE)
-        dists.append(disturbances.make_disturbance(kind, **kw))
+        raise ConfigError(f"disturbance must be written as [[disturbance]] tables, got {_kind_of(dist_t)}")
+    dists = tuple(from_table("disturbance", t, f"disturbance[{i}]") for i, t in enumerate(dist_t))
 
-    sim_t = d.get("simulation", {})
-    _check_keys(sim_t, _SIMULATION, "simulation")
+    sens_t = _table(d.get("sensors", {}), "sensors")
+    _check_keys(sens_t, [f.name for f in spec_fields(Sensors)], "sensors")
+    sensors = Sensors(**sens_t)
+
+    sim_t = _table(d.get("simulation", {}), "simulation")
+    _check_keys(sim_t, SIMULATION_KEYS, "simulation")
     nm = d.get("name", name)
     if not isinstance(nm, str):
         raise ConfigError(f"name = {nm!r} must be a string")
-    return Scenario(model=plant, controller=ctrl, reference=ref, disturbances=tuple(dists), name=nm, **sim_t)
+    desc = d.get("description", "")
+    if not isinstance(desc, str):
+        raise ConfigError(f"description = {desc!r} must be a string")
+    return Scenario(model=model, plant=plant, controller=ctrl, reference=ref, disturbances=dists, sensors=sensors,
+                    name=nm, description=desc, **sim_t)
 
 
 def load_scenario(path) -> Scenario:
     """Read a scenario TOML file (``docs/scenario-files.md``); raises ConfigError on bad input."""
+    if not isinstance(path, (str, Path)):
+        raise ConfigError(f"load_scenario takes a file path, got {_kind_of(path)}")
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"scenario file {str(path)!r} does not exist; give the path of a .toml file")
@@ -116,45 +131,51 @@ def load_scenario(path) -> Scenario:
         return scenario_from_dict(d, name=path.stem)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
-    except TypeError as exc:  # a wrong value type reaching a constructor
-        raise ConfigError(f"{path}: {exc}") from None
 
 
-def _fmt(v):
-    if isinstance(v, np.ndarray):
-        v = v.tolist()
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_fmt(x) for x in v) + "]"
-    if isinstance(v, str):
-        return '"' + v + '"'
-    return repr(float(v)) if isinstance(v, float) else repr(v)
+def _leg_table(leg: TwoLinkLeg) -> dict:
+    return {k: float(v) for k, v in leg.params.as_dict().items()}
 
 
-def _fields(obj) -> list[str]:
-    """``key = value`` lines for a built-in reference or disturbance (its dataclass fields)."""
-    return [f"{f.name} = {_fmt(getattr(obj, f.name))}" for f in dataclasses.fields(obj)]
+def scenario_to_dict(sc: Scenario) -> dict:
+    """The fully resolved scenario as TOML tables, every default explicit."""
+    nominal = sc.controller.model
+    d = {"name": sc.name}
+    if sc.description:
+        d["description"] = sc.description
+    d["model"] = {"preset": "paper", "gravity": nominal.gravity_convention, "actuated": nominal.actuated, **_leg_table(nominal)}
+    plant = sc.true_plant
+    if plant != nominal:
+        d["plant"] = _leg_table(plant)
+    d["controller"] = to_table(sc.controller)
+    d["reference"] = to_table(sc.reference)
+    if sc.disturbances:
+        d["disturbance"] = [to_table(x) for x in sc.disturbances]
+    sens = to_table(sc.sensors)
+    sens.pop("type")
+    d["sensors"] = sens
+    init = sc.initial_state if isinstance(sc.initial_state, str) else [float(v) for v in sc.initial_state]
+    d["simulation"] = {
+        "duration": sc.duration, "dt": sc.dt, "control_period": sc.control_period, "torque_limit": sc.torque_limit,
+        "initial_state": init, "max_velocity": sc.max_velocity, "seed": sc.seed, "log_every": sc.log_every,
+    }
+    return d
 
 
 def scenario_to_toml(sc: Scenario) -> str:
-    """A TOML text that ``load_scenario`` reads back into an equivalent scenario (built-ins only)."""
-    lines = [f"name = {_fmt(sc.name)}", "", "[model]"]
-    paper = LegParams.paper()
-    lines.append('preset = "paper"')
-    lines.append(f"gravity = {_fmt(sc.model.gravity_convention)}")
-    for k, v in sc.model.params.as_dict().items():
-        if v != getattr(paper, k):
-            lines.append(f"{k} = {_fmt(v)}")
-    c = sc.controller
-    lines += ["", "[controller]", f"type = {_fmt(c.name)}"]
-    if c.name != "none":
-        lines += [f"gains = {_fmt(c.gains)}", f"form = {_fmt(c.form)}"]
-    if c.name == "adaptive-backstepping":
-        lines += [f"gamma = {_fmt(c.gamma)}", f"adaptive_law = {_fmt(c.adaptive_law)}"]
-    ref_names = {cls: name for name, cls in references.REFERENCES.items()}
-    lines += ["", "[reference]", f"type = {_fmt(ref_names[type(sc.reference)])}"] + _fields(sc.reference)
-    dist_names = {cls: name for name, cls in disturbances.DISTURBANCES.items()}
-    for dist in sc.disturbances:
-        lines += ["", "[[disturbance]]", f"type = {_fmt(dist_names[type(dist)])}"] + _fields(dist)
-    lines += ["", "[simulation]"] + [f"{k} = {_fmt(getattr(sc, k))}" for k in ("duration", "dt", "control_period", "torque_limit", "max_velocity")]
-    lines.append(f"initial_state = {_fmt(sc.initial_state)}")
-    return "\n".join(lines) + "\n"
+    """A TOML text that ``load_scenario`` reads back into a scenario that simulates the same, bit
+    for bit (every default explicit). ``[model]`` is the controller's nominal model, ``[plant]``
+    the simulated leg when it differs."""
+    return tomli_w.dumps(_plain(scenario_to_dict(sc)))
+
+
+def _plain(v):
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.floating):
+        return float(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    return v

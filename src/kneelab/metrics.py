@@ -1,31 +1,41 @@
-"""Pure functions of a :class:`~kneelab.result.Result`. Angles in rad, torques in N m."""
+"""Pure functions of a :class:`~kneelab.result.Result`. Angles in rad, torques in N m.
+
+They read the sums the engine accumulated over *every* sample (``result.stats``), so they do not
+depend on ``[simulation] log_every``; with ``log_every = 1`` they equal the same statistics of
+the logged arrays (a test checks that).
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
+from .schema import finite_or_none
+
 
 def rms_error(result) -> np.ndarray:
-    """(2,) root-mean-square of q - q_ref over all logged samples [rad]."""
-    e = result.error
-    return np.sqrt(np.mean(e * e, axis=0))
+    """(2,) root-mean-square of q - q_ref over all samples [rad]."""
+    return np.array(result.stats["rms_error"])
 
 
 def max_abs_error(result) -> np.ndarray:
     """(2,) peak |q - q_ref| [rad]."""
-    return np.max(np.abs(result.error), axis=0)
+    return np.array(result.stats["max_abs_error"])
 
 
 def rms_torque(result) -> np.ndarray:
-    """(2,) RMS of the applied (saturated) torque [N m]: the control effort."""
-    return np.sqrt(np.mean(result.tau**2, axis=0))
+    """(2,) RMS of the applied (saturated) torque [N m]: the control effort (knee-only: joint 1
+    is the hip torque the wearer supplies)."""
+    return np.array(result.stats["rms_torque"])
 
 
-def saturated_fraction(result, limit: float | None = None) -> np.ndarray:
+def rms_torque_rate(result) -> np.ndarray:
+    """(2,) RMS of the torque's change per control period divided by the period [N m/s] (chattering)."""
+    return np.array(result.stats["rms_torque_rate"])
+
+
+def saturated_fraction(result) -> np.ndarray:
     """(2,) fraction of samples at which the applied torque sits at the limit."""
-    if limit is None:
-        limit = result.scenario.torque_limit
-    return np.mean(np.abs(result.tau) >= limit * (1 - 1e-12), axis=0)
+    return np.array(result.stats["saturated_fraction"])
 
 
 def enhancement_rate(baseline, improved) -> np.ndarray:
@@ -35,14 +45,26 @@ def enhancement_rate(baseline, improved) -> np.ndarray:
 
 
 def summary(result) -> dict:
-    """The metrics written to ``metrics.json`` (lists are [link 1, link 2])."""
-    return {
-        "rms_error": rms_error(result).tolist(),
-        "max_abs_error": max_abs_error(result).tolist(),
-        "rms_torque": rms_torque(result).tolist(),
-        "saturated_fraction": saturated_fraction(result).tolist(),
+    """The metrics written to ``metrics.json`` (lists are [link 1, link 2]; strict JSON: a
+    non-finite number is written as null)."""
+    def lst(a):
+        return [finite_or_none(v) for v in a]
+
+    out = {
+        "rms_error": lst(rms_error(result)),
+        "max_abs_error": lst(max_abs_error(result)),
+        "rms_torque": lst(rms_torque(result)),
+        "rms_torque_rate": lst(rms_torque_rate(result)),
+        "saturated_fraction": lst(saturated_fraction(result)),
+        "samples": result.stats["samples"],
         "success": bool(result.success),
         "message": result.message,
         "engine": result.engine,
-        "units": {"rms_error": "rad", "max_abs_error": "rad", "rms_torque": "N m", "saturated_fraction": "1"},
+        "units": {"rms_error": "rad", "max_abs_error": "rad", "rms_torque": "N m", "rms_torque_rate": "N m/s",
+                  "saturated_fraction": "1"},
     }
+    if not result.success:
+        out["failure_time"] = finite_or_none(result.failure_time)
+        out["failure_state"] = lst(result.failure_state)
+        out["failure_state_note"] = "null marks a non-finite value (NaN or infinity)"
+    return out

@@ -1,4 +1,5 @@
-"""The outcome of one simulation: time-first arrays, SI units, and whether it succeeded."""
+"""The outcome of one simulation (time-first arrays, SI units, whether it succeeded), and of a
+batch of runs."""
 
 from __future__ import annotations
 
@@ -7,16 +8,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-CSV_COLUMNS = ("t", "q1", "q2", "qd1", "qd2", "q1_ref", "q2_ref", "tau1", "tau2")
+#: the first columns of result.csv, always present (kept in this order for scripts that index them)
+CSV_COLUMNS = ("t", "q1", "q2", "qd1", "qd2", "q1_ref", "q2_ref", "tau1", "tau2",
+               "qd1_ref", "qd2_ref", "F1", "F2")
+MEASURED_COLUMNS = ("y_q1", "y_q2", "y_qd1", "y_qd2")
 
 
 @dataclass(frozen=True, eq=False)
 class Result:
-    """Arrays are time-first: ``t`` (N,), the others (N, 2) unless said.
+    """Arrays are time-first: ``t`` (N,), the others (N, 2) unless said; with
+    ``[simulation] log_every = k`` they hold every k-th sample.
 
-    ``tau`` is the saturated torque applied from ``t[k]`` to ``t[k+1]`` (zero-order hold),
-    ``disturbance`` the true F at ``t[k]``, ``controller_state`` (N, n) the controller's state
-    *in force* at ``t[k]`` (for ABC: the estimate F^ used at the last sample). A run that
+    ``tau`` is the saturated torque applied from ``t[k]`` to ``t[k+1]`` (zero-order hold); for a
+    knee-only prosthesis ``tau[:, 0]`` is the hip torque the wearer supplies (computed, not
+    applied). ``disturbance`` is the true F at ``t[k]``, ``measured`` (N, 4) what the sensors gave
+    the controller at its last sample, and ``controller_state`` (N, n) the controller's state *in
+    force* at ``t[k]`` (the state its last sample started from), with column names
+    ``state_names``. ``stats`` holds the sums the engine accumulated over *every* sample (the
+    metrics of :mod:`kneelab.metrics` use them, so they do not depend on ``log_every``). A run that
     diverged has ``success = False``; its arrays end at the last finite state and
     ``failure_time``/``failure_state`` say where it stopped.
     """
@@ -29,9 +38,12 @@ class Result:
     tau: np.ndarray
     disturbance: np.ndarray
     controller_state: np.ndarray
+    measured: np.ndarray
     success: bool
     message: str
     engine: str
+    state_names: tuple = ()
+    stats: dict = field(default_factory=dict, repr=False)
     failure_time: float | None = None
     failure_state: np.ndarray | None = None
     scenario: object = field(default=None, repr=False)
@@ -46,18 +58,60 @@ class Result:
         """(N, 2) tracking error ``q - q_ref`` [rad]."""
         return self.q - self.q_ref
 
+    def state(self, name: str) -> np.ndarray:
+        """One named column of the controller's state, e.g. ``result.state("Fhat1")``."""
+        if name not in self.state_names:
+            from .errors import ConfigError
+
+            raise ConfigError(f"the controller has no state {name!r}; it has {list(self.state_names) or 'none'}")
+        return self.controller_state[:, self.state_names.index(name)]
+
     @property
     def estimate(self) -> np.ndarray:
-        """(N, 2) disturbance estimate F^ of an adaptive controller (zeros otherwise)."""
-        if self.controller_state.shape[1] == 2:
-            return self.controller_state
+        """(N, 2) disturbance estimate F^ of an adaptive or observer-based controller (zeros otherwise)."""
+        if "Fhat1" in self.state_names:
+            return np.column_stack([self.state("Fhat1"), self.state("Fhat2")])
         return np.zeros_like(self.q)
 
+    def columns(self) -> tuple[str, ...]:
+        return CSV_COLUMNS + tuple(self.state_names) + MEASURED_COLUMNS
+
     def table(self) -> np.ndarray:
-        """(N, 9) in the order of :data:`CSV_COLUMNS`."""
-        return np.column_stack([self.t, self.q, self.qd, self.q_ref[:, 0], self.q_ref[:, 1], self.tau])
+        """(N, len(columns())) in the order of :meth:`columns`."""
+        return np.column_stack([self.t, self.q, self.qd, self.q_ref, self.tau, self.qd_ref, self.disturbance,
+                                self.controller_state, self.measured])
 
     def to_csv(self) -> str:
         buf = io.StringIO()
-        np.savetxt(buf, self.table(), delimiter=",", header=",".join(CSV_COLUMNS), comments="", fmt="%.17g")
+        np.savetxt(buf, self.table(), delimiter=",", header=",".join(self.columns()), comments="", fmt="%.17g")
         return buf.getvalue()
+
+
+@dataclass(frozen=True, eq=False)
+class BatchResult:
+    """n runs of one scenario (:func:`kneelab.simulate_batch`). Per-joint metrics are (n, 2) over
+    every sample of each run, in SI units; a run that diverged has NaN metrics, ``success`` False
+    and its ``failure_time``. ``params``/``plant`` echo what varied, ``seeds`` (n,) the seeds."""
+
+    success: np.ndarray  #: (n,) bool
+    failure_time: np.ndarray  #: (n,) [s], NaN where the run completed
+    rms_error: np.ndarray  #: (n, 2) [rad]
+    max_error: np.ndarray  #: (n, 2) [rad]
+    rms_torque: np.ndarray  #: (n, 2) [N m]
+    rms_torque_rate: np.ndarray  #: (n, 2) [N m/s], over control samples
+    saturated_fraction: np.ndarray  #: (n, 2)
+    seeds: np.ndarray  #: (n,)
+    params: dict = field(default_factory=dict)
+    plant: dict = field(default_factory=dict)
+
+    def __len__(self):
+        return len(self.success)
+
+    @property
+    def status(self) -> list[str]:
+        """``"ok"`` or ``"diverged at t = ... s"`` per run."""
+        return ["ok" if ok else f"diverged at t = {ft:.6g} s" for ok, ft in zip(self.success, self.failure_time)]
+
+    @property
+    def n_diverged(self) -> int:
+        return int(np.sum(~self.success))

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+import math
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -10,67 +11,119 @@ from ._validate import scalar
 from .errors import ConfigError
 from .model import TwoLinkLeg
 from .references import Sine
+from .sensors import Sensors
 
-
-MAX_STEPS = 20_000_000  #: one run logs ~17 doubles per step: 2.7 GB at this limit
+MAX_LOG_ROWS = 20_000_001  #: rows a run may log (about 32 doubles per row: 5 GB); use log_every beyond
+LOG_ROW_DOUBLES = 17  #: doubles per logged row, plus one per controller state
 
 
 def _ratio(a: float, b: float, what: str) -> int:
     n = a / b
+    if not math.isfinite(n) or n > 1e15:
+        raise ConfigError(what)
     k = int(round(n))
     if k < 1 or abs(n - k) > 1e-9 * max(1.0, n):
         raise ConfigError(what)
     return k
 
 
+def seed32(seed: int) -> int:
+    """The 32-bit seed of the MT19937 stream the sensors draw from, for integer ``seed``."""
+    return int(np.random.SeedSequence(int(seed)).generate_state(1, np.uint32)[0])
+
+
 @dataclass(frozen=True, eq=False)
 class Scenario:
-    """A plant, a controller (with its own nominal model), a reference, disturbances and the
+    """A nominal model, a plant, a controller, a reference, disturbances, sensors and the
     simulation settings. Times in s, torques in N m, angles in rad.
 
-    The controller's nominal model is the plant unless the controller was given one: use a
-    different ``model`` on the controller to study model mismatch.
+    ``model`` is the controller's nominal model (a controller given its own ``model`` keeps it);
+    ``plant`` is the simulated leg, the nominal model when ``None``. They share the gravity
+    convention and the actuation (``"both"`` or ``"knee"``).
     """
 
     model: TwoLinkLeg = field(default_factory=TwoLinkLeg)
     controller: object = None
     reference: object = field(default_factory=Sine)
     disturbances: tuple = ()
+    sensors: Sensors = field(default_factory=Sensors)
+    plant: TwoLinkLeg | None = None
     duration: float = 10.0  #: [s]
     dt: float = 1e-3  #: RK4 step [s]
     control_period: float | None = None  #: [s], an integer multiple of dt (None: = dt)
     torque_limit: float = 100.0  #: symmetric saturation [N m]
     initial_state: object = "on-reference"  #: or (4,) [q1, q2, qd1, qd2]
     max_velocity: float = 100.0  #: |qd| beyond this [rad/s] counts as divergence
+    seed: int = 0  #: seeds the sensor noise (see seed32)
+    log_every: int = 1  #: keep every k-th sample in the logs
     name: str = "scenario"
+    description: str = ""
 
     def __post_init__(self):
-        from .controllers import ZeroTorque
+        from .controllers import Controller, ZeroTorque
+        from .disturbances import Disturbance
+        from .references import Reference
 
         if not isinstance(self.model, TwoLinkLeg):
             raise ConfigError(f"model must be a TwoLinkLeg, got {type(self.model).__name__}")
+        if self.plant is not None:
+            if not isinstance(self.plant, TwoLinkLeg):
+                raise ConfigError(f"plant must be a TwoLinkLeg or None, got {type(self.plant).__name__}")
+            for what in ("gravity_convention", "actuated"):
+                if getattr(self.plant, what) != getattr(self.model, what):
+                    raise ConfigError(
+                        f"plant.{what} = {getattr(self.plant, what)!r} differs from model.{what} = "
+                        f"{getattr(self.model, what)!r}; the model and the plant share it"
+                    )
         ctrl = ZeroTorque() if self.controller is None else self.controller
-        if not (hasattr(ctrl, "step") and hasattr(ctrl, "initial_state")):
+        if isinstance(ctrl, type):
+            raise ConfigError(f"controller must be an instance, got the class {ctrl.__name__}; write {ctrl.__name__}()")
+        if not isinstance(ctrl, Controller):
             raise ConfigError(
-                f"controller {ctrl!r} does not follow the Controller protocol: it needs "
-                "initial_state() and step(t, x, ref, state, period)"
+                f"controller {ctrl!r} is not a kneelab Controller: subclass kneelab.Controller and give it a "
+                "numba kernel (docs/architecture.md)"
             )
         object.__setattr__(self, "_given_controller", ctrl)  # before binding: see replace()
-        if hasattr(ctrl, "bind"):
-            ctrl = ctrl.bind(self.model)
+        ctrl = ctrl.bind(self.model)
+        if ctrl.model.actuated != self.model.actuated:
+            raise ConfigError(
+                f"the controller's own model has actuated = {ctrl.model.actuated!r} but the scenario's is "
+                f"{self.model.actuated!r}"
+            )
         object.__setattr__(self, "controller", ctrl)
-        if not callable(self.reference):
-            raise ConfigError("reference must be callable as reference(t) -> RefSample")
-        object.__setattr__(self, "disturbances", tuple(self.disturbances))
-        for d in self.disturbances:
-            if not callable(d):
-                raise ConfigError(f"disturbance {d!r} must be callable as d(t, x) -> (2,) torque")
+        if isinstance(self.reference, type) or not isinstance(self.reference, Reference):
+            raise ConfigError(f"reference must be a kneelab Reference instance (e.g. kneelab.references.Sine()), got {self.reference!r}")
+        if isinstance(self.disturbances, Disturbance):
+            raise ConfigError("disturbances must be a tuple of disturbances: write disturbances=(d,)")
+        try:
+            dists = tuple(self.disturbances)
+        except TypeError:
+            raise ConfigError(f"disturbances must be a tuple of disturbances, got {type(self.disturbances).__name__}") from None
+        for d in dists:
+            if isinstance(d, type) or not isinstance(d, Disturbance):
+                raise ConfigError(f"disturbance {d!r} is not a kneelab Disturbance instance (e.g. kneelab.disturbances.Constant(1.0))")
+        object.__setattr__(self, "disturbances", dists)
+        if not isinstance(self.sensors, Sensors):
+            raise ConfigError(f"sensors must be a kneelab.Sensors, got {type(self.sensors).__name__}")
         object.__setattr__(self, "duration", scalar(self.duration, "simulation.duration", positive=True))
         object.__setattr__(self, "dt", scalar(self.dt, "simulation.dt", positive=True))
         cp = self.dt if self.control_period is None else scalar(self.control_period, "simulation.control_period", positive=True)
         object.__setattr__(self, "control_period", cp)
         object.__setattr__(self, "torque_limit", scalar(self.torque_limit, "simulation.torque_limit", positive=True))
         object.__setattr__(self, "max_velocity", scalar(self.max_velocity, "simulation.max_velocity", positive=True))
+        for key in ("seed", "log_every"):
+            v = getattr(self, key)
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+                raise ConfigError(f"simulation.{key} = {v!r} must be a whole number")
+            object.__setattr__(self, key, int(v))
+        if self.seed < 0 or self.seed >= 2**63:
+            raise ConfigError(f"simulation.seed = {self.seed} must be a whole number from 0 to 2^63 - 1")
+        if self.log_every < 1:
+            raise ConfigError(f"simulation.log_every = {self.log_every} must be >= 1 (1 keeps every sample)")
+        if not isinstance(self.name, str):
+            raise ConfigError(f"name = {self.name!r} must be a string")
+        if not isinstance(self.description, str):
+            raise ConfigError(f"description = {self.description!r} must be a string")
         _ratio(
             cp,
             self.dt,
@@ -82,11 +135,11 @@ class Scenario:
             self.dt,
             f"simulation.duration = {self.duration:g} s is not an integer multiple of dt = {self.dt:g} s",
         )
-        steps = int(round(self.duration / self.dt))
-        if steps > MAX_STEPS:
+        rows = self.n_steps // self.log_every + 1
+        if rows > MAX_LOG_ROWS:
             raise ConfigError(
-                f"simulation.duration / dt = {steps} steps is more than {MAX_STEPS} (the logs would not fit in "
-                "memory); shorten the duration or use a larger dt"
+                f"simulation.duration / dt = {self.n_steps} steps would log {rows} rows, more than {MAX_LOG_ROWS}; "
+                "set [simulation] log_every (e.g. log_every = 10), shorten the duration or use a larger dt"
             )
         if isinstance(self.initial_state, str):
             if self.initial_state != "on-reference":
@@ -95,14 +148,15 @@ class Scenario:
                     "use 'on-reference' or [q1, q2, qd1, qd2] in rad and rad/s"
                 )
         else:
-            x0 = np.array(self.initial_state, dtype=float)
-            if x0.shape != (4,) or not np.all(np.isfinite(x0)):
-                raise ConfigError(
-                    f"simulation.initial_state = {self.initial_state!r} must be 'on-reference' or 4 finite "
-                    "numbers [q1, q2, qd1, qd2] (rad, rad/s)"
-                )
-            x0.setflags(write=False)
+            from .schema import Vector
+
+            x0 = Vector(n=4, broadcast=False, names="q1, q2, qd1, qd2").check(self.initial_state, "simulation.initial_state")
             object.__setattr__(self, "initial_state", x0)
+
+    @property
+    def true_plant(self) -> TwoLinkLeg:
+        """The simulated leg: ``plant``, or the nominal ``model`` when no plant is given."""
+        return self.model if self.plant is None else self.plant
 
     @property
     def n_steps(self) -> int:
@@ -112,16 +166,31 @@ class Scenario:
     def steps_per_control(self) -> int:
         return _ratio(self.control_period, self.dt, "control_period")
 
+    @property
+    def n_log_rows(self) -> int:
+        return self.n_steps // self.log_every + 1
+
+    def memory_bytes(self) -> int:
+        """What the logs of one run take in memory [bytes]."""
+        return self.n_log_rows * 8 * (LOG_ROW_DOUBLES + len(self.controller.state_names))
+
     def x0(self) -> np.ndarray:
-        """The initial state (4,)."""
+        """The initial state (4,); a knee-only prosthesis's thigh starts on the reference."""
+        r = self.reference(0.0)
         if isinstance(self.initial_state, str):
-            r = self.reference(0.0)
             return np.concatenate([r.q, r.qd]).astype(float)
-        return np.array(self.initial_state, dtype=float)
+        x = np.array(self.initial_state, dtype=float)
+        if self.model.actuated == "knee":
+            x[0], x[2] = r.q[0], r.qd[0]
+        return x
 
     def replace(self, **changes) -> "Scenario":
-        """A copy with some fields changed (validated again). A controller that took the plant as
-        its nominal model takes the new plant when ``model`` changes; one given its own model keeps it."""
+        """A copy with some fields changed (validated again). A controller that took the nominal
+        model takes the new one when ``model`` changes; one given its own model keeps it."""
+        names = {f.name for f in fields(self)}
+        unknown = sorted(set(changes) - names)
+        if unknown:
+            raise ConfigError(f"Scenario has no field {unknown[0]!r}; fields: {', '.join(sorted(names))}")
         if "model" in changes and "controller" not in changes:
             changes["controller"] = self._given_controller
         return replace(self, **changes)

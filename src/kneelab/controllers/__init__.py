@@ -1,30 +1,35 @@
-"""Controllers: the protocol (see :mod:`.base`), the built-ins and a registry by TOML type name."""
+"""Controllers: the contract (:mod:`.base`), the built-ins, and the registry by TOML type name.
 
-from ..errors import ConfigError
+Importing this package registers every built-in. ``CONTROLLERS`` is a live view of the registry,
+so a user's ``@register("controller", ...)`` class appears in it too.
+"""
+
+from ..schema import REGISTRY, from_table
 from .backstepping import ADAPTIVE_LAWS, FORMS, AdaptiveBackstepping, Backstepping
 from .base import ControlOutput, Controller, ZeroTorque
+from .computed_torque import ComputedTorque
+from .pid import PID
+from .sliding_mode import BacksteppingSlidingMode, SlidingMode
 
-CONTROLLERS = {
-    "backstepping": Backstepping,
-    "adaptive-backstepping": AdaptiveBackstepping,
-    "none": ZeroTorque,
-}
+CONTROLLERS = REGISTRY["controller"]
 
 
 def make_controller(kind: str, **kwargs):
-    if kind not in CONTROLLERS:
-        raise ConfigError(f"controller type {kind!r} is unknown; use one of {', '.join(map(repr, CONTROLLERS))}")
-    return CONTROLLERS[kind](**kwargs)
+    return from_table("controller", {"type": kind, **kwargs})
 
 
 __all__ = [
     "ADAPTIVE_LAWS",
     "CONTROLLERS",
     "FORMS",
+    "PID",
     "AdaptiveBackstepping",
     "Backstepping",
+    "BacksteppingSlidingMode",
+    "ComputedTorque",
     "ControlOutput",
     "Controller",
+    "SlidingMode",
     "ZeroTorque",
     "make_controller",
 ]

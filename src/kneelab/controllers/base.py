@@ -1,78 +1,110 @@
-"""The controller protocol, shared helpers and the registry.
+"""The controller contract and its base class.
 
-A controller is a small object with *explicit* state. The engine calls, at every control
-sample ``t_k = k * control_period``::
+A controller is a registered :class:`~kneelab.schema.Component` (a frozen dataclass whose
+fields are its TOML keys) with a nominal model and one numba kernel::
 
-    out = controller.step(t, x, ref, state, period)      # -> ControlOutput
+    tau1, tau2, b12, b21 = kernel(p, s, t, y, r, Tc, lim)
 
-with ``x = [q1, q2, qd1, qd2]`` (4,), ``ref`` a :class:`~kneelab.references.RefSample`,
-``state`` the array returned by the previous call (or ``initial_state()`` at t = 0) and the
-control period in s. It returns the torque command (2,) [N m], the next state and optionally
-``accel_gain`` B (2, 2): then the commanded torque is ``tau + B @ qdd`` with ``qdd`` the plant's
-*actual* acceleration at that instant (the algebraic loop of the paper's per-link law), which
-the engine solves exactly together with the plant, saturation included. The torque is then held
-(zero-order hold) until the next sample. ``step`` must not mutate ``self`` or ``state``.
+* ``p``: the float64 vector :meth:`Controller.pack` builds: the nominal model packed (11
+  floats, see :mod:`kneelab.model._kernels`; ``p[10] == 1`` for a knee-only prosthesis), then
+  the fields in order (``Controller.layout()`` gives each field's slice);
+* ``s``: the controller's state (float64, ``len(state_names)``), which the kernel updates **in
+  place** to the state for the next sample; ``t`` the sample time [s];
+* ``y = (q1, q2, qd1, qd2)``: the *measured* state (what the sensors give, never the true x);
+* ``r = (q1_d, q2_d, qd1_d, qd2_d, qdd1_d, qdd2_d)``: the reference sample;
+* ``Tc``: the control period [s]; ``lim``: the torque limit [N m] (the command is saturated to
+  it after the kernel returns);
+* returns the torque command [N m] and ``b12, b21``: the commanded torque is
+  ``tau + B qdd`` with ``B = [[0, b12], [b21, 0]]`` and ``qdd`` the plant's *actual* acceleration
+  (the paper's per-link law). Only a simulation has that: a controller that returns a non-zero
+  B must say so with :attr:`Controller.needs_plant_acceleration`.
+
+In knee-only mode the engine applies only ``tau2``; ``tau1`` is ignored and replaced in the
+result by the hip torque the wearer supplies.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple, Protocol, runtime_checkable
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from ..errors import ConfigError
+from ..model import TwoLinkLeg
+from ..schema import Component, register
 
 
 class ControlOutput(NamedTuple):
     tau: np.ndarray  #: (2,) [N m] commanded torque (before saturation)
-    state: np.ndarray  #: the controller's next state (any shape, may be empty)
+    state: np.ndarray  #: the controller's next state
     accel_gain: np.ndarray | None = None  #: (2, 2) or None; see the module docstring
 
 
-@runtime_checkable
-class Controller(Protocol):
-    def initial_state(self) -> np.ndarray: ...
+@dataclass(frozen=True, eq=False)
+class Controller(Component):
+    """Base of every controller. ``model`` is the nominal model (``None``: the scenario's
+    ``[model]``, filled in by :meth:`bind`); it is not a TOML key of the controller."""
 
-    def step(self, t: float, x: np.ndarray, ref, state: np.ndarray, period: float) -> ControlOutput: ...
+    model: TwoLinkLeg | None = field(default=None, repr=False, kw_only=True)
+
+    kind = "controller"
+
+    def __post_init__(self):
+        if self.model is not None and not isinstance(self.model, TwoLinkLeg):
+            raise ConfigError(f"controller.model must be a TwoLinkLeg or None, got {type(self.model).__name__}")
+        super().__post_init__()
+
+    @property
+    def needs_plant_acceleration(self) -> bool:
+        """True if the law needs the plant's actual acceleration (an algebraic loop that only a
+        simulation can solve; a hardware runtime refuses such a controller)."""
+        return False
+
+    def bind(self, model: TwoLinkLeg):
+        """This controller with ``model`` as its nominal model, unless it already has one."""
+        return self if self.model is not None else self.replace(model=model)
+
+    def pack_prefix(self):
+        if self.model is None:
+            raise ConfigError(f"controller {self.type_name!r} has no nominal model yet: pass model=TwoLinkLeg(...) or use it in a Scenario")
+        return list(self.model.packed())
+
+    @classmethod
+    def layout(cls, prefix: int | None = None):
+        from ..model._kernels import NPACK
+
+        return super().layout(NPACK if prefix is None else prefix)
+
+    def initial_state(self) -> np.ndarray:
+        return np.zeros(len(self.state_names))
+
+    def step(self, t, y, ref, state, period, torque_limit=np.inf) -> ControlOutput:
+        """One sample from Python through the same kernel as the engine (``ref`` a RefSample
+        or 6 numbers). Does not mutate ``state``; returns the next state."""
+        s = np.array(state, dtype=float)
+        r = ref if not hasattr(ref, "qdd") else (*ref.q, *ref.qd, *ref.qdd)
+        out = type(self).kernel(self.pack(), s, float(t), tuple(float(v) for v in y), tuple(float(v) for v in r),
+                                float(period), float(torque_limit))
+        B = None if out[2] == 0.0 and out[3] == 0.0 else np.array([[0.0, out[2]], [out[3], 0.0]])
+        return ControlOutput(np.array(out[:2]), s, B)
+
+
+@njit(cache=True, error_model="numpy")
+def zero_kernel(p, s, t, y, r, Tc, lim):
+    return 0.0, 0.0, 0.0, 0.0
+
+
+@register("controller", "none")
+@dataclass(frozen=True, eq=False)
+class ZeroTorque(Controller):
+    """Open loop: tau = 0 (the paper's Fig. 3). Stateless."""
+
+    kernel = zero_kernel
 
 
 def gains4(gains, name: str = "controller.gains") -> np.ndarray:
-    try:
-        g = np.array(gains, dtype=float)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} = {gains!r} must be 4 numbers [c1, c2, c3, c4]") from None
-    if g.shape != (4,):
-        raise ConfigError(f"{name} = {gains!r} must be 4 numbers [c1, c2, c3, c4] (Table II order)")
-    if not np.all(np.isfinite(g)) or np.any(g <= 0):
-        raise ConfigError(f"{name} = {gains!r} must all be finite and positive")
-    g.setflags(write=False)
-    return g
+    from ..schema import Vector
 
-
-class ZeroTorque:
-    """Open loop: tau = 0 (the paper's Fig. 3). Stateless."""
-
-    name = "none"
-
-    def initial_state(self):
-        return np.zeros(0)
-
-    def step(self, t, x, ref, state, period):
-        return ControlOutput(np.zeros(2), state)
-
-    def bind(self, plant):
-        return self
-
-    def compiled_spec(self):
-        from .backstepping import compiled_spec
-
-        return compiled_spec(kind=0, form="vector", law="lyapunov", gains=np.ones(4), gamma=np.zeros(2), model=None, state0=np.zeros(2))
-
-    def __eq__(self, other):
-        return isinstance(other, ZeroTorque)
-
-    def __hash__(self):
-        return hash(ZeroTorque)
-
-    def __repr__(self):
-        return "ZeroTorque()"
+    return Vector(n=4, broadcast=False, positive=True, names="c1, c2, c3, c4").check(gains, name)

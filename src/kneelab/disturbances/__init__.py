@@ -1,86 +1,84 @@
 """Disturbance (load) torques F(t, x) (2,) [N m], entering as M qdd + C qd + G + F = tau.
 
-A scenario's disturbance is a tuple of these; they add up. Built-ins describe themselves to
-the compiled engine with ``compiled_spec()`` (one row per term); a user-written disturbance
-only needs ``__call__(t, x)``.
+Each is a registered component whose kernel ``dist(p, t, x)`` returns ``(F1, F2)`` for the state
+tuple ``x = (q1, q2, qd1, qd2)``. A scenario's disturbances are a tuple; they add up.
+Calling one, ``d(t, x)``, evaluates the same kernel.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-from .._validate import vec2
-from ..errors import ConfigError
+from ..schema import Component, REGISTRY, Vector, from_table, param, register
 
-DIST_CONSTANT = 0
-DIST_SINE = 1
-DIST_STEP = 2
-ROW = 7  # kind + 6 parameters
+TWO_PI = 2.0 * math.pi
 
 
+class Disturbance(Component):
+    def __call__(self, t, x):
+        x = tuple(float(v) for v in np.asarray(x, dtype=float).ravel()[:4])
+        return np.array(type(self).kernel(self.pack(), float(t), x))
+
+
+@njit(cache=True, error_model="numpy")
+def constant_kernel(p, t, x):
+    return p[0], p[1]
+
+
+@register("disturbance", "constant")
 @dataclass(frozen=True, eq=False)
-class Constant:
+class Constant(Disturbance):
     """``F = value`` for all t."""
 
-    value: np.ndarray  #: [N m]
+    value: np.ndarray = param(0.0, Vector(unit="N m"), "load torque per joint")
 
-    def __post_init__(self):
-        object.__setattr__(self, "value", vec2(self.value, "disturbance.value"))
-
-    def __call__(self, t, x):
-        return np.array(self.value)
-
-    def compiled_spec(self):
-        return np.array([DIST_CONSTANT, *self.value, 0, 0, 0, 0], dtype=float)
+    kernel = constant_kernel
 
 
+@njit(cache=True, error_model="numpy")
+def sine_kernel(p, t, x):
+    return (p[0] * math.sin(TWO_PI * p[2] * t + p[4]), p[1] * math.sin(TWO_PI * p[3] * t + p[5]))
+
+
+@register("disturbance", "sine")
 @dataclass(frozen=True, eq=False)
-class Sine:
+class Sine(Disturbance):
     """``F = amplitude * sin(2 pi frequency t + phase)`` per joint."""
 
-    amplitude: np.ndarray  #: [N m]
-    frequency: np.ndarray  #: [Hz]
-    phase: np.ndarray = (0.0, 0.0)  #: [rad]
+    amplitude: np.ndarray = param(1.0, Vector(unit="N m"), "amplitude per joint")
+    frequency: np.ndarray = param(1 / (2 * np.pi), Vector(unit="Hz", nonnegative=True), "frequency per joint")
+    phase: np.ndarray = param(0.0, Vector(unit="rad"), "phase per joint")
 
-    def __post_init__(self):
-        object.__setattr__(self, "amplitude", vec2(self.amplitude, "disturbance.amplitude"))
-        object.__setattr__(self, "frequency", vec2(self.frequency, "disturbance.frequency", nonnegative=True))
-        object.__setattr__(self, "phase", vec2(self.phase, "disturbance.phase"))
-
-    def __call__(self, t, x):
-        return self.amplitude * np.sin(2.0 * np.pi * self.frequency * t + self.phase)
-
-    def compiled_spec(self):
-        return np.array([DIST_SINE, *self.amplitude, *self.frequency, *self.phase], dtype=float)
+    kernel = sine_kernel
 
 
+@njit(cache=True, error_model="numpy")
+def step_kernel(p, t, x):
+    f1 = p[0] if t >= p[2] else 0.0
+    f2 = p[1] if t >= p[3] else 0.0
+    return f1, f2
+
+
+@register("disturbance", "step")
 @dataclass(frozen=True, eq=False)
-class Step:
-    """``F = value`` from ``time`` on (per joint; a scalar time applies to both), 0 before."""
+class Step(Disturbance):
+    """``F = value`` from ``time`` on (per joint; a single time applies to both), 0 before."""
 
-    value: np.ndarray  #: [N m]
-    time: np.ndarray = (0.0, 0.0)  #: [s]
+    value: np.ndarray = param(1.0, Vector(unit="N m"), "load torque per joint after the step")
+    time: np.ndarray = param(0.0, Vector(unit="s", nonnegative=True), "step time per joint")
 
-    def __post_init__(self):
-        object.__setattr__(self, "value", vec2(self.value, "disturbance.value"))
-        object.__setattr__(self, "time", vec2(self.time, "disturbance.time", nonnegative=True))
-
-    def __call__(self, t, x):
-        return np.where(t >= self.time, self.value, 0.0)
-
-    def compiled_spec(self):
-        return np.array([DIST_STEP, *self.value, *self.time, 0, 0], dtype=float)
+    kernel = step_kernel
 
 
-DISTURBANCES = {"constant": Constant, "sine": Sine, "step": Step}
+DISTURBANCES = REGISTRY["disturbance"]
 
 
 def make_disturbance(kind: str, **kwargs):
-    if kind not in DISTURBANCES:
-        raise ConfigError(f"disturbance type {kind!r} is unknown; use one of {', '.join(map(repr, DISTURBANCES))}")
-    return DISTURBANCES[kind](**kwargs)
+    return from_table("disturbance", {"type": kind, **kwargs})
 
 
 def total(disturbances, t, x) -> np.ndarray:
@@ -91,9 +89,4 @@ def total(disturbances, t, x) -> np.ndarray:
     return f
 
 
-def compiled_rows(disturbances) -> np.ndarray:
-    rows = [d.compiled_spec() for d in disturbances]
-    return np.array(rows, dtype=float).reshape(len(rows), ROW)
-
-
-__all__ = ["DISTURBANCES", "Constant", "Sine", "Step", "make_disturbance", "total"]
+__all__ = ["DISTURBANCES", "Constant", "Disturbance", "Sine", "Step", "make_disturbance", "total"]

@@ -1,9 +1,12 @@
-"""simulate(): one entry point, two engines that must agree.
+"""simulate() and simulate_batch(): one loop (:mod:`.template`), assembled from the scenario's
+component kernels (:mod:`.codegen`).
 
-* ``engine="compiled"``: the numba loop in :mod:`._compiled` (built-in components only).
-* ``engine="python"``: :mod:`.python`, which runs any controller/reference/disturbance that
-  follows the documented protocols.
-* ``engine="auto"`` (default): compiled when every component has a ``compiled_spec``.
+* ``engine="compiled"`` (default): the loop compiled by numba and cached on disk.
+* ``engine="python"``: the *same* loop source run by the Python interpreter, calling the same
+  kernels; slow, for stepping through with a debugger. Agreement between the two says little
+  about correctness (they share every kernel); the physics is checked independently in the tests
+  (sympy derivation, a plain-numpy reference integrator, analytic error dynamics, energy,
+  Lyapunov decrease).
 """
 
 from __future__ import annotations
@@ -13,10 +16,12 @@ import time
 import numpy as np
 
 from ..errors import ConfigError, SimulationError
-from ..result import Result
-from . import python as _python
+from ..result import BatchResult, Result
+from ..schema import spec_fields
+from . import codegen
+from .template import NACC
 
-ENGINES = ("auto", "compiled", "python")
+ENGINES = ("compiled", "python", "auto")
 
 
 def _check_scenario(scenario):
@@ -24,55 +29,63 @@ def _check_scenario(scenario):
 
     if not isinstance(scenario, Scenario):
         raise ConfigError(
-            f"simulate() takes a Scenario, got {type(scenario).__name__}; build one with kneelab.Scenario(...), "
+            f"expected a Scenario, got {type(scenario).__name__}; build one with kneelab.Scenario(...), "
             "kneelab.scenarios.paper(...) or kneelab.load_scenario(path)"
         )
 
 
-def _compilable(scenario) -> bool:
-    parts = [scenario.controller, scenario.reference, *scenario.disturbances]
-    return all(hasattr(p, "compiled_spec") for p in parts)
+def _kernel(component, what):
+    k = getattr(type(component), "kernel", None)
+    if k is None:
+        raise ConfigError(f"the {what} {type(component).__name__} has no kernel; set the class attribute kernel = <@njit function>")
+    return k
 
 
-def _specs(scenario):
-    from ..disturbances import DIST_CONSTANT, compiled_rows
-
-    codes, gains, gamma, pn, s0 = scenario.controller.compiled_spec()
-    ref_kind, rp = scenario.reference.compiled_spec()
-    rows = compiled_rows(scenario.disturbances)
-    constant = rows[:, 0] == DIST_CONSTANT  # summed once; the rest is evaluated at each RK4 stage
-    return dict(
-        pp=scenario.model.packed(), codes=codes, gains=gains, gamma=gamma, pn=pn, s0=s0,
-        ref_kind=int(ref_kind), rp=np.asarray(rp, dtype=float),
-        fc=rows[constant, 1:3].sum(axis=0), rows=np.ascontiguousarray(rows[~constant]),
-        x0=scenario.x0(), dt=scenario.dt, N=scenario.n_steps, nsub=scenario.steps_per_control,
-        Tc=scenario.control_period, lim=scenario.torque_limit, vmax=scenario.max_velocity,
+def engine_module(scenario):
+    """The generated engine for this scenario's components (built and cached once)."""
+    return codegen.engine_for(
+        _kernel(scenario.controller, "controller"),
+        _kernel(scenario.reference, "reference"),
+        _kernel(scenario.sensors, "sensors"),
+        [_kernel(d, "disturbance") for d in scenario.disturbances],
     )
 
 
-def _run_compiled(scenario):
-    from ._compiled import simulate_loop
+class _Packed:
+    """The scenario as the loop reads it (built once per scenario object)."""
 
-    s = _specs(scenario)
-    N = s["N"]
-    t_log = np.empty(N + 1)
-    x_log = np.empty((N + 1, 4))
-    r_log = np.empty((N + 1, 4))
-    u_log = np.empty((N + 1, 2))
-    f_log = np.empty((N + 1, 2))
-    s_log = np.empty((N + 1, 2))
-    out_x = np.full(4, np.nan)
-    rows, failed, _, _ = simulate_loop(
-        s["pp"], s["codes"], s["gains"], s["gamma"], s["pn"], s["s0"], s["ref_kind"], s["rp"], s["fc"], s["rows"],
-        s["x0"], s["dt"], N, s["nsub"], s["Tc"], s["lim"], s["vmax"],
-        True, t_log, x_log, r_log, u_log, f_log, s_log, out_x,
-    )
-    ns = 2 if s["codes"][0] == 2 else 0
-    logs = dict(t=t_log[:rows], x=x_log[:rows], ref=r_log[:rows], tau=u_log[:rows], dist=f_log[:rows], state=s_log[:rows, :ns])
-    return logs, ((rows, out_x) if failed else None)
+    def __init__(self, sc):
+        self.pp = sc.true_plant.packed()
+        self.pc = sc.controller.pack()
+        self.cs0 = np.ascontiguousarray(sc.controller.initial_state(), dtype=np.float64).ravel()
+        if self.cs0.size != len(sc.controller.state_names):
+            raise ConfigError(
+                f"controller {sc.controller.type_name!r}: initial_state() has {self.cs0.size} values but "
+                f"state_names has {len(sc.controller.state_names)}"
+            )
+        self.pr = sc.reference.pack()
+        self.ps = sc.sensors.pack()
+        self.x0 = sc.x0()
+        self.ss0 = sc.sensors.initial_state(self.x0)
+        self.pds = tuple(d.pack() for d in sc.disturbances)
+        self.args = (sc.dt, sc.n_steps, sc.steps_per_control, sc.control_period, sc.torque_limit, sc.max_velocity)
 
 
-def simulate(scenario, *, engine: str = "auto", throw: bool = True) -> Result:
+def _packed(sc) -> _Packed:
+    p = sc.__dict__.get("_packed")
+    if p is None:
+        p = _Packed(sc)
+        object.__setattr__(sc, "_packed", p)
+    return p
+
+
+def _divergence_message(sc, ft, fx):
+    why = "a non-finite state" if not np.all(np.isfinite(fx)) else f"|qd| > {sc.max_velocity:g} rad/s"
+    with np.printoptions(precision=4):
+        return f"simulation diverged at t = {ft:.6g} s ({why}): x = {fx} [q1, q2, qd1, qd2]"
+
+
+def simulate(scenario, *, engine: str = "compiled", throw: bool = True) -> Result:
     """Run a :class:`~kneelab.scenario.Scenario`; returns a :class:`~kneelab.result.Result`.
 
     A run that diverges (a non-finite state or |qd| > ``scenario.max_velocity``) stops there.
@@ -83,71 +96,180 @@ def simulate(scenario, *, engine: str = "auto", throw: bool = True) -> Result:
     if engine not in ENGINES:
         raise ConfigError(f"engine = {engine!r} is not allowed; use one of {', '.join(map(repr, ENGINES))}")
     if engine == "auto":
-        engine = "compiled" if _compilable(scenario) else "python"
-    if engine == "compiled":
-        if not _compilable(scenario):
-            raise ConfigError(
-                "engine='compiled' needs built-in components; this scenario has a user-written "
-                "controller, reference or disturbance: use engine='python'"
-            )
-        logs, failure = _run_compiled(scenario)
+        engine = "compiled"
+    sc = scenario
+    mod = engine_module(sc)
+    p = _packed(sc)
+    M = sc.n_log_rows
+    nc = p.cs0.size
+    t_log = np.empty(M)
+    x_log = np.empty((M, 4))
+    r_log = np.empty((M, 4))
+    u_log = np.empty((M, 2))
+    f_log = np.empty((M, 2))
+    c_log = np.empty((M, nc))
+    y_log = np.empty((M, 4))
+    acc = np.empty(NACC)
+    out_x = np.full(4, np.nan)
+    cs = p.cs0.copy()
+    ss = p.ss0.copy()
+    fn = mod.run if engine == "compiled" else mod.run.py_func
+    rows, fail = fn(p.pp, p.pc, cs, p.pr, p.ps, ss, *p.pds, p.x0, *p.args, np.uint32(seed32_of(sc)), sc.log_every,
+                    t_log, x_log, r_log, u_log, f_log, c_log, y_log, acc, out_x)
+    if fail < 0:
+        success, message, ft, fx = True, f"completed {sc.duration:g} s", None, None
     else:
-        logs, failure = _python.run(scenario)
-    if failure is None:
-        success, message, ft, fx = True, f"completed {scenario.duration:g} s", None, None
-    else:
-        k, fx = failure
-        success = False
-        ft = k * scenario.dt
-        fx = np.array(fx, dtype=float)
-        why = "a non-finite state" if not np.all(np.isfinite(fx)) else f"|qd| > {scenario.max_velocity:g} rad/s"
-        with np.printoptions(precision=4):
-            message = f"simulation diverged at t = {ft:.6g} s ({why}): x = {fx} [q1, q2, qd1, qd2]"
-    x = logs["x"]
+        success, ft, fx = False, float(acc[12]), out_x.copy()
+        message = _divergence_message(sc, ft, fx)
+    x = x_log[:rows]
     result = Result(
-        t=logs["t"], q=x[:, :2], qd=x[:, 2:], q_ref=logs["ref"][:, :2], qd_ref=logs["ref"][:, 2:],
-        tau=logs["tau"], disturbance=logs["dist"], controller_state=logs["state"],
-        success=success, message=message, engine=engine, failure_time=ft, failure_state=fx, scenario=scenario,
+        t=t_log[:rows], q=x[:, :2], qd=x[:, 2:], q_ref=r_log[:rows, :2], qd_ref=r_log[:rows, 2:],
+        tau=u_log[:rows], disturbance=f_log[:rows], controller_state=c_log[:rows], measured=y_log[:rows],
+        success=success, message=message, engine=engine, state_names=tuple(sc.controller.state_names),
+        stats=_stats(acc[None, :], sc)[0], failure_time=ft, failure_state=fx, scenario=sc,
     )
     if throw and not success:
-        raise SimulationError(f"{scenario.name}: {message}", result)
+        raise SimulationError(f"{sc.name}: {message}", result)
     return result
 
 
-def simulate_batch(scenario, gains, gamma=None) -> tuple[np.ndarray, np.ndarray]:
-    """RMS tracking error (n, 2) [rad] and success (n,) of ``scenario`` run with each row of
-    ``gains`` (n, 4) (and ``gamma`` (n, 2) for the adaptive controller), in parallel on all
-    cores. A diverging run gets an infinite RMS (what tuning wants), never an exception."""
-    from ._compiled import batch_loop
+def seed32_of(sc) -> int:
+    from ..scenario import seed32
+
+    return seed32(sc.seed)
+
+
+def _stats(acc: np.ndarray, sc) -> list[dict]:
+    out = []
+    for a in acc:
+        n = max(a[11], 1.0)
+        out.append({
+            "rms_error": np.sqrt(a[0:2] / n), "max_abs_error": a[2:4].copy(), "rms_torque": np.sqrt(a[4:6] / n),
+            "rms_torque_rate": np.sqrt(a[6:8] / max(a[8], 1.0)), "saturated_fraction": a[9:11] / n,
+            "samples": int(a[11]),
+        })
+    return out
+
+
+def _per_run(arr, n, size, key):
+    a = np.asarray(arr, dtype=float)
+    if a.ndim == 1 and size > 1:
+        a = np.repeat(a[:, None], size, axis=1) if a.shape[0] == n else a
+    if a.ndim == 1 and size == 1:
+        a = a[:, None]
+    if a.shape != (n, size):
+        raise ConfigError(f"{key} has shape {a.shape}; give an array of shape ({n}, {size})" + (f" or ({n},)" if size <= 2 else ""))
+    return a
+
+
+def _batch_size(params, plant, seeds):
+    ns = set()
+    for d in (params, plant):
+        for v in d.values():
+            a = np.asarray(v)
+            ns.add(a.shape[0] if a.ndim >= 1 else -1)
+    if seeds is not None:
+        ns.add(np.asarray(seeds).shape[0] if np.ndim(seeds) == 1 else -1)
+    if -1 in ns or len(ns) > 1:
+        raise ConfigError(f"simulate_batch: every array in params, plant and seeds needs the same first dimension (runs); got {sorted(ns)}")
+    if not ns:
+        raise ConfigError("simulate_batch needs at least one of params, plant or seeds to say how many runs")
+    return ns.pop()
+
+
+def simulate_batch(scenario, params: dict | None = None, plant: dict | None = None, seeds=None) -> BatchResult:
+    """Run ``scenario`` n times in parallel on all cores with per-run values; no Python per run.
+
+    * ``params``: controller fields by name, e.g. ``{"gains": (n, 4), "gamma": (n, 2)}``; a
+      per-joint field also takes (n,) for both joints. Only numeric fields can vary.
+    * ``plant``: plant parameters by name (``m1 ... g``), each (n,): the simulated leg of run i
+      (the controller keeps its nominal model).
+    * ``seeds``: (n,) whole numbers; run i is then exactly ``simulate(scenario.replace(seed=seeds[i]))``.
+      Without it, run i uses seed ``scenario.seed`` when nothing random is on, and otherwise the
+      documented child seeds ``numpy.random.SeedSequence(scenario.seed).generate_state(n)``.
+
+    Returns a :class:`~kneelab.result.BatchResult`; a diverged run is recorded, never raised.
+    """
+    from ..model._kernels import PLANT_KEYS
+    from ..model.params import _FIELDS_DOC
+    from ..scenario import seed32
 
     _check_scenario(scenario)
-    if not _compilable(scenario) or scenario.controller.compiled_spec()[0][0] == 0:
-        raise ConfigError("simulate_batch needs a built-in backstepping or adaptive-backstepping controller")
-    g = np.ascontiguousarray(np.atleast_2d(np.asarray(gains, dtype=float)))
-    if g.ndim != 2 or g.shape[1] != 4 or not np.all(np.isfinite(g)) or np.any(g <= 0):
-        raise ConfigError(f"gains must be an (n, 4) array of positive finite numbers, got shape {g.shape}")
-    s = _specs(scenario)
-    if gamma is None:
-        gm = np.tile(s["gamma"], (g.shape[0], 1))
+    params = {} if params is None else dict(params)
+    plant = {} if plant is None else dict(plant)
+    for name, d in (("params", params), ("plant", plant)):
+        if not isinstance(d, dict):
+            raise ConfigError(f"simulate_batch: {name} must be a dict of arrays by name")
+    n = _batch_size(params, plant, seeds)
+    if n < 1:
+        raise ConfigError("simulate_batch needs at least one run")
+    sc = scenario
+    p = _packed(sc)
+    ctrl = sc.controller
+    lay = type(ctrl).layout()
+    specs = {f.name: f.metadata["spec"] for f in spec_fields(ctrl)}
+    pc = np.tile(p.pc, (n, 1))
+    for key, val in params.items():
+        if key not in specs:
+            raise ConfigError(f"controller {ctrl.type_name!r} has no key {key!r}; its keys: {', '.join(specs)}")
+        spec = specs[key]
+        if not spec.numeric:
+            raise ConfigError(f"controller.{key} is not numeric and cannot vary per run; make one scenario per value")
+        a = _per_run(val, n, spec.size, f"params[{key!r}]")
+        spec.check_array(a, f"params[{key!r}]")
+        pc[:, lay[key]] = a
+    pp = np.tile(p.pp, (n, 1))
+    for key, val in plant.items():
+        if key not in PLANT_KEYS:
+            raise ConfigError(f"plant has no parameter {key!r}; use one of {', '.join(PLANT_KEYS)}")
+        a = _per_run(val, n, 1, f"plant[{key!r}]")[:, 0]
+        if not np.all(np.isfinite(a)) or (np.any(a <= 0) if key != "g" else np.any(a < 0)):
+            raise ConfigError(f"plant[{key!r}] must be finite and {'>= 0' if key == 'g' else '> 0'} ({_FIELDS_DOC[key]})")
+        pp[:, PLANT_KEYS.index(key)] = a
+    for r, L in ((6, 4), (7, 5)):
+        if np.any(pp[:, r] > pp[:, L]):
+            raise ConfigError(f"plant: {PLANT_KEYS[r]} exceeds {PLANT_KEYS[L]} in some runs; the centre of mass must lie on the link")
+    if seeds is None:
+        if sc.sensors.random:
+            seeds_int = np.random.SeedSequence(sc.seed).generate_state(n, np.uint32).astype(np.int64)
+        else:
+            seeds_int = np.full(n, sc.seed, dtype=np.int64)
     else:
-        gm = np.ascontiguousarray(np.atleast_2d(np.asarray(gamma, dtype=float)))
-        if gm.shape != (g.shape[0], 2) or np.any(gm < 0):
-            raise ConfigError(f"gamma must be an (n, 2) array of non-negative numbers matching gains, got {gm.shape}")
-    return batch_loop(
-        s["pp"], s["codes"], g, gm, s["pn"], s["s0"], s["ref_kind"], s["rp"], s["fc"], s["rows"],
-        s["x0"], s["dt"], s["N"], s["nsub"], s["Tc"], s["lim"], s["vmax"],
+        s = np.asarray(seeds)
+        if s.ndim != 1 or not np.issubdtype(s.dtype, np.integer) or np.any(s < 0):
+            raise ConfigError("seeds must be a 1-D array of whole numbers >= 0, one per run")
+        seeds_int = s.astype(np.int64)
+    seeds32 = np.array([seed32(int(s)) for s in seeds_int], dtype=np.uint32)
+    out = np.empty((n, NACC))
+    mod = engine_module(sc)
+    mod.batch(np.ascontiguousarray(pp), np.ascontiguousarray(pc), p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0, *p.args, seeds32, out)
+    st = _stats(out, sc)
+    ft = out[:, 12].copy()
+    ok = np.isnan(ft)
+
+    def col(key):
+        a = np.array([s[key] for s in st], dtype=float)
+        a[~ok] = np.nan
+        return a
+
+    return BatchResult(
+        success=ok, failure_time=ft, rms_error=col("rms_error"), max_error=col("max_abs_error"),
+        rms_torque=col("rms_torque"), rms_torque_rate=col("rms_torque_rate"),
+        saturated_fraction=col("saturated_fraction"), seeds=seeds_int,
+        params={k: np.asarray(v) for k, v in params.items()}, plant={k: np.asarray(v) for k, v in plant.items()},
     )
 
 
 def warmup() -> float:
-    """Compile (or load from numba's cache) the engine; returns the seconds it took."""
+    """Compile (or load from the cache) the engine of the paper's scenarios; returns the seconds it took."""
     from ..scenarios import paper
 
     t0 = time.perf_counter()
-    sc = paper("abc").replace(duration=0.01)
-    _run_compiled(sc)
-    simulate_batch(sc, np.array([[11.0, 12, 15, 20]]))
+    for which in ("bc", "abc"):
+        sc = paper(which).replace(duration=0.01)
+        simulate(sc)
+        simulate_batch(sc, seeds=[0])
     return time.perf_counter() - t0
 
 
-__all__ = ["ENGINES", "simulate", "simulate_batch", "warmup"]
+__all__ = ["ENGINES", "engine_module", "simulate", "simulate_batch", "warmup"]

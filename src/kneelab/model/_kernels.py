@@ -1,8 +1,11 @@
 """Scalar numba kernels of the leg dynamics, used by the compiled engine.
 
 They allocate nothing: the hot loop calls them 40 000 times per simulated 10 s. The
-packed parameter vector is ``p = [m1, m2, I1, I2, L1, L2, r1, r2, g, s]`` where ``s = +1``
-for gravity "up" (the paper's inverted convention) and ``s = -1`` for "down".
+packed parameter vector is ``p = [m1, m2, I1, I2, L1, L2, r1, r2, g, s, knee]`` where ``s = +1``
+for gravity "up" (the paper's inverted convention) and ``s = -1`` for "down", and ``knee = 1``
+for a knee-only prosthesis (``actuated = "knee"``), 0 when both joints are driven. A
+controller's parameter vector starts with its nominal model packed this way, so these kernels
+read it directly.
 They are tested against the numpy model in :mod:`kneelab.model.leg`.
 
 They are inlined into the engine's loop, and numba's on-disk cache does not notice edits to
@@ -16,10 +19,15 @@ import numpy as np
 from numba import njit
 
 
-def pack(params, gravity: str) -> np.ndarray:
+NPACK = 11  #: length of a packed model
+PLANT_KEYS = ("m1", "m2", "I1", "I2", "L1", "L2", "r1", "r2", "g")  #: their indices in the packed vector
+
+
+def pack(params, gravity: str, actuated: str = "both") -> np.ndarray:
     s = 1.0 if gravity == "up" else -1.0
     return np.array(
-        [params.m1, params.m2, params.I1, params.I2, params.L1, params.L2, params.r1, params.r2, params.g, s]
+        [params.m1, params.m2, params.I1, params.I2, params.L1, params.L2, params.r1, params.r2, params.g, s,
+         1.0 if actuated == "knee" else 0.0]
     )
 
 
@@ -51,3 +59,18 @@ def accel(p, q1, q2, qd1, qd2, u1, u2):
     b2 = u2 - n2
     det = M11 * M22 - M12 * M12
     return (M22 * b1 - M12 * b2) / det, (M11 * b2 - M12 * b1) / det
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def accel_knee(p, q1, q2, qd1, qd2, u2, qdd1):
+    """Knee-only plant: the shank's equation with the thigh's acceleration qdd1 prescribed,
+    M22 qdd2 = u2 - n2 - M21 qdd1 (u2 = tau2 - F2). Returns qdd2."""
+    M11, M12, M22, n1, n2 = terms(p, q1, q2, qd1, qd2)
+    return (u2 - n2 - M12 * qdd1) / M22
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def hip_torque(p, q1, q2, qd1, qd2, qdd1, qdd2, f1):
+    """The hip torque the wearer supplies for a prescribed thigh motion: M11 qdd1 + M12 qdd2 + n1 + F1."""
+    M11, M12, M22, n1, n2 = terms(p, q1, q2, qd1, qd2)
+    return M11 * qdd1 + M12 * qdd2 + n1 + f1

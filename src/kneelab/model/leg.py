@@ -24,40 +24,70 @@ from ..errors import ConfigError
 from .params import LegParams
 
 GRAVITY_CONVENTIONS = ("up", "down")
+ACTUATION = ("both", "knee")
+
+
+def _vec(v, name: str) -> np.ndarray:
+    """A (2,) finite float array or a ConfigError naming the argument."""
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} = {v!r} must be 2 numbers [link 1, link 2]") from None
+    if a.shape != (2,):
+        raise ConfigError(f"{name} has shape {a.shape}; it must be 2 numbers [link 1, link 2]")
+    if not np.all(np.isfinite(a)):
+        raise ConfigError(f"{name} = {a.tolist()} must be finite")
+    return a
 
 
 class TwoLinkLeg:
-    """The rigid two-link leg. All methods take SI arrays ``q``, ``qd`` of shape (2,)."""
+    """The rigid two-link leg (a plant, and a controller's nominal model).
 
-    def __init__(self, params: LegParams | None = None, gravity: str = "up"):
+    All methods take SI arrays ``q``, ``qd`` of shape (2,). ``actuated="both"`` drives both joints;
+    ``"knee"`` is a transfemoral prosthesis: the thigh follows the reference's link-1 motion
+    exactly (the wearer's hip moves it) and only the knee torque is applied
+    (``docs/derivation.md``, knee-only).
+    """
+
+    def __init__(self, params: LegParams | None = None, gravity: str = "up", actuated: str = "both"):
         if params is None:
             params = LegParams.paper()
         if not isinstance(params, LegParams):
             raise ConfigError(f"params must be a LegParams, got {type(params).__name__}")
         if gravity not in GRAVITY_CONVENTIONS:
             raise ConfigError(f"gravity = {gravity!r} is not allowed; use 'up' (the paper's) or 'down'")
+        if actuated not in ACTUATION:
+            raise ConfigError(f"actuated = {actuated!r} is not allowed; use 'both' or 'knee' (knee-only prosthesis)")
         self.params = params
         self.gravity_convention = gravity
+        self.actuated = actuated
         self._s = 1.0 if gravity == "up" else -1.0
 
     def __repr__(self):
-        return f"TwoLinkLeg({self.params!r}, gravity={self.gravity_convention!r})"
+        return f"TwoLinkLeg({self.params!r}, gravity={self.gravity_convention!r}, actuated={self.actuated!r})"
 
     def __eq__(self, other):
         return (
             isinstance(other, TwoLinkLeg)
             and self.params == other.params
             and self.gravity_convention == other.gravity_convention
+            and self.actuated == other.actuated
         )
 
     def __hash__(self):
-        return hash((self.params, self.gravity_convention))
+        return hash((self.params, self.gravity_convention, self.actuated))
+
+    def replace(self, **changes) -> "TwoLinkLeg":
+        """A copy with parameters (``m2=...``), ``gravity`` or ``actuated`` changed."""
+        gravity = changes.pop("gravity", self.gravity_convention)
+        actuated = changes.pop("actuated", self.actuated)
+        return TwoLinkLeg(self.params.replace(**changes) if changes else self.params, gravity, actuated)
 
     # -- the terms of the equation of motion -------------------------------------------------
     def mass_matrix(self, q) -> np.ndarray:
         """M(q), (2, 2) [kg m^2], symmetric positive definite."""
         p = self.params
-        q = np.asarray(q, dtype=float)
+        q = _vec(q, "q")
         m12 = p.m2 * p.L1 * p.r2 * np.cos(q[0] - q[1])
         return np.array(
             [[p.I1 + p.m1 * p.r1**2 + p.m2 * p.L1**2, m12], [m12, p.I2 + p.m2 * p.r2**2]]
@@ -66,8 +96,8 @@ class TwoLinkLeg:
     def coriolis(self, q, qd) -> np.ndarray:
         """Christoffel C(q, qd), (2, 2) [kg m^2/s]; C qd is the Coriolis/centripetal torque."""
         p = self.params
-        q = np.asarray(q, dtype=float)
-        qd = np.asarray(qd, dtype=float)
+        q = _vec(q, "q")
+        qd = _vec(qd, "qd")
         h = p.m2 * p.L1 * p.r2 * np.sin(q[0] - q[1])
         return np.array([[0.0, h * qd[1]], [-h * qd[0], 0.0]])
 
@@ -81,7 +111,7 @@ class TwoLinkLeg:
     def gravity(self, q) -> np.ndarray:
         """G(q) = dPE/dq, (2,) [N m]."""
         p = self.params
-        q = np.asarray(q, dtype=float)
+        q = _vec(q, "q")
         return -self._s * p.g * np.array(
             [(p.m1 * p.r1 + p.m2 * p.L1) * np.sin(q[0]), p.m2 * p.r2 * np.sin(q[1])]
         )
@@ -121,4 +151,4 @@ class TwoLinkLeg:
         """The parameter vector used by the compiled kernels."""
         from ._kernels import pack
 
-        return pack(self.params, self.gravity_convention)
+        return pack(self.params, self.gravity_convention, self.actuated)

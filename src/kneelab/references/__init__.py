@@ -1,21 +1,21 @@
-"""Desired trajectories: ``reference(t) -> RefSample(q, qd, qdd)``, each (2,) in rad, rad/s, rad/s^2.
+"""Desired trajectories: each a registered component whose kernel ``ref(p, t)`` returns the
+6-tuple ``(q1, q2, qd1, qd2, qdd1, qdd2)`` in rad, rad/s, rad/s^2 (``docs/architecture.md``).
 
-Built-in references also describe themselves to the compiled engine with ``compiled_spec()``
-(a kind code and a parameter vector); a user-written reference only needs ``__call__``.
+Calling a reference, ``reference(t)``, gives a :class:`RefSample` from that same kernel.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
-from .._validate import scalar, vec2
-from ..errors import ConfigError
+from ..schema import REGISTRY, Component, Real, Vector, from_table, param, register
 
-REF_SINE = 0
-REF_MINJERK = 1
+TWO_PI = 2.0 * math.pi
 
 
 class RefSample(NamedTuple):
@@ -24,73 +24,82 @@ class RefSample(NamedTuple):
     qdd: np.ndarray  #: desired accelerations (2,) [rad/s^2]
 
 
-@dataclass(frozen=True, eq=False)
-class Sine:
-    """``q_d = offset + amplitude * sin(2 pi frequency t + phase)`` per joint."""
-
-    amplitude: np.ndarray = field(default_factory=lambda: vec2(0.5, "amplitude"))  #: [rad]
-    frequency: np.ndarray = field(default_factory=lambda: vec2(1 / (2 * np.pi), "frequency"))  #: [Hz]
-    phase: np.ndarray = field(default_factory=lambda: vec2(0.0, "phase"))  #: [rad]
-    offset: np.ndarray = field(default_factory=lambda: vec2(0.0, "offset"))  #: [rad]
-
-    def __post_init__(self):
-        object.__setattr__(self, "amplitude", vec2(self.amplitude, "reference.amplitude"))
-        object.__setattr__(self, "frequency", vec2(self.frequency, "reference.frequency", nonnegative=True))
-        object.__setattr__(self, "phase", vec2(self.phase, "reference.phase"))
-        object.__setattr__(self, "offset", vec2(self.offset, "reference.offset"))
+class Reference(Component):
+    """Base of the references: ``__call__(t)`` evaluates the kernel."""
 
     def __call__(self, t: float) -> RefSample:
-        w = 2.0 * np.pi * self.frequency
-        arg = w * t + self.phase
-        s = np.sin(arg)
-        return RefSample(self.offset + self.amplitude * s, self.amplitude * w * np.cos(arg), -self.amplitude * w * w * s)
-
-    def compiled_spec(self):
-        return REF_SINE, np.concatenate([self.amplitude, self.frequency, self.phase, self.offset])
+        r = type(self).kernel(self.pack(), float(t))
+        return RefSample(np.array(r[0:2]), np.array(r[2:4]), np.array(r[4:6]))
 
 
+@njit(cache=True, error_model="numpy")
+def sine_kernel(p, t):
+    # p = amplitude(2), frequency(2), phase(2), offset(2)
+    w1 = TWO_PI * p[2]
+    w2 = TWO_PI * p[3]
+    a1 = w1 * t + p[4]
+    a2 = w2 * t + p[5]
+    s1 = math.sin(a1)
+    c1 = math.cos(a1)
+    if a2 == a1:  # the usual case: one sin/cos pair serves both joints
+        s2 = s1
+        c2 = c1
+    else:
+        s2 = math.sin(a2)
+        c2 = math.cos(a2)
+    return (p[6] + p[0] * s1, p[7] + p[1] * s2, p[0] * w1 * c1, p[1] * w2 * c2,
+            -p[0] * w1 * w1 * s1, -p[1] * w2 * w2 * s2)
+
+
+@register("reference", "sine")
 @dataclass(frozen=True, eq=False)
-class MinimumJerk:
+class Sine(Reference):
+    """``q_d = offset + amplitude * sin(2 pi frequency t + phase)`` per joint."""
+
+    amplitude: np.ndarray = param(0.5, Vector(unit="rad"), "amplitude per joint")
+    frequency: np.ndarray = param(1 / (2 * np.pi), Vector(unit="Hz", nonnegative=True), "frequency per joint")
+    phase: np.ndarray = param(0.0, Vector(unit="rad"), "phase per joint")
+    offset: np.ndarray = param(0.0, Vector(unit="rad"), "offset per joint")
+
+    kernel = sine_kernel
+
+
+@njit(cache=True, error_model="numpy")
+def minimum_jerk_kernel(p, t):
+    # p = start(2), end(2), duration, t0
+    T = p[4]
+    s = (t - p[5]) / T
+    s = min(max(s, 0.0), 1.0)
+    d1 = p[2] - p[0]
+    d2 = p[3] - p[1]
+    s2 = s * s
+    s3 = s2 * s
+    pos = s3 * (10.0 - 15.0 * s + 6.0 * s2)
+    vel = s2 * (30.0 - 60.0 * s + 30.0 * s2) / T
+    acc = s * (60.0 - 180.0 * s + 120.0 * s2) / (T * T)
+    return p[0] + d1 * pos, p[1] + d2 * pos, d1 * vel, d2 * vel, d1 * acc, d2 * acc
+
+
+@register("reference", "minimum-jerk")
+@dataclass(frozen=True, eq=False)
+class MinimumJerk(Reference):
     """Point-to-point minimum-jerk move from ``start`` to ``end`` (rad) over ``duration`` s
     beginning at ``t0``; it rests at ``start`` before and at ``end`` after:
     ``q = start + (end - start) (10 s^3 - 15 s^4 + 6 s^5)``, ``s = clip((t - t0)/duration, 0, 1)``."""
 
-    start: np.ndarray = field(default_factory=lambda: vec2(0.0, "start"))
-    end: np.ndarray = field(default_factory=lambda: vec2(0.5, "end"))
-    duration: float = 1.0  #: [s]
-    t0: float = 0.0  #: [s]
+    start: np.ndarray = param(0.0, Vector(unit="rad"), "start angles")
+    end: np.ndarray = param(0.5, Vector(unit="rad"), "end angles")
+    duration: float = param(1.0, Real(unit="s", low=1e-3, high=1e6), "duration of the move, 1 ms to 1e6 s")
+    t0: float = param(0.0, Real(unit="s", nonnegative=True, high=1e9), "start time of the move")
 
-    def __post_init__(self):
-        object.__setattr__(self, "start", vec2(self.start, "reference.start"))
-        object.__setattr__(self, "end", vec2(self.end, "reference.end"))
-        object.__setattr__(self, "duration", scalar(self.duration, "reference.duration", positive=True))
-        object.__setattr__(self, "t0", scalar(self.t0, "reference.t0", nonnegative=True))
-
-    def __call__(self, t: float) -> RefSample:
-        T = self.duration
-        s = min(max((t - self.t0) / T, 0.0), 1.0)
-        d = self.end - self.start
-        pos = 10 * s**3 - 15 * s**4 + 6 * s**5
-        vel = (30 * s**2 - 60 * s**3 + 30 * s**4) / T
-        acc = (60 * s - 180 * s**2 + 120 * s**3) / T**2
-        return RefSample(self.start + d * pos, d * vel, d * acc)
-
-    def compiled_spec(self):
-        p = np.zeros(8)
-        p[0:2] = self.start
-        p[2:4] = self.end
-        p[4] = self.duration
-        p[5] = self.t0
-        return REF_MINJERK, p
+    kernel = minimum_jerk_kernel
 
 
-REFERENCES = {"sine": Sine, "minimum-jerk": MinimumJerk}
+REFERENCES = REGISTRY["reference"]  #: the registry's references by type name (a live view)
 
 
 def make_reference(kind: str, **kwargs):
-    if kind not in REFERENCES:
-        raise ConfigError(f"reference type {kind!r} is unknown; use one of {', '.join(map(repr, REFERENCES))}")
-    return REFERENCES[kind](**kwargs)
+    return from_table("reference", {"type": kind, **kwargs})
 
 
-__all__ = ["REFERENCES", "MinimumJerk", "RefSample", "Sine", "make_reference"]
+__all__ = ["REFERENCES", "MinimumJerk", "RefSample", "Reference", "Sine", "make_reference"]

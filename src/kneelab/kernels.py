@@ -1,0 +1,13 @@
+"""Numba helpers for writing your own component kernel (``docs/architecture.md``).
+
+* ``terms(p, q1, q2, qd1, qd2) -> (M11, M12, M22, n1, n2)``: the nominal model's inertia and
+  bias ``n = C qd + G`` read from a controller's parameter vector ``p`` (its first ``NPACK``
+  floats are the packed nominal model; ``p[KNEE] == 1`` for a knee-only prosthesis);
+* ``accel(p, q1, q2, qd1, qd2, u1, u2) -> (qdd1, qdd2)``: forward dynamics for ``u = tau - F``.
+"""
+
+from .model._kernels import NPACK, accel, terms
+
+KNEE = 10  #: index of the knee-only flag in a packed model
+
+__all__ = ["KNEE", "NPACK", "accel", "terms"]

@@ -1,0 +1,101 @@
+"""What the controller sees: ``y = measure(t, x)``, never the true state.
+
+The sensor model (``[sensors]`` in a scenario file) gives, per joint and at every control sample:
+
+* position: ``q + sigma_q n`` (Gaussian noise, rad), then encoder quantization to
+  ``2 pi / encoder_counts`` (rounding to the nearest count) when ``encoder_counts`` is set;
+* velocity: ``"true"`` (the plant's), ``"measured"`` (``qd + sigma_v n``), or
+  ``"differentiated"``: the backward difference of the measured position over the control period,
+  through a first-order low-pass filter with cut-off ``velocity_cutoff_hz``, discretised exactly
+  (``a = 1 - exp(-2 pi f_c T)``, ``v <- v + a (raw - v)``). At the first sample the filter holds
+  the true initial velocity; the first difference is the one between the first two samples.
+
+Randomness: the kernel draws standard normals from numba's MT19937 stream, which the engine
+seeds once per run (``docs/architecture.md``, "Seeds"). Per control sample it draws, in this
+order, position noise for joints 1 and 2 (only if ``position_noise`` is not zero) and velocity
+noise for joints 1 and 2 (only with ``velocity = "measured"`` and a non-zero ``velocity_noise``).
+The stream is the same as ``numpy.random.RandomState(seed32).standard_normal()``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ..schema import Choice, Component, Integer, Vector, param
+
+VELOCITY_MODES = ("true", "measured", "differentiated")
+
+
+@njit(cache=True, error_model="numpy")
+def sensor_kernel(p, s, t, x, Tc):
+    # p = position_noise(2), encoder_counts, velocity mode, velocity_noise(2), velocity_cutoff_hz(2)
+    # s = previous measured position (2), filtered velocity (2), started flag
+    y1 = x[0]
+    y2 = x[1]
+    if p[0] != 0.0 or p[1] != 0.0:
+        y1 += p[0] * np.random.standard_normal()
+        y2 += p[1] * np.random.standard_normal()
+    if p[2] > 0.0:
+        dq = 2.0 * math.pi / p[2]
+        y1 = dq * math.floor(y1 / dq + 0.5)
+        y2 = dq * math.floor(y2 / dq + 0.5)
+    mode = p[3]
+    if mode == 0.0:
+        v1 = x[2]
+        v2 = x[3]
+    elif mode == 1.0:
+        v1 = x[2]
+        v2 = x[3]
+        if p[4] != 0.0 or p[5] != 0.0:
+            v1 += p[4] * np.random.standard_normal()
+            v2 += p[5] * np.random.standard_normal()
+    else:
+        if s[4] != 0.0:
+            a1 = 1.0 - math.exp(-2.0 * math.pi * p[6] * Tc)
+            a2 = 1.0 - math.exp(-2.0 * math.pi * p[7] * Tc)
+            s[2] += a1 * ((y1 - s[0]) / Tc - s[2])
+            s[3] += a2 * ((y2 - s[1]) / Tc - s[3])
+        v1 = s[2]
+        v2 = s[3]
+    s[4] = 1.0
+    s[0] = y1
+    s[1] = y2
+    return y1, y2, v1, v2
+
+
+@dataclass(frozen=True, eq=False)
+class Sensors(Component):
+    """The sensor model; the defaults are perfect sensors (y = x)."""
+
+    position_noise: np.ndarray = param(0.0, Vector(unit="rad", nonnegative=True), "standard deviation of the position noise")
+    encoder_counts: int | None = param(None, Integer(low=1, high=2**40, optional=True), "encoder counts per revolution (absent: no quantization)")
+    velocity: str = param("true", Choice(options=VELOCITY_MODES), '"true", "measured" (with velocity_noise) or "differentiated" (with velocity_cutoff_hz)')
+    velocity_noise: np.ndarray = param(0.0, Vector(unit="rad/s", nonnegative=True), "standard deviation of the measured velocity's noise")
+    velocity_cutoff_hz: np.ndarray = param(50.0, Vector(unit="Hz", positive=True), "cut-off of the differentiated velocity's filter")
+
+    kind = "sensors"
+    type_name = "sensors"
+    kernel = sensor_kernel
+    state_names = ("y_prev1", "y_prev2", "v_filt1", "v_filt2", "started")
+
+    @property
+    def random(self) -> bool:
+        """True when the model draws random numbers."""
+        return bool(np.any(self.position_noise > 0)) or (self.velocity == "measured" and bool(np.any(self.velocity_noise > 0)))
+
+    def initial_state(self, x0=None) -> np.ndarray:
+        x0 = np.zeros(4) if x0 is None else np.asarray(x0, dtype=float)
+        return np.array([x0[0], x0[1], x0[2], x0[3], 0.0], dtype=float)
+
+    def measure(self, t, x, state, period):
+        """One sample from Python: ``(y (4,), next_state)``; the same kernel the engine runs."""
+        s = np.array(state, dtype=float)
+        y = self.kernel(self.pack(), s, float(t), tuple(float(v) for v in x), float(period))
+        return np.array(y), s
+
+
+__all__ = ["Sensors", "VELOCITY_MODES", "sensor_kernel"]
