@@ -1,13 +1,19 @@
-"""The paper's Table III: its printed values, the fit that reconstructs its scenario, and the
-table we compute. See docs/table3.md for the reasoning and the assumptions."""
+"""The paper's Table III: its printed values, the fits that reconstruct its scenario, and the
+table we compute. See docs/table3.md for the reasoning and the assumptions.
+
+Two load shapes fit Table III equally well and are both reported: the constant load of
+:func:`kneelab.scenarios.paper` (:func:`fit_table3`, one adaptation gain per link) and a
+sinusoidal load with one *common* adaptation gain (:func:`fit_table3_sine`, :func:`sine_load`)."""
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.optimize import brentq
 
+from .disturbances import Sine
 from .engine import simulate
 from .metrics import enhancement_rate, rms_error
+from .scenario import Scenario
 from .scenarios import PAPER_DISTURBANCE, PAPER_GAMMA, paper
 
 #: Table III as printed [rad], [link 1, link 2].
@@ -16,6 +22,14 @@ TABLE3_ABC = np.array([1.403e-4, 5.072e-5])
 #: Table III's printed enhancement rates (link 1, link 2, both) and "both links" RMS row.
 TABLE3_PRINTED_RATES = np.array([0.94887, 0.991857, 0.997871])
 TABLE3_PRINTED_BOTH = (0.08974, 1.911e-4)
+
+#: The sinusoidal-load alternative, F = SINE_LOAD_AMPLITUDE * sin(2 pi SINE_LOAD_FREQUENCY t) [N m]
+#: (the reference's frequency, zero phase: an assumption, like the constant shape), with one
+#: adaptation gain for both links. Fitted by :func:`fit_table3_sine` and rounded to 4 significant
+#: digits (tests re-run the fit).
+SINE_LOAD_FREQUENCY = 1 / (2 * np.pi)  #: [Hz]
+SINE_LOAD_AMPLITUDE = (1.756, 0.8467)  #: [N m]
+SINE_LOAD_GAMMA = 804.1  #: law "paper", gamma1 = gamma2
 
 
 def fit_table3(form: str = "per-link") -> dict:
@@ -41,6 +55,66 @@ def fit_table3(form: str = "per-link") -> dict:
 
             gamma[i] = brentq(f, 100.0, 1400.0, xtol=1e-6)
     return {"disturbance": F, "gamma": gamma, "bc_rms_per_unit_F": unit}
+
+
+def sine_load(which: str = "abc", form: str = "per-link", amplitude=SINE_LOAD_AMPLITUDE, gamma=SINE_LOAD_GAMMA,
+              frequency=SINE_LOAD_FREQUENCY) -> Scenario:
+    """The Table III scenario of :func:`kneelab.scenarios.paper` with the constant load replaced by
+    F = amplitude sin(2 pi frequency t); ``gamma`` a scalar (common to both links) or (2,)."""
+    g = np.broadcast_to(np.asarray(gamma, dtype=float), (2,))
+    sc = paper(which, form=form, gamma=tuple(float(v) for v in g))
+    return sc.replace(disturbances=(Sine(amplitude=tuple(float(a) for a in amplitude), frequency=frequency),),
+                      name=sc.name + "-sine-load")
+
+
+def fit_common_gamma(abc: Scenario, bracket=(100.0, 1400.0)) -> dict:
+    """The common adaptation gain gamma1 = gamma2 that minimises the larger relative error of the
+    two ABC RMS values of ``abc`` against Table III's ABC column (everything else as in ``abc``).
+
+    Below about 1650 (see :func:`fit_table3`) each link's ABC RMS falls monotonically with its
+    gain, so the two relative errors r_i = RMS_i / paper_i - 1 both decrease with the common gain:
+    max(|r1|, |r2|) is smallest where r1 + r2 = 0, a unique root found by bracketing. Returns the
+    gain, the relative errors there and their maximum.
+    """
+    def rel(g):
+        sc = abc.replace(controller=abc.controller.replace(gamma=np.array([g, g], dtype=float)))
+        return rms_error(simulate(sc)) / TABLE3_ABC - 1
+
+    g = brentq(lambda g: float(np.sum(rel(g))), *bracket, xtol=1e-6)
+    r = rel(g)
+    return {"gamma": float(g), "relative_deviation_abc": r, "max_relative_deviation": float(np.max(np.abs(r)))}
+
+
+def fit_table3_sine(form: str = "per-link", frequency=SINE_LOAD_FREQUENCY, bracket=(100.0, 1400.0)) -> dict:
+    """Fit the amplitudes A (2,) of a sinusoidal load F = A sin(2 pi frequency t) to the BC column,
+    then one *common* adaptation gain (law "paper") to the ABC column (:func:`fit_common_gamma`,
+    minimax relative error), everything else as in :func:`kneelab.scenarios.paper`.
+
+    As in :func:`fit_table3`, per-link BC is linear in the load of each link, whatever its shape:
+    one run with A = (1, 1) gives A. Nothing is typed in but the search bracket for the gain.
+    """
+    unit = rms_error(simulate(sine_load("bc", form=form, amplitude=(1.0, 1.0), frequency=frequency)))
+    A = TABLE3_BC / unit
+    fit = fit_common_gamma(sine_load("abc", form=form, amplitude=A, frequency=frequency), bracket)
+    return {"amplitude": A, "frequency": frequency, "bc_rms_per_unit_amplitude": unit, **fit}
+
+
+def table3_sine(form: str = "per-link", amplitude=SINE_LOAD_AMPLITUDE, gamma=SINE_LOAD_GAMMA,
+                frequency=SINE_LOAD_FREQUENCY) -> dict:
+    """BC and ABC RMS [rad] on the sinusoidal-load scenario, against Table III."""
+    bc_rms = rms_error(simulate(sine_load("bc", form=form, amplitude=amplitude, frequency=frequency)))
+    abc_rms = rms_error(simulate(sine_load("abc", form=form, amplitude=amplitude, gamma=gamma, frequency=frequency)))
+    return {
+        "form": form,
+        "amplitude_Nm": [float(a) for a in amplitude],
+        "frequency_Hz": float(frequency),
+        "gamma": float(gamma),
+        "bc_rms": bc_rms.tolist(),
+        "abc_rms": abc_rms.tolist(),
+        "enhancement_pct": (100 * enhancement_rate(bc_rms, abc_rms)).tolist(),
+        "relative_deviation_bc": (bc_rms / TABLE3_BC - 1).tolist(),
+        "relative_deviation_abc": (abc_rms / TABLE3_ABC - 1).tolist(),
+    }
 
 
 def table3(form: str = "per-link", disturbance=PAPER_DISTURBANCE, gamma=PAPER_GAMMA) -> dict:

@@ -12,7 +12,7 @@ from .. import scenarios
 from .._io import write_all
 from ..engine import simulate
 from ..model import TwoLinkLeg
-from ..paper import TABLE3_ABC, TABLE3_BC, TABLE3_PRINTED_BOTH, TABLE3_PRINTED_RATES, table3
+from ..paper import TABLE3_ABC, TABLE3_BC, TABLE3_PRINTED_BOTH, TABLE3_PRINTED_RATES, table3, table3_sine
 from . import figures
 
 FIGURES = {
@@ -31,10 +31,11 @@ def compute() -> dict:
     """Everything the reproduction reports, computed before anything is written."""
     main = table3("per-link")
     vector = table3("vector")
+    sine = table3_sine("per-link")
     open_loop = scenarios.paper("open-loop")
     up = simulate(open_loop, throw=False)
     down = simulate(open_loop.replace(model=TwoLinkLeg(open_loop.model.params, gravity="down")), throw=False)
-    return {"per-link": main, "vector": vector, "open_loop_up": up, "open_loop_down": down}
+    return {"per-link": main, "vector": vector, "sine": sine, "open_loop_up": up, "open_loop_down": down}
 
 
 def _table_rows(t):
@@ -78,10 +79,31 @@ def _assumptions() -> str:
 - Simulation (not stated; assumed): 10 s, fixed-step RK4 at dt = 1 ms, controller sampled at 1 kHz with
   zero-order hold, torques saturated at +-100 N m (never reached here). RMS over all 10 001 samples.
 - Four numbers are fitted with four parameters, so agreement on those is by construction. What is *not* by
-  construction: a single constant load reproduces both BC values only with F2/F1 = 0.482 (the BC ratio
-  between the links fixes it, whatever the disturbance's shape), and no *common* adaptation gain reproduces
-  both ABC values (the best, about 868, misses both by about 11 %): the paper must have used different
-  gains per link. See `docs/table3.md`."""
+  construction: a single load reproduces both BC values only with F2/F1 = 0.482 (the BC ratio between the
+  links fixes it, whatever the disturbance's shape). *With this constant load*, no common adaptation gain
+  reproduces both ABC values (the best, about 868, misses both by about 11 %), hence the two fitted gains.
+  That is a property of the constant load, not of the paper: a sinusoidal load fits all four values with
+  one common gain (next section). The data do not tell which load, nor whether the gains differed per link.
+  See `docs/table3.md`."""
+
+
+def _sine_section(ts) -> str:
+    A, g, f = ts["amplitude_Nm"], ts["gamma"], ts["frequency_Hz"]
+    lines = ["| | BC RMS [rad] | paper BC | deviation | ABC RMS [rad] | paper ABC | deviation |",
+             "|---|---|---|---|---|---|---|"]
+    for j in range(2):
+        lines.append(f"| link {j + 1} | {ts['bc_rms'][j]:.5g} | {TABLE3_BC[j]:.5g} | {ts['relative_deviation_bc'][j]:+.3%} "
+                     f"| {ts['abc_rms'][j]:.4g} | {TABLE3_ABC[j]:.4g} | {ts['relative_deviation_abc'][j]:+.2%} |")
+    worst = max(abs(v) for v in ts["relative_deviation_bc"] + ts["relative_deviation_abc"])
+    return f"""The same scenario with the constant load replaced by F = [{A[0]}, {A[1]}] sin(2 pi {f:.4g} t) N m (the
+reference's frequency, 1/(2 pi) Hz, zero phase: assumed, like the constant shape) and **one common adaptation
+gain** gamma1 = gamma2 = {g}. The amplitudes are fitted to the BC column as the constant load was (per-link BC is
+linear in the load); the common gain minimises the larger relative ABC error (`kneelab.paper.fit_table3_sine`).
+Three parameters for four numbers, all matched within {worst:.2%}:
+
+""" + "\n".join(lines) + """
+
+So Table III does not decide between a constant load with gains per link and a sinusoidal load with one gain."""
 
 
 def render(data: dict) -> dict:
@@ -112,6 +134,10 @@ def render(data: dict) -> dict:
         "duration_s": 10.0, "dt_s": 1e-3, "control_period_s": 1e-3, "torque_limit_Nm": 100.0,
         "fitted": ["disturbance_Nm", "gamma"],
     }
+    sine = dict(data["sine"])
+    sine["fitted"] = ["amplitude_Nm", "gamma"]
+    sine["disturbance"] = "F = amplitude_Nm * sin(2 pi frequency_Hz t)"
+    payload["sine_load"] = sine
     payload["units"] = {"bc_rms": "rad", "abc_rms": "rad", "enhancement_pct": "%"}
     files["table3.json"] = json.dumps(payload, indent=2) + "\n"
 
@@ -155,12 +181,20 @@ Deviation from the paper (link 1 / link 2): BC {t['relative_deviation_bc'][0]:+.
 ABC {t['relative_deviation_abc'][0]:+.3%} / {t['relative_deviation_abc'][1]:+.3%}.
 
 **The paper's printed rates are inconsistent with its own RMS values.** (BC - ABC)/BC from its RMS values is
-{100 * (1 - TABLE3_ABC[0] / TABLE3_BC[0]):.3f} % for link 1 (printed 94.887 %) and
-{100 * (1 - TABLE3_ABC[1] / TABLE3_BC[1]):.4f} % for link 2 (printed 99.1857 %). Its "both links" row is the *sum*
-of the two links' RMS values (0.02744 + 0.06229 = 0.08973, printed 0.08974; 1.403e-4 + 5.072e-5 = 1.910e-4,
-printed 1.911e-4), not an RMS; its 99.7871 % follows from those sums. The last row above is the RMS over
-both links together, which the paper does not report. The abstract's "improvement rate 7.84 / 5.75" and "9 % / 7.4 %, 1.16 % / 1.65 %" match none
-of these numbers.
+{100 * (1 - TABLE3_ABC[0] / TABLE3_BC[0]):.4f} % for link 1 (printed 94.887 %) and
+{100 * (1 - TABLE3_ABC[1] / TABLE3_BC[1]):.5f} % for link 2 (printed 99.1857 %): both printed rates are these values
+with one "9" dropped (0.994887 printed as 0.94887, 0.9991857 as 0.991857), no digits transposed. Its "both links"
+row is the *sum* of the two links' RMS values (0.02744 + 0.06229 = 0.08973, printed 0.08974; 1.403e-4 + 5.072e-5 =
+1.910e-4, printed 1.911e-4), not an RMS; its 99.7871 % follows from those sums. The last row above is the RMS over
+both links together, which the paper does not report. The abstract's "improvement rate 7.84 / 5.75" are differences
+of its own percentages, 9 - 1.16 = 7.84 and 7.4 - 1.65 = 5.75 (percentage points), not ratios and not from
+Table III; those percentages themselves ("9 % / 7.4 %" for BC, "1.16 % / 1.65 %" for ABC) do not follow from the
+RMS values (BC/ABC = {TABLE3_BC[0] / TABLE3_ABC[0]:.1f} and {TABLE3_BC[1] / TABLE3_ABC[1]:.0f}), and the paper does
+not say what they are percentages of.
+
+## An equally good fit: a sinusoidal load with one adaptation gain
+
+{_sine_section(data["sine"])}
 
 ## The same scenario in the vector form
 
