@@ -305,3 +305,17 @@ def test_batch_rejects_bad_input(params, plant, match):
 def test_simulate_needs_a_scenario():
     with pytest.raises(ConfigError, match="load_scenario"):
         kneelab.simulate("examples/scenarios/paper-bc.toml")
+
+
+def test_a_run_in_chunks_gives_the_same_bits(monkeypatch):
+    """Long runs are taken in chunks (for progress and Ctrl-C): the carried state, held torque,
+    measurement, controller state in force and random stream must make that invisible."""
+    sc = kneelab.scenarios.paper("abc", form="vector").replace(
+        controller=AdaptiveBackstepping(gamma=(10, 10)), duration=3.0,
+        sensors=kneelab.Sensors(position_noise=1e-3, velocity="differentiated", encoder_counts=8192))
+    whole = kneelab.simulate(sc)
+    monkeypatch.setattr(kneelab.engine, "CHUNK_STEPS", 777)
+    chunked = kneelab.simulate(sc)
+    for name in ("x", "tau", "controller_state", "measured", "disturbance"):
+        assert getattr(whole, name).tobytes() == getattr(chunked, name).tobytes(), name
+    assert whole.stats["rms_error"].tobytes() == chunked.stats["rms_error"].tobytes()

@@ -10,36 +10,83 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from .errors import ConfigError, KneelabError
 
 
 def _cmd_reproduce(args) -> int:
     from .report import reproduce, summary_lines
 
+    from ._io import check_out_dir
+
+    check_out_dir(args.out)
     data = reproduce(args.out)
-    print("\n".join(summary_lines(data)))
-    print(f"wrote Table III, figures and report.md to {Path(args.out)}/")
+    _say("\n".join(summary_lines(data)))
+    _say(f"wrote Table III, figures and report.md to {Path(args.out)}/")
     return 0
 
 
 def _cmd_simulate(args) -> int:
     from . import metrics
-    from ._io import write_all
+    from ._io import Staged, check_out_dir
     from .config import load_scenario, scenario_to_toml
     from .engine import simulate
 
+    check_out_dir(args.out)
     scenario = load_scenario(args.scenario)
+    budget = _bytes(args.max_memory, "--max-memory")
+    need = estimate_bytes(scenario)
+    if need > budget:
+        raise ConfigError(
+            f"{scenario.name}: this run needs about {need / 2**30:.2f} GiB (logs and result.csv), more than --max-memory "
+            f"{budget / 2**30:.2f} GiB; set [simulation] log_every (e.g. {max(2, int(np.ceil(need / budget)))}), "
+            "shorten the run, or raise --max-memory"
+        )
+    warnings = scenario.warnings()
+    for w in warnings:
+        print(f"kneelab: warning: {_line(w)}", file=sys.stderr)
     resolved = scenario_to_toml(scenario)
-    result = simulate(scenario, engine=args.engine, throw=False)
+    result = simulate(scenario, engine=args.engine, throw=False, progress=not args.quiet)
     summary = metrics.summary(result)
-    write_all(args.out, {"result.csv": result.to_csv(), "metrics.json": json.dumps(summary, indent=2, allow_nan=False) + "\n",
-                         "scenario.toml": resolved})
-    rms = summary["rms_error"]
-    print(f"{scenario.name}: {result.message}; RMS error [{rms[0]:.4g}, {rms[1]:.4g}] rad; wrote {args.out}/")
+    summary["warnings"] = warnings
+    with Staged(args.out) as st:
+        st.write("result.csv", result.to_csv())
+        st.write("metrics.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        st.write("scenario.toml", resolved)
+        rms = summary["rms_error"]
+        _say(f"{scenario.name}: {result.message}; RMS error [{rms[0]:.4g}, {rms[1]:.4g}] rad; wrote {args.out}/")
+        st.commit()
     if not result.success:
-        print(f"kneelab: {result.message}", file=sys.stderr)
+        print(f"kneelab: {_line(result.message)}", file=sys.stderr)
         return 1
     return 0
+
+
+def estimate_bytes(scenario) -> int:
+    """Peak memory of ``kneelab simulate`` for ``scenario``: the logs plus the CSV text (about 24
+    bytes per number)."""
+    cols = 17 + len(scenario.controller.state_names)
+    return int(scenario.memory_bytes() + scenario.n_log_rows * cols * 24)
+
+
+def _bytes(text: str, flag: str) -> int:
+    units = {"": 1, "k": 2**10, "m": 2**20, "g": 2**30, "t": 2**40}
+    t = str(text).strip().lower().removesuffix("ib").removesuffix("b")
+    num, unit = (t[:-1], t[-1]) if t and t[-1] in "kmgt" else (t, "")
+    try:
+        v = float(num) * units[unit]
+    except (ValueError, KeyError):
+        raise ConfigError(f"{flag} {text!r} is not a size; write e.g. 4G, 512M or 1.5G") from None
+    if not v > 0 or v == float("inf"):
+        raise ConfigError(f"{flag} {text!r} must be a positive size, e.g. 4G")
+    return int(v)
+
+
+def _say(text: str) -> None:
+    """Print to stdout now, so that a failing stdout stops the command before files are moved in."""
+    print(text)
+    sys.stdout.flush()
 
 
 def _cmd_scenario(args) -> int:
@@ -67,6 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="run a scenario TOML file; writes result.csv, metrics.json and the resolved scenario.toml")
     s.add_argument("scenario", help="path of the scenario .toml file (docs/scenario-files.md)")
     s.add_argument("--out", required=True, help="output directory")
+    s.add_argument("--max-memory", default="4G", help="refuse runs that need more memory than this (default 4G)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--engine", default="compiled", choices=["compiled", "python"],
                    help="compiled (default) or python: the same loop, uncompiled, for debugging")
     s.set_defaults(func=_cmd_simulate)
@@ -78,20 +127,37 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _line(text: str) -> str:
+    """One terminal line: newlines and control characters (ESC...) shown escaped, never raw."""
+    out = []
+    for ch in str(text):
+        if ch == "\n":
+            out.append("\\n")
+        elif ch.isprintable() or ch == " ":
+            out.append(ch)
+        else:
+            out.append(ch.encode("unicode_escape").decode("ascii"))
+    return "".join(out)
+
+
 def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
         return args.func(args)
+    except KeyboardInterrupt:
+        print("kneelab: interrupted; nothing was written", file=sys.stderr)
+        return 130
     except ConfigError as exc:
-        print(f"kneelab: error: {exc}", file=sys.stderr)
+        print(f"kneelab: error: {_line(exc)}", file=sys.stderr)
         return 2
     except KneelabError as exc:
-        print(f"kneelab: {exc}", file=sys.stderr)
+        print(f"kneelab: {_line(exc)}", file=sys.stderr)
         return 1
     except OSError as exc:
-        print(f"kneelab: error: {exc.strerror or exc}: {exc.filename or ''}", file=sys.stderr)
-        return 2
+        where = f": {exc.filename}" if getattr(exc, "filename", None) else ""
+        print(f"kneelab: error: {_line(exc.strerror or exc)}{_line(where)}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

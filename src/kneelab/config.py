@@ -122,15 +122,50 @@ def load_scenario(path) -> Scenario:
     if not path.is_file():
         raise ConfigError(f"scenario file {str(path)!r} does not exist; give the path of a .toml file")
     try:
-        d = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: malformed TOML: {exc}") from None
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ConfigError(f"{path}: {size} bytes is not a scenario file (at most {MAX_FILE_BYTES} bytes)")
+        text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError:
         raise ConfigError(f"{path}: not a UTF-8 text file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot be read: {exc.strerror or exc}") from None
+    try:
+        d = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: {_toml_message(str(exc), text)}") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: malformed TOML: arrays or tables nested too deeply") from None
+    if not d:
+        raise ConfigError(
+            f"{path}: the file has no keys (empty, or comments only); it would run the uncontrolled default leg. "
+            "Give at least a [controller] table (docs/scenario-files.md)"
+        )
     try:
         return scenario_from_dict(d, name=path.stem)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
+
+
+MAX_FILE_BYTES = 1_000_000
+
+
+def _toml_message(msg: str, text: str) -> str:
+    """tomllib's message, with the key named for a duplicate."""
+    import re
+
+    m = re.search(r"\(at line (\d+), column (\d+)\)", msg)
+    t = re.search(r"Cannot declare \((.*?)\) twice", msg)
+    if m and t:
+        name = ".".join(part.strip().strip("'\"") for part in t.group(1).split(",") if part.strip())
+        return f"malformed TOML: line {m.group(1)}: table [{_safe(name)}] is given twice (a key or table may appear once)"
+    if m and "overwrite" in msg.lower():
+        lines = text.splitlines()
+        n = int(m.group(1))
+        line = lines[n - 1] if 0 < n <= len(lines) else ""
+        key = line.split("=", 1)[0].strip() if "=" in line else line.strip()
+        return f"malformed TOML: line {n}: {_safe(key)} is given twice (a key or table may appear once)"
+    return f"malformed TOML: {msg}"
 
 
 def _leg_table(leg: TwoLinkLeg) -> dict:

@@ -13,7 +13,8 @@ from .model import TwoLinkLeg
 from .references import Sine
 from .sensors import Sensors
 
-MAX_LOG_ROWS = 20_000_001  #: rows a run may log (about 32 doubles per row: 5 GB); use log_every beyond
+MAX_STEPS = 1e12  #: integration steps a run may take (a day of simulated time at 10 kHz is 8.6e8)
+MAX_LOG_ROWS = 20_000_001  #: rows a run may log (about 20 doubles per row: 3.2 GB); use log_every beyond
 LOG_ROW_DOUBLES = 17  #: doubles per logged row, plus one per controller state
 
 
@@ -105,9 +106,20 @@ class Scenario:
         object.__setattr__(self, "disturbances", dists)
         if not isinstance(self.sensors, Sensors):
             raise ConfigError(f"sensors must be a kneelab.Sensors, got {type(self.sensors).__name__}")
-        object.__setattr__(self, "duration", scalar(self.duration, "simulation.duration", positive=True))
-        object.__setattr__(self, "dt", scalar(self.dt, "simulation.dt", positive=True))
+        object.__setattr__(self, "duration", scalar(self.duration, "simulation.duration", positive=True, high=1e9))
+        object.__setattr__(self, "dt", scalar(self.dt, "simulation.dt", positive=True, high=1.0))
+        steps = self.duration / self.dt
+        if not steps <= MAX_STEPS:
+            raise ConfigError(
+                f"simulation.duration / dt = {self.duration:g} s / {self.dt:g} s = {steps:.3g} steps, more than the "
+                f"{MAX_STEPS:.0e} a run may take; shorten the duration or use a larger dt"
+            )
         cp = self.dt if self.control_period is None else scalar(self.control_period, "simulation.control_period", positive=True)
+        if cp > self.duration:
+            raise ConfigError(
+                f"simulation.control_period = {cp:g} s is longer than the run (duration = {self.duration:g} s): the "
+                "controller would be sampled once; give a control period of at most the duration"
+            )
         object.__setattr__(self, "control_period", cp)
         object.__setattr__(self, "torque_limit", scalar(self.torque_limit, "simulation.torque_limit", positive=True))
         object.__setattr__(self, "max_velocity", scalar(self.max_velocity, "simulation.max_velocity", positive=True))
@@ -151,7 +163,19 @@ class Scenario:
             from .schema import Vector
 
             x0 = Vector(n=4, broadcast=False, names="q1, q2, qd1, qd2").check(self.initial_state, "simulation.initial_state")
+            if np.max(np.abs(x0[2:])) > self.max_velocity:
+                raise ConfigError(
+                    f"simulation.initial_state has a velocity of {np.max(np.abs(x0[2:])):g} rad/s, above max_velocity = "
+                    f"{self.max_velocity:g} rad/s: the run would count as diverged at once; lower it or raise max_velocity"
+                )
             object.__setattr__(self, "initial_state", x0)
+
+    def warnings(self) -> list[str]:
+        """What is suspicious but possible (the CLI prints each once and records them in metrics.json)."""
+        out = []
+        for comp in (self.controller, self.reference, *self.disturbances, self.sensors):
+            out += comp.warnings(self)
+        return out
 
     @property
     def true_plant(self) -> TwoLinkLeg:

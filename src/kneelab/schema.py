@@ -284,6 +284,10 @@ class Component:
     def validate(self):
         """Cross-field checks; override (raise ConfigError naming the keys)."""
 
+    def warnings(self, scenario) -> list[str]:
+        """What is suspicious about this component in ``scenario`` (possible, so not refused)."""
+        return []
+
     # -- data ---------------------------------------------------------------------------------
     def values(self) -> dict:
         return {f.name: getattr(self, f.name) for f in spec_fields(self)}

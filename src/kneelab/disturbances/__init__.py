@@ -73,6 +73,13 @@ class Step(Disturbance):
 
     kernel = step_kernel
 
+    def warnings(self, scenario):
+        late = [i + 1 for i in range(2) if self.time[i] > scenario.duration and self.value[i] != 0]
+        if late:
+            return [f"disturbance step time {self.time.tolist()} s is after the end of the run ({scenario.duration:g} s) "
+                    f"for joint {late}: that load never acts"]
+        return []
+
 
 DISTURBANCES = REGISTRY["disturbance"]
 

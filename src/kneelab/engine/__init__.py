@@ -85,12 +85,27 @@ def _divergence_message(sc, ft, fx):
         return f"simulation diverged at t = {ft:.6g} s ({why}): x = {fx} [q1, q2, qd1, qd2]"
 
 
-def simulate(scenario, *, engine: str = "compiled", throw: bool = True) -> Result:
+CHUNK_STEPS = 1_000_000  #: a long run is taken in chunks of this many steps (same bits as one call)
+PROGRESS_STEPS = 5_000_000  #: runs of at least this many steps show a progress bar (on a terminal)
+
+
+def _progress(total, show):
+    import sys
+
+    if not show or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="step", unit_scale=True, desc="simulating", leave=False)
+
+
+def simulate(scenario, *, engine: str = "compiled", throw: bool = True, progress: bool = False) -> Result:
     """Run a :class:`~kneelab.scenario.Scenario`; returns a :class:`~kneelab.result.Result`.
 
     A run that diverges (a non-finite state or |qd| > ``scenario.max_velocity``) stops there.
     With ``throw=True`` (default) that raises :class:`SimulationError` (its ``.result`` holds
     what was computed); with ``throw=False`` it is recorded in ``result.success``/``message``.
+    ``progress=True`` shows a progress bar on a terminal for long runs.
     """
     _check_scenario(scenario)
     if engine not in ENGINES:
@@ -112,10 +127,26 @@ def simulate(scenario, *, engine: str = "compiled", throw: bool = True) -> Resul
     acc = np.empty(NACC)
     out_x = np.full(4, np.nan)
     cs = p.cs0.copy()
+    cu = p.cs0.copy()
     ss = p.ss0.copy()
+    carry = np.empty(10)
     fn = mod.run if engine == "compiled" else mod.run.py_func
-    rows, fail = fn(p.pp, p.pc, cs, p.pr, p.ps, ss, *p.pds, p.x0, *p.args, np.uint32(seed32_of(sc)), sc.log_every,
-                    t_log, x_log, r_log, u_log, f_log, c_log, y_log, acc, out_x)
+    N = sc.n_steps
+    chunk = CHUNK_STEPS if engine == "compiled" else 2_000
+    bar = _progress(N, progress and N >= PROGRESS_STEPS)
+    rows, fail, k0 = 0, -1, 0
+    seed = np.uint32(seed32_of(sc))
+    try:
+        while k0 <= N and fail < 0:
+            k1 = min(k0 + chunk, N + 1)
+            rows, fail = fn(p.pp, p.pc, cs, cu, p.pr, p.ps, ss, *p.pds, p.x0, *p.args, seed, sc.log_every,
+                            k0, k1, carry, rows, t_log, x_log, r_log, u_log, f_log, c_log, y_log, acc, out_x)
+            if bar is not None:
+                bar.update(k1 - k0)
+            k0 = k1
+    finally:
+        if bar is not None:
+            bar.close()
     if fail < 0:
         success, message, ft, fx = True, f"completed {sc.duration:g} s", None, None
     else:

@@ -6,6 +6,8 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from ..errors import ConfigError
 
 _FIELDS_DOC = {
@@ -19,6 +21,10 @@ _FIELDS_DOC = {
     "r2": "knee to shank centre of mass [m]",
     "g": "gravitational acceleration [m/s^2]",
 }
+
+
+#: upper bounds that no leg (or robot arm simulated as one) comes near: they refuse typos and 1e308
+MAX_VALUE = {"m1": 1e4, "m2": 1e4, "I1": 1e4, "I2": 1e4, "L1": 100.0, "L2": 100.0, "r1": 100.0, "r2": 100.0, "g": 1e3}
 
 
 @dataclass(frozen=True)
@@ -43,14 +49,21 @@ class LegParams:
     def __post_init__(self):
         for name in _FIELDS_DOC:
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
                 raise ConfigError(
                     f"LegParams.{name} = {value!r} is not a number; give the {_FIELDS_DOC[name]}"
                 )
-            value = float(value)
+            try:
+                value = float(value)
+            except OverflowError:
+                raise ConfigError(f"LegParams.{name} = {value} is too large; give the {_FIELDS_DOC[name]}") from None
             object.__setattr__(self, name, value)
             if not math.isfinite(value):
                 raise ConfigError(f"LegParams.{name} = {value} is not finite; give a finite {_FIELDS_DOC[name]}")
+            if value > MAX_VALUE[name]:
+                raise ConfigError(
+                    f"LegParams.{name} = {value:g} is beyond any leg (at most {MAX_VALUE[name]:g}); give the {_FIELDS_DOC[name]}"
+                )
             if name == "g":
                 if value < 0:
                     raise ConfigError(

@@ -63,6 +63,14 @@ class Sine(Reference):
 
     kernel = sine_kernel
 
+    def warnings(self, scenario):
+        nyquist = 0.5 / scenario.control_period
+        f = float(np.max(self.frequency))
+        if f > nyquist:
+            return [f"reference.frequency = {f:g} Hz is above the control rate's Nyquist frequency ({nyquist:g} Hz): "
+                    "the controller cannot follow it"]
+        return []
+
 
 @njit(cache=True, error_model="numpy")
 def minimum_jerk_kernel(p, t):
@@ -93,6 +101,11 @@ class MinimumJerk(Reference):
     t0: float = param(0.0, Real(unit="s", nonnegative=True, high=1e9), "start time of the move")
 
     kernel = minimum_jerk_kernel
+
+    def warnings(self, scenario):
+        if self.t0 >= scenario.duration:
+            return [f"reference.t0 = {self.t0:g} s is at or after the end of the run ({scenario.duration:g} s): the move never starts"]
+        return []
 
 
 REFERENCES = REGISTRY["reference"]  #: the registry's references by type name (a live view)
