@@ -18,7 +18,10 @@ measuring qdd: z = F^ + L M^(q) qd with z_dot = L (tau - n^ + M^_dot qd - F^), s
 F~_dot = -L F~ for a constant load. It is discretised by forward Euler at the control period with
 the applied (saturated) torque; stable for L T < 2. Knee-only: the same for joint 2 with the
 thigh's acceleration known (z_2 = F^_2 + L_2 M^22 qd_2). State: z1, z2, Fhat1, Fhat2 and a
-start flag (z is set so that F^ = initial_estimate at the first sample).
+start flag (z is set so that F^ = initial_estimate at the first sample). F^ = z - L M^(q) qd is a
+function of the current measurement, so the estimate used at sample k is not part of the state
+that enters it: the ``Fhat1, Fhat2`` columns hold the estimate of the *previous* sample
+(``initial_estimate`` at t = 0), one sample behind ABC's, whose F^ is its state.
 Defaults: c as BC (9, 9, 9, 9), k = [2, 1] N m, phi = 0.5 rad/s, observer_gain L = 50 1/s.
 """
 
@@ -91,6 +94,9 @@ class BacksteppingSlidingMode(Controller):
     initial_estimate: np.ndarray = param(0.0, Vector(unit="N m"), "F^ at the first sample")
 
     state_names = ("z1", "z2", "Fhat1", "Fhat2", "started")
+
+    def initial_state(self):
+        return np.array([0.0, 0.0, self.initial_estimate[0], self.initial_estimate[1], 0.0])
 
 
 _M = BacksteppingSlidingMode.layout()
