@@ -112,6 +112,8 @@ def bad_value(spec):
 def place(d, table, type_name, key, value):
     if table in ("controller", "reference"):
         d[table] = {"type": type_name, key: value}
+        if type_name == "csv" and key != "path":
+            d[table]["path"] = "cycle.csv"  # required; the bad key is checked before the file is read
     elif table == "disturbance":
         d["disturbance"] = [{"type": type_name, key: value}]
     elif table == "plant.scale":
@@ -256,11 +258,12 @@ def valid_value(spec):
     if isinstance(spec, Flag):
         return st.booleans()
     if isinstance(spec, Integer):
-        return st.integers(max(spec.low or 0, 1), 100000)
+        return st.integers(max(spec.low or 0, 1), min(spec.high or 100000, 100000))
     raise AssertionError(spec)
 
 
-COMPONENT_TARGETS = [t for t in TARGETS if t[0] in ("controller", "reference", "disturbance", "sensors")]
+COMPONENT_TARGETS = [t for t in TARGETS if t[0] in ("controller", "reference", "disturbance", "sensors")
+                     and not isinstance(t[3], Text) and not (t[0] == "reference" and t[1] == "csv")]
 
 
 @VALID
@@ -277,6 +280,8 @@ def test_valid_files_from_the_schema_run(tmp_path_factory, data):
             d["disturbance"] = [{"type": type_name}]
         tgt = d["disturbance"][0] if table == "disturbance" else d[table]
         tgt[key] = data.draw(valid_value(spec))
+    if d["reference"]["type"] == "gait" and d["reference"].get("dataset") == "gaitanalysistoolkit":
+        d["reference"].pop("speed", None)  # speed classes are schwartz2008's
     tmp = tmp_path_factory.mktemp("valid")
     code, err, out = _run_quiet(tmp, tomli_w.dumps(d))
     assert code in (0, 1), err  # 1: the run diverged, said so, and still wrote its files

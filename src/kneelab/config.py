@@ -56,8 +56,9 @@ def _choice(table, key, allowed, default, where):
     return v
 
 
-def scenario_from_dict(d: dict, name: str = "scenario") -> Scenario:
-    """Build and validate a Scenario from the parsed TOML table ``d``."""
+def scenario_from_dict(d: dict, name: str = "scenario", base_dir=None) -> Scenario:
+    """Build and validate a Scenario from the parsed TOML table ``d``; relative file paths in it
+    (a csv reference's ``path``) are taken relative to ``base_dir`` (the scenario file's folder)."""
     _check_keys(d, TOP_KEYS, "scenario")
     model_t = _table(d.get("model", {}), "model")
     _check_keys(model_t, MODEL_KEYS, "model")
@@ -89,7 +90,12 @@ def scenario_from_dict(d: dict, name: str = "scenario") -> Scenario:
         plant = TwoLinkLeg(pp, gravity=gravity, actuated=actuated)
 
     ctrl = from_table("controller", d.get("controller", {"type": "none"}), "controller")
-    ref = from_table("reference", d.get("reference", {"type": "sine"}), "reference", default_type=None)
+    ref_t = d.get("reference", {"type": "sine"})
+    if isinstance(ref_t, dict) and isinstance(ref_t.get("path"), str) and base_dir is not None:
+        p = Path(ref_t["path"])
+        if not p.is_absolute():
+            ref_t = {**ref_t, "path": str((Path(base_dir) / p).resolve())}
+    ref = from_table("reference", ref_t, "reference", default_type=None)
 
     dist_t = d.get("disturbance", [])
     if isinstance(dist_t, dict):
@@ -142,7 +148,7 @@ def load_scenario(path) -> Scenario:
             "Give at least a [controller] table (docs/scenario-files.md)"
         )
     try:
-        return scenario_from_dict(d, name=path.stem)
+        return scenario_from_dict(d, name=path.stem, base_dir=path.parent)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
 

@@ -63,6 +63,9 @@ def summary(result) -> dict:
         "units": {"rms_error": "rad", "max_abs_error": "rad", "rms_torque": "N m", "rms_torque_rate": "N m/s",
                   "saturated_fraction": "1"},
     }
+    ref = result.scenario.reference.report() if result.scenario is not None else {}
+    if ref:
+        out["reference"] = ref
     if not result.success:
         out["failure_time"] = finite_or_none(result.failure_time)
         out["failure_state"] = lst(result.failure_state)

@@ -73,13 +73,25 @@ class Result:
             return np.column_stack([self.state("Fhat1"), self.state("Fhat2")])
         return np.zeros_like(self.q)
 
+    @property
+    def percent(self) -> np.ndarray | None:
+        """(N,) gait-cycle percent (0 at heel strike) for a gait reference, else None."""
+        T = getattr(self.scenario.reference, "cycle_period", None) if self.scenario is not None else None
+        if T is None:
+            return None
+        return 100.0 * np.mod(self.t, T) / T
+
     def columns(self) -> tuple[str, ...]:
-        return CSV_COLUMNS + tuple(self.state_names) + MEASURED_COLUMNS
+        extra = ("percent",) if self.percent is not None else ()
+        return CSV_COLUMNS + tuple(self.state_names) + MEASURED_COLUMNS + extra
 
     def table(self) -> np.ndarray:
         """(N, len(columns())) in the order of :meth:`columns`."""
-        return np.column_stack([self.t, self.q, self.qd, self.q_ref, self.tau, self.qd_ref, self.disturbance,
-                                self.controller_state, self.measured])
+        cols = [self.t, self.q, self.qd, self.q_ref, self.tau, self.qd_ref, self.disturbance, self.controller_state, self.measured]
+        pct = self.percent
+        if pct is not None:
+            cols.append(pct)
+        return np.column_stack(cols)
 
     def to_csv(self) -> str:
         buf = io.StringIO()

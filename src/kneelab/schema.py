@@ -97,14 +97,20 @@ class Real(Spec):
     nonnegative: bool = False
     low: float | None = None
     high: float | None = None
+    optional: bool = False  #: None allowed (the component resolves it; packs as 0)
 
     def check(self, value, key):
+        if value is None and self.optional:
+            return None
         v = _to_float(value, key)
         _bounds_check(v, key, self.positive, self.nonnegative, self.low, self.high)
         return v
 
     def describe(self):
         return "a number" + (" > 0" if self.positive else " >= 0" if self.nonnegative else "")
+
+    def encode(self, value):
+        return [0.0 if value is None else float(value)]
 
     def check_array(self, arr, key):
         _bounds_check(arr, key, self.positive, self.nonnegative, self.low, self.high)
@@ -247,10 +253,16 @@ class Text(Spec):
         return "a string"
 
 
+REQUIRED = dataclasses.MISSING  #: the default of a key that must be given (put such fields first)
+
+
 def param(default, spec: Spec, doc: str = ""):
-    """A component field: its default, its :class:`Spec` and a one-line description with units."""
+    """A component field: its default (or :data:`REQUIRED`), its :class:`Spec` and a one-line
+    description with units."""
     if doc and not spec.doc:
         spec = dataclasses.replace(spec, doc=doc)
+    if default is REQUIRED:
+        return field(metadata={"spec": spec})
     if isinstance(default, (list, tuple)):
         return field(default=tuple(default), metadata={"spec": spec})
     return field(default=default, metadata={"spec": spec})
@@ -283,6 +295,10 @@ class Component:
 
     def validate(self):
         """Cross-field checks; override (raise ConfigError naming the keys)."""
+
+    def report(self) -> dict:
+        """Facts about this component worth recording with a run (a gait fit's error, ...)."""
+        return {}
 
     def warnings(self, scenario) -> list[str]:
         """What is suspicious about this component in ``scenario`` (possible, so not refused)."""
@@ -402,6 +418,10 @@ def from_table(kind: str, table, where: str | None = None, default_type: str | N
         if key != "type" and key not in allowed:
             raise ConfigError(f"unknown key {where}.{_safe(key)} for type {t!r}; allowed keys: {', '.join(sorted(allowed | {'type'}))}")
     kwargs = {k: v for k, v in table.items() if k != "type"}
+    for f in spec_fields(cls):
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING and f.name not in kwargs:
+            spec = f.metadata["spec"]
+            raise ConfigError(f"{where}.{f.name} is required for type {t!r}: {spec.doc or spec.describe()}")
     try:
         return cls(**kwargs, **(extra or {}))
     except ConfigError as exc:
@@ -435,7 +455,7 @@ def field_docs(cls) -> list[tuple[str, object, str, str]]:
     rows = []
     for f in spec_fields(cls):
         spec = f.metadata["spec"]
-        default = f.default if f.default is not dataclasses.MISSING else None
+        default = f.default
         rows.append((f.name, default, spec.describe() + (f" [{spec.unit}]" if spec.unit else ""), spec.doc))
     return rows
 
@@ -447,6 +467,8 @@ def finite_or_none(x):
 
 
 def _fmt_default(v) -> str:
+    if v is dataclasses.MISSING:
+        return "required"
     if v is None:
         return "—"
     if isinstance(v, tuple):

@@ -115,4 +115,6 @@ def make_reference(kind: str, **kwargs):
     return from_table("reference", {"type": kind, **kwargs})
 
 
-__all__ = ["REFERENCES", "MinimumJerk", "RefSample", "Reference", "Sine", "make_reference"]
+from .gait import CsvCycle, Gait  # noqa: E402  (registers "gait" and "csv")
+
+__all__ = ["CsvCycle", "Gait", "REFERENCES", "MinimumJerk", "RefSample", "Reference", "Sine", "make_reference"]

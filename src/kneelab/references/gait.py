@@ -1,0 +1,311 @@
+"""Human gait references: one gait cycle of hip and knee angles, turned into the model's absolute
+link angles and fitted by a periodic Fourier series with analytic first and second derivatives.
+
+Mapping (``docs/gait.md``): with hip flexion ``h`` (thigh relative to the pelvis, flexion
+positive), pelvic tilt ``p`` (anterior positive; zero when a dataset has none) and knee flexion
+``k`` (flexion positive), all in degrees at this edge and converted once to rad,
+
+    theta1 = h - p          (the thigh from the vertical, forward positive)
+    theta2 = theta1 - k     (the shank from the vertical: knee flexion swings it back)
+
+for both gravity conventions: with ``gravity = "down"`` these are angles from the downward
+vertical (a hanging, walking leg); with the paper's ``"up"`` the same numbers are tracked by the
+paper's inverted model. t = 0 is heel strike (0 % of the cycle) and the reference repeats every
+``period`` seconds.
+
+The fit: ``theta(t) = a0 + sum_k a_k cos(k w t) + b_k sin(k w t)``, ``w = 2 pi / period``, least
+squares on the cycle's samples; ``harmonics`` defaults to the smallest number whose fit is within
+0.5 deg of every sample of both angles.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from ..errors import ConfigError
+from ..schema import REQUIRED, Choice, Integer, Real, Text, param, register
+from . import Reference
+
+DEG = math.pi / 180.0
+MAX_HARMONICS = 20
+FIT_TOLERANCE_DEG = 0.5
+DATASETS = ("schwartz2008", "gaitanalysistoolkit")
+LEG_LENGTH = 0.302 + 0.332  #: [m] L1 + L2 of the paper's Table I: scales Schwartz's dimensionless stride times
+SPEEDS = ("very-slow", "slow", "free", "fast", "very-fast")
+
+
+@njit(cache=True, error_model="numpy")
+def fourier_kernel(p, t):
+    # p = period, H, then per joint: a0, a_1..a_H, b_1..b_H
+    T = p[0]
+    H = int(p[1])
+    w = 2.0 * math.pi / T
+    th = w * t
+    c1 = math.cos(th)
+    s1 = math.sin(th)
+    i1 = 2
+    i2 = 3 + 2 * H
+    q1 = p[i1]
+    q2 = p[i2]
+    v1 = 0.0
+    v2 = 0.0
+    a1 = 0.0
+    a2 = 0.0
+    ck = 1.0
+    sk = 0.0
+    for k in range(1, H + 1):
+        ck, sk = ck * c1 - sk * s1, sk * c1 + ck * s1
+        kw = k * w
+        ca = p[i1 + k]
+        sa = p[i1 + H + k]
+        cb = p[i2 + k]
+        sb = p[i2 + H + k]
+        q1 += ca * ck + sa * sk
+        q2 += cb * ck + sb * sk
+        v1 += kw * (sa * ck - ca * sk)
+        v2 += kw * (sb * ck - cb * sk)
+        a1 -= kw * kw * (ca * ck + sa * sk)
+        a2 -= kw * kw * (cb * ck + sb * sk)
+    return q1, q2, v1, v2, a1, a2
+
+
+def fit_fourier(percent, y, harmonics):
+    """Least-squares coefficients [a0, a_1..a_H, b_1..b_H] of y(percent) (one cycle)."""
+    phi = 2 * np.pi * np.asarray(percent) / 100.0
+    cols = [np.ones_like(phi)] + [np.cos(k * phi) for k in range(1, harmonics + 1)] + \
+           [np.sin(k * phi) for k in range(1, harmonics + 1)]
+    A = np.column_stack(cols)
+    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    return coef, A @ coef
+
+
+@dataclass(frozen=True)
+class Cycle:
+    """One gait cycle: percent (n,), absolute angles theta (n, 2) [rad], their SD band (n, 2)
+    [rad] or None, the knee moment (n,) [N m/kg] and its SD or None, the stride time [s] or None."""
+
+    name: str
+    percent: np.ndarray
+    theta: np.ndarray
+    theta_sd: np.ndarray | None
+    knee_moment: np.ndarray | None
+    knee_moment_sd: np.ndarray | None
+    stride_time: float | None
+    source: str
+
+
+def _unique_cycle(percent, *cols):
+    """Drop the 100 % sample when 0 % is also present (the same phase of a periodic cycle)."""
+    percent = np.asarray(percent, dtype=float)
+    keep = ~((percent >= 100.0) & np.any(percent <= 0.0))
+    return (percent[keep],) + tuple(None if c is None else np.asarray(c)[keep] for c in cols)
+
+
+def to_absolute(hip_deg, knee_deg, pelvis_tilt_deg=None) -> np.ndarray:
+    """(n, 2) [theta1, theta2] in rad from hip and knee flexion (and pelvic tilt) in degrees."""
+    hip = np.asarray(hip_deg, dtype=float)
+    thigh = hip - (0.0 if pelvis_tilt_deg is None else np.asarray(pelvis_tilt_deg, dtype=float))
+    return np.column_stack([thigh, thigh - np.asarray(knee_deg, dtype=float)]) * DEG
+
+
+def _data_dir():
+    return resources.files("kneelab").joinpath("data", "gait")
+
+
+@lru_cache(maxsize=None)
+def _metadata() -> dict:
+    try:
+        return json.loads(_data_dir().joinpath("metadata.json").read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError("kneelab's gait data is missing from this installation (kneelab/data/gait); reinstall kneelab") from None
+
+
+def _read_columns(text: str, where: str) -> dict:
+    rows = list(csv.reader(line for line in text.splitlines() if line.strip() and not line.startswith("#")))
+    if not rows:
+        raise ConfigError(f"{where}: the file is empty; give a header row and one row per sample")
+    head = [h.strip() for h in rows[0]]
+    cols = {h: [] for h in head}
+    for i, row in enumerate(rows[1:], start=2):
+        if len(row) != len(head):
+            raise ConfigError(f"{where}: row {i} has {len(row)} values but the header has {len(head)} columns")
+        for h, v in zip(head, row):
+            try:
+                x = float(v)
+            except ValueError:
+                raise ConfigError(f"{where}: row {i}, column {h!r}: {v.strip()!r} is not a number") from None
+            if not math.isfinite(x):
+                raise ConfigError(f"{where}: row {i}, column {h!r}: {v.strip()!r} is not finite; give a number")
+            cols[h].append(x)
+    return {h: np.array(v) for h, v in cols.items()}
+
+
+@lru_cache(maxsize=None)
+def dataset_cycle(dataset: str, speed: str = "free") -> Cycle:
+    """The vendored cycle of ``dataset`` (and ``speed`` for schwartz2008)."""
+    meta = _metadata()
+    if dataset == "schwartz2008":
+        key = f"schwartz2008_{speed}"
+    else:
+        key = "gaitanalysistoolkit_trial"
+    entry = meta["files"][key]
+    text = _data_dir().joinpath(entry["file"]).read_text(encoding="utf-8")
+    c = _read_columns(text, entry["file"])
+    pelvis = c.get("pelvis_tilt_deg")
+    pct, hip, knee, hip_sd, knee_sd, pel, km, kms = _unique_cycle(
+        c["percent"], c["hip_deg"], c["knee_deg"], c.get("hip_sd_deg"), c.get("knee_sd_deg"), pelvis,
+        c.get("knee_moment_Nm_per_kg"), c.get("knee_moment_sd_Nm_per_kg"))
+    theta = to_absolute(hip, knee, pel)
+    T = entry.get("stride_time_s")
+    dimless = (entry.get("dimensionless") or {}).get("stride_time")
+    if T is None and dimless is not None:
+        # Schwartz 2008 gives the stride time only without dimension (Hof 1996: t* = t / sqrt(l/g));
+        # we scale it to the paper's leg, l = L1 + L2 of Table I (docs/gait.md)
+        T = float(dimless) * math.sqrt(LEG_LENGTH / 9.81)
+    sd = None
+    if hip_sd is not None and knee_sd is not None:
+        # the band shown with each angle: the hip's SD for theta1, the knee's for the knee angle
+        sd = np.column_stack([hip_sd, knee_sd]) * DEG
+    return Cycle(key, pct, theta, sd, km, kms, T, entry.get("source", dataset))
+
+
+def read_cycle_csv(path) -> Cycle:
+    """A user's gait cycle: a CSV with columns ``percent, hip_deg, knee_deg`` (0-100, flexion
+    positive, degrees). Every error names the file, the row and the column."""
+    path = Path(path)
+    where = str(path)
+    if not path.is_file():
+        raise ConfigError(f"reference.path = {where!r} does not exist; give a CSV file with columns percent, hip_deg, knee_deg")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{where}: cannot be read as UTF-8 text ({exc})") from None
+    c = _read_columns(text, where)
+    for col in ("percent", "hip_deg", "knee_deg"):
+        if col not in c:
+            raise ConfigError(f"{where}: column {col!r} is missing; the header must have percent, hip_deg, knee_deg (has {', '.join(c)})")
+    pct = c["percent"]
+    if len(pct) < 8:
+        raise ConfigError(f"{where}: {len(pct)} rows is too few for a gait cycle; give at least 8 (e.g. every 2 %)")
+    if pct[0] != 0.0 or pct[-1] != 100.0:
+        row = 2 if pct[0] != 0.0 else len(pct) + 1
+        raise ConfigError(f"{where}: row {row}, column 'percent': the cycle must run from 0 to 100 (got {pct[0]:g} .. {pct[-1]:g})")
+    bad = np.nonzero(np.diff(pct) <= 0)[0]
+    if bad.size:
+        i = int(bad[0]) + 3
+        raise ConfigError(f"{where}: row {i}, column 'percent': {pct[bad[0] + 1]:g} does not increase; percent must run 0 -> 100 monotonically")
+    for col in ("hip_deg", "knee_deg"):
+        v = c[col]
+        big = np.nonzero(np.abs(v) > 180.0)[0]
+        if big.size:
+            raise ConfigError(f"{where}: row {int(big[0]) + 2}, column {col!r}: {v[big[0]]:g} deg is beyond +-180 deg")
+        if np.all(np.abs(v) < np.pi) and np.ptp(v) > 0:
+            raise ConfigError(
+                f"{where}: column {col!r}: every value is within +-pi ({np.min(v):.3g} .. {np.max(v):.3g}): these look like radians; "
+                "the column must be in degrees"
+            )
+    p2, hip, knee = _unique_cycle(pct, c["hip_deg"], c["knee_deg"])
+    return Cycle(path.name, p2, to_absolute(hip, knee), None, None, None, None, where)
+
+
+def choose_harmonics(cycle: Cycle, harmonics: int | None):
+    """(H, coefficients (2, 1+2H), fit RMS [rad] (2,), max error [rad] (2,)) of the periodic fit."""
+    n = len(cycle.percent)
+    hmax = min(MAX_HARMONICS, (n - 1) // 2)
+    candidates = [harmonics] if harmonics is not None else range(1, hmax + 1)
+    for H in candidates:
+        if H > hmax:
+            raise ConfigError(f"reference.harmonics = {H} is too many for {n} samples; use at most {hmax}")
+        coefs, errs = [], []
+        for j in range(2):
+            c, fit = fit_fourier(cycle.percent, cycle.theta[:, j], H)
+            coefs.append(c)
+            errs.append(fit - cycle.theta[:, j])
+        err = np.array(errs)
+        mx = np.max(np.abs(err), axis=1)
+        if harmonics is not None or np.all(mx <= FIT_TOLERANCE_DEG * DEG):
+            return H, np.array(coefs), np.sqrt(np.mean(err**2, axis=1)), mx
+    return H, np.array(coefs), np.sqrt(np.mean(err**2, axis=1)), mx
+
+
+class _CycleReference(Reference):
+    """Shared by the gait and csv references: the fit, its report and the kernel."""
+
+    kernel = fourier_kernel
+
+    def cycle(self) -> Cycle:  # pragma: no cover - overridden
+        raise ConfigError("abstract")
+
+    def _fit(self):
+        fit = self.__dict__.get("_fit_cache")
+        if fit is None:
+            fit = choose_harmonics(self.cycle(), self.harmonics)
+            object.__setattr__(self, "_fit_cache", fit)
+        return fit
+
+    def pack(self):
+        H, coefs, _, _ = self._fit()
+        return np.concatenate([[self.period, float(H)], coefs[0], coefs[1]]).astype(np.float64)
+
+    @property
+    def cycle_period(self) -> float:
+        return float(self.period)
+
+    def report(self) -> dict:
+        H, _, rms, mx = self._fit()
+        return {"harmonics": int(H), "fit_rms_deg": (rms / DEG).tolist(), "fit_max_deg": (mx / DEG).tolist(),
+                "period_s": float(self.period), "data": self.cycle().source}
+
+
+@register("reference", "gait")
+@dataclass(frozen=True, eq=False)
+class Gait(_CycleReference):
+    """A human gait cycle from vendored normative data (docs/gait.md), repeated every period."""
+
+    dataset: str = param("schwartz2008", Choice(options=DATASETS), '"schwartz2008" (five speeds) or "gaitanalysistoolkit" (one adult)')
+    speed: str = param("free", Choice(options=SPEEDS), "speed class of schwartz2008")
+    period: float | None = param(None, Real(unit="s", positive=True, high=60.0, optional=True), "stride time (default: the dataset's)")
+    harmonics: int | None = param(None, Integer(low=1, high=MAX_HARMONICS, optional=True), "Fourier harmonics (default: the fewest within 0.5 deg)")
+
+    def validate(self):
+        if self.dataset != "schwartz2008" and self.speed != "free":
+            raise ConfigError(f"reference.speed = {self.speed!r} applies to dataset 'schwartz2008' only; remove it")
+        if self.period is None:
+            T = self.cycle().stride_time
+            if T is None:
+                raise ConfigError(f"reference.period: the dataset {self.dataset!r} has no stride time; give period in s")
+            object.__setattr__(self, "period", float(T))
+        choose = self._fit  # fail early on a bad harmonics value
+        choose()
+
+    def cycle(self) -> Cycle:
+        return dataset_cycle(self.dataset, self.speed)
+
+
+@register("reference", "csv")
+@dataclass(frozen=True, eq=False)
+class CsvCycle(_CycleReference):
+    """A user's gait cycle from a CSV file (columns percent, hip_deg, knee_deg), repeated every period."""
+
+    path: str = param(REQUIRED, Text(), "CSV file of one cycle: percent (0-100), hip_deg, knee_deg (flexion positive); relative to the scenario file")
+    period: float = param(1.1, Real(unit="s", positive=True, high=60.0), "stride time")
+    harmonics: int | None = param(None, Integer(low=1, high=MAX_HARMONICS, optional=True), "Fourier harmonics (default: the fewest within 0.5 deg)")
+
+    def validate(self):
+        self._fit()
+
+    def cycle(self) -> Cycle:
+        c = self.__dict__.get("_cycle")
+        if c is None:
+            c = read_cycle_csv(self.path)
+            object.__setattr__(self, "_cycle", c)
+        return c
