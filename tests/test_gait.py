@@ -195,3 +195,39 @@ def test_walking_with_backstepping_tracks_the_gait(actuated, gravity):
     assert np.all(kneelab.metrics.saturated_fraction(r) == 0)
     pct = r.percent
     assert pct[0] == 0 and np.all((pct >= 0) & (pct < 100))
+
+
+@pytest.mark.parametrize("dataset,speed", [("schwartz2008", "free"), ("schwartz2008", "very-fast"), ("gaitanalysistoolkit", "free")])
+def test_gait_moment_is_the_datas_knee_moment_in_stance_and_zero_in_swing(dataset, speed):
+    from kneelab.references.gait import _metadata, dataset_cycle
+
+    d = kneelab.disturbances.GaitMoment(body_mass=80.0, dataset=dataset, speed=speed)
+    c = dataset_cycle(dataset, speed)
+    key = f"schwartz2008_{speed}" if dataset == "schwartz2008" else "gaitanalysistoolkit_trial"
+    stance = np.mean(_metadata()["files"][key]["stance_percent"])
+    T = d.period
+    for k in (0, 3, 7, 11):  # at the data's own samples in stance: exactly -mass * moment (flexor positive)
+        for cycle in (0, 2):
+            F = d(cycle * T + c.percent[k] / 100 * T, np.zeros(4))
+            assert F[0] == 0.0
+            np.testing.assert_allclose(F[1], -80.0 * c.knee_moment[k], rtol=1e-9, atol=1e-9)
+    swing = np.linspace(stance + 0.5, 99.5, 9)
+    assert all(d(p / 100 * T, np.zeros(4))[1] == 0.0 for p in swing)
+    # early stance: the knee extensor moment (negative, flexor-positive) loads the knee into flexion
+    peak = min(range(len(c.percent)), key=lambda i: c.knee_moment[i] if c.percent[i] < 25 else 1e9)
+    assert c.knee_moment[peak] < 0 and d(c.percent[peak] / 100 * T, np.zeros(4))[1] > 0
+
+
+def test_under_the_stance_load_adaptation_pays_off():
+    """Knee-only walking with the stance load: the adaptive and observer-based controllers keep
+    the knee much closer to the data than fixed-gain backstepping (the paper's claim, on gait)."""
+    d = kneelab.disturbances.GaitMoment()
+    base = kneelab.Scenario(model=kneelab.TwoLinkLeg(gravity="down", actuated="knee"), reference=kneelab.references.Gait(),
+                            disturbances=(d,), duration=4.5)
+    assert base.warnings() == []
+    rms = {}
+    for c in (kneelab.Backstepping(), kneelab.AdaptiveBackstepping(), kneelab.BacksteppingSlidingMode()):
+        rms[c.type_name] = kneelab.metrics.rms_error(kneelab.simulate(base.replace(controller=c)))[1]
+    assert rms["adaptive-backstepping"] < 0.2 * rms["backstepping"]
+    assert rms["backstepping-sliding-mode"] < 0.3 * rms["backstepping"]
+    assert base.replace(disturbances=(kneelab.disturbances.GaitMoment(period=1.0),)).warnings()

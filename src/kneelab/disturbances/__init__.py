@@ -96,4 +96,6 @@ def total(disturbances, t, x) -> np.ndarray:
     return f
 
 
-__all__ = ["DISTURBANCES", "Constant", "Disturbance", "Sine", "Step", "make_disturbance", "total"]
+from .gait_moment import GaitMoment  # noqa: E402  (registers "gait-moment")
+
+__all__ = ["GaitMoment", "DISTURBANCES", "Constant", "Disturbance", "Sine", "Step", "make_disturbance", "total"]

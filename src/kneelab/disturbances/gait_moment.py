@@ -1,0 +1,95 @@
+"""The stance-phase load that the ground reaction puts on a prosthetic knee, from gait data.
+
+``type = "gait-moment"``: during stance (0 % .. the dataset's foot-off, 59 % at Schwartz's free
+speed) the knee must supply the data's internal knee moment ``m(percent)`` [N m/kg, flexor
+positive] times ``body_mass``; outside stance the load is zero. A knee-flexing moment is a
+*negative* generalised torque on the shank angle theta2 (knee flexion = theta1 - theta2), so the
+load is ``F2 = -body_mass * m(percent)`` (and ``F1 = 0``), entering ``M qdd + C qd + G + F = tau``
+so that a controller holding the knee still supplies ``tau2 = F2``: the data's moment.
+
+What it approximates: the moment of the ground reaction force about the knee, which dominates
+the internal knee moment in stance. What it leaves out: the ground reaction on the thigh (the
+wearer's hip takes it; F1 = 0), the shank and foot's own inertia and weight already inside the
+data's moment (small in stance, and simulated again by the model), any dependence on the actual
+knee angle (the load is a function of the gait phase only: a knee that buckles is not loaded
+more), and the fact that Schwartz's subjects are children (moments are per kilogram). The phase
+is the disturbance's own clock, ``percent = 100 (t mod period) / period``, t = 0 at heel strike:
+give it the reference's period (the default is the dataset's, as for ``type = "gait"``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ..errors import ConfigError
+from ..schema import Choice, Real, param, register
+from . import Disturbance
+
+
+@njit(cache=True, error_model="numpy")
+def gait_moment_kernel(p, t, x):
+    # p = period, body_mass, stance percent, n, percent (n), moment (n) [N m/kg, flexor positive]
+    T = p[0]
+    pct = 100.0 * (t - T * math.floor(t / T)) / T
+    if pct >= p[2]:
+        return 0.0, 0.0
+    n = int(p[3])
+    i = 4
+    j = 4 + n
+    k = 0
+    while k < n - 2 and p[i + k + 1] <= pct:
+        k += 1
+    a = (pct - p[i + k]) / (p[i + k + 1] - p[i + k])
+    m = p[j + k] + a * (p[j + k + 1] - p[j + k])
+    return 0.0, -p[1] * m
+
+
+@register("disturbance", "gait-moment")
+@dataclass(frozen=True, eq=False)
+class GaitMoment(Disturbance):
+    """The stance-phase knee load from gait data's knee moment (see the module docstring)."""
+
+    body_mass: float = param(70.0, Real(unit="kg", positive=True, high=500.0), "the wearer's body mass")
+    dataset: str = param("schwartz2008", Choice(options=("schwartz2008", "gaitanalysistoolkit")), "the gait data")
+    speed: str = param("free", Choice(options=("very-slow", "slow", "free", "fast", "very-fast")), "speed class of schwartz2008")
+    period: float | None = param(None, Real(unit="s", positive=True, high=60.0, optional=True), "stride time (default: the dataset's, as for type = 'gait')")
+
+    kernel = gait_moment_kernel
+
+    def validate(self):
+        from ..references.gait import dataset_cycle
+
+        if self.dataset != "schwartz2008" and self.speed != "free":
+            raise ConfigError(f"disturbance.speed = {self.speed!r} applies to dataset 'schwartz2008' only; remove it")
+        c = dataset_cycle(self.dataset, self.speed)
+        if c.knee_moment is None:
+            raise ConfigError(f"disturbance.dataset = {self.dataset!r} has no knee moment")
+        if self.period is None:
+            object.__setattr__(self, "period", float(c.stride_time))
+
+    def _table(self):
+        from ..references.gait import _metadata, dataset_cycle
+
+        c = dataset_cycle(self.dataset, self.speed)
+        key = f"schwartz2008_{self.speed}" if self.dataset == "schwartz2008" else "gaitanalysistoolkit_trial"
+        stance = float(np.mean(_metadata()["files"][key]["stance_percent"]))  # GaitAnalysisToolKit: per stride
+        pct = np.append(c.percent, 100.0)  # close the cycle
+        m = np.append(c.knee_moment, c.knee_moment[0])
+        return stance, pct, m
+
+    def pack(self):
+        stance, pct, m = self._table()
+        return np.concatenate([[self.period, self.body_mass, stance, float(len(pct))], pct, m]).astype(np.float64)
+
+    def warnings(self, scenario):
+        T = getattr(scenario.reference, "cycle_period", None)
+        if T is None:
+            return ["disturbance gait-moment is a stance load on a gait cycle, but the reference is not a gait cycle"]
+        if abs(T - self.period) > 1e-9 * T:
+            return [f"disturbance gait-moment's period {self.period:g} s differs from the reference's {T:g} s: "
+                    "the load drifts against the gait"]
+        return []
