@@ -142,6 +142,9 @@ def test_log_every_keeps_every_kth_row_and_metrics_over_every_sample():
     np.testing.assert_allclose(kneelab.metrics.rms_error(full), np.sqrt(np.mean(full.error**2, axis=0)), rtol=1e-12)
     np.testing.assert_allclose(kneelab.metrics.max_abs_error(full), np.max(np.abs(full.error), axis=0), rtol=0)
     np.testing.assert_allclose(kneelab.metrics.rms_torque(full), np.sqrt(np.mean(full.tau**2, axis=0)), rtol=1e-12)
+    knee = full.error[:, 0] - full.error[:, 1]
+    np.testing.assert_allclose(kneelab.metrics.rms_knee_error(full), np.sqrt(np.mean(knee**2)), rtol=1e-12)
+    assert kneelab.metrics.rms_knee_error(thin) == kneelab.metrics.rms_knee_error(full)
     rate = np.diff(full.tau, axis=0) / sc.control_period
     np.testing.assert_allclose(kneelab.metrics.rms_torque_rate(full), np.sqrt(np.mean(rate**2, axis=0)), rtol=1e-12)
 

@@ -89,6 +89,18 @@ def _say(text: str) -> None:
     sys.stdout.flush()
 
 
+def _cmd_compare(args) -> int:
+    from .compare import compare
+
+    out = compare(args.suite, args.out, backend=args.backend, scheduler=args.scheduler, progress=not args.quiet)
+    rows = out["rows"]
+    for r in rows:
+        _say(f"{r['scenario']:<24} {r['controller']:<28} runs {r['runs']:>5}  diverged {r['diverged']:>4}  "
+             f"knee RMS p50 {r['rms_knee_deg_p50']:.3g} deg  p95 {r['rms_knee_deg_p95']:.3g} deg")
+    _say(f"wrote summary.csv, runs.csv, report.md and figures to {args.out}/")
+    return 0
+
+
 def _cmd_scenario(args) -> int:
     from .config import scenario_to_toml
     from .scenarios import get
@@ -119,6 +131,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--engine", default="compiled", choices=["compiled", "python"],
                    help="compiled (default) or python: the same loop, uncompiled, for debugging")
     s.set_defaults(func=_cmd_simulate)
+    m = sub.add_parser("compare", help="run every controller of a suite on every scenario and seed; writes a report")
+    m.add_argument("suite", help="path of the suite .toml file (docs/compare.md)")
+    m.add_argument("--out", required=True, help="output directory")
+    m.add_argument("--backend", default="local", choices=["local", "dask"], help="local (all cores) or a dask cluster")
+    m.add_argument("--scheduler", default=None, help="address of a dask scheduler (default: a LocalCluster)")
+    m.add_argument("--quiet", action="store_true", help="no progress bar")
+    m.set_defaults(func=_cmd_compare)
     c = sub.add_parser("scenario", help="print a built-in scenario as TOML")
     from .scenarios import REGISTRY
 

@@ -18,7 +18,8 @@ from .scenario import Scenario
 from .schema import _kind_of, _safe, from_table, spec_fields, to_table
 from .sensors import Sensors
 
-TOP_KEYS = ("name", "description", "model", "plant", "controller", "reference", "disturbance", "sensors", "simulation")
+TOP_KEYS = ("name", "description", "model", "plant", "controller", "reference", "disturbance", "sensors", "simulation",
+            "uncertainty")
 PARAM_KEYS = tuple(LegParams.__dataclass_fields__)
 MODEL_KEYS = ("preset", "gravity", "actuated", *PARAM_KEYS)
 PLANT_TABLE_KEYS = (*PARAM_KEYS, "scale")
@@ -116,8 +117,13 @@ def scenario_from_dict(d: dict, name: str = "scenario", base_dir=None) -> Scenar
     desc = d.get("description", "")
     if not isinstance(desc, str):
         raise ConfigError(f"description = {desc!r} must be a string")
+    unc = None
+    if "uncertainty" in d:
+        from .uncertainty import Uncertainty
+
+        unc = Uncertainty.from_table(d["uncertainty"])
     return Scenario(model=model, plant=plant, controller=ctrl, reference=ref, disturbances=dists, sensors=sensors,
-                    name=nm, description=desc, **sim_t)
+                    name=nm, description=desc, uncertainty=unc, **sim_t)
 
 
 def load_scenario(path) -> Scenario:
@@ -200,6 +206,8 @@ def scenario_to_dict(sc: Scenario) -> dict:
         "duration": sc.duration, "dt": sc.dt, "control_period": sc.control_period, "torque_limit": sc.torque_limit,
         "initial_state": init, "max_velocity": sc.max_velocity, "seed": sc.seed, "log_every": sc.log_every,
     }
+    if sc.uncertainty is not None:
+        d["uncertainty"] = sc.uncertainty.to_table()
     return d
 
 

@@ -38,6 +38,12 @@ def saturated_fraction(result) -> np.ndarray:
     return np.array(result.stats["saturated_fraction"])
 
 
+def rms_knee_error(result) -> float:
+    """RMS of the knee angle's error, (q1 - q2) - (q1_d - q2_d) [rad]: the deviation from the gait
+    data's knee for a gait reference, fair to controllers that do not track a trajectory."""
+    return float(result.stats["rms_knee_error"])
+
+
 def enhancement_rate(baseline, improved) -> np.ndarray:
     """(baseline - improved) / baseline, elementwise (the paper's Table III 'enhancement')."""
     b = np.asarray(baseline, dtype=float)
@@ -56,12 +62,13 @@ def summary(result) -> dict:
         "rms_torque": lst(rms_torque(result)),
         "rms_torque_rate": lst(rms_torque_rate(result)),
         "saturated_fraction": lst(saturated_fraction(result)),
+        "rms_knee_error": finite_or_none(rms_knee_error(result)),
         "samples": result.stats["samples"],
         "success": bool(result.success),
         "message": result.message,
         "engine": result.engine,
         "units": {"rms_error": "rad", "max_abs_error": "rad", "rms_torque": "N m", "rms_torque_rate": "N m/s",
-                  "saturated_fraction": "1"},
+                  "saturated_fraction": "1", "rms_knee_error": "rad"},
     }
     ref = result.scenario.reference.report() if result.scenario is not None else {}
     if ref:

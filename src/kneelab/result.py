@@ -113,6 +113,7 @@ class BatchResult:
     rms_torque_rate: np.ndarray  #: (n, 2) [N m/s], over control samples
     saturated_fraction: np.ndarray  #: (n, 2)
     seeds: np.ndarray  #: (n,)
+    rms_knee_error: np.ndarray = None  #: (n,) [rad] RMS of the knee angle's (q1 - q2) error
     params: dict = field(default_factory=dict)
     plant: dict = field(default_factory=dict)
 

@@ -57,6 +57,7 @@ class Scenario:
     max_velocity: float = 100.0  #: |qd| beyond this [rad/s] counts as divergence
     seed: int = 0  #: seeds the sensor noise (see seed32)
     log_every: int = 1  #: keep every k-th sample in the logs
+    uncertainty: object = None  #: kneelab.uncertainty.Uncertainty: the plant spread of Monte Carlo runs (compare, tuning)
     name: str = "scenario"
     description: str = ""
 
@@ -104,6 +105,10 @@ class Scenario:
             if isinstance(d, type) or not isinstance(d, Disturbance):
                 raise ConfigError(f"disturbance {d!r} is not a kneelab Disturbance instance (e.g. kneelab.disturbances.Constant(1.0))")
         object.__setattr__(self, "disturbances", dists)
+        from .uncertainty import Uncertainty
+
+        if self.uncertainty is not None and not isinstance(self.uncertainty, Uncertainty):
+            raise ConfigError(f"uncertainty must be a kneelab.uncertainty.Uncertainty or None, got {type(self.uncertainty).__name__}")
         if not isinstance(self.sensors, Sensors):
             raise ConfigError(f"sensors must be a kneelab.Sensors, got {type(self.sensors).__name__}")
         object.__setattr__(self, "duration", scalar(self.duration, "simulation.duration", positive=True, high=1e9))

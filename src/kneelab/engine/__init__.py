@@ -177,7 +177,7 @@ def _stats(acc: np.ndarray, sc) -> list[dict]:
         out.append({
             "rms_error": np.sqrt(a[0:2] / n), "max_abs_error": a[2:4].copy(), "rms_torque": np.sqrt(a[4:6] / n),
             "rms_torque_rate": np.sqrt(a[6:8] / max(a[8], 1.0)), "saturated_fraction": a[9:11] / n,
-            "samples": int(a[11]),
+            "rms_knee_error": float(np.sqrt(a[13] / n)), "samples": int(a[11]),
         })
     return out
 
@@ -283,8 +283,10 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
         a[~ok] = np.nan
         return a
 
+    knee = np.array([s["rms_knee_error"] for s in st], dtype=float)
+    knee[~ok] = np.nan
     return BatchResult(
-        success=ok, failure_time=ft, rms_error=col("rms_error"), max_error=col("max_abs_error"),
+        success=ok, failure_time=ft, rms_error=col("rms_error"), max_error=col("max_abs_error"), rms_knee_error=knee,
         rms_torque=col("rms_torque"), rms_torque_rate=col("rms_torque_rate"),
         saturated_fraction=col("saturated_fraction"), seeds=seeds_int,
         params={k: np.asarray(v) for k, v in params.items()}, plant={k: np.asarray(v) for k, v in plant.items()},

@@ -91,3 +91,56 @@ def estimate(result):
         axes[j].legend()
     fig.suptitle("Adaptive backstepping: disturbance estimate")
     return fig
+
+
+def boxes(data: dict, ylabel: str):
+    """Box plots of one metric: ``data = {scenario: [(controller, values (n,)), ...]}``, a panel per scenario."""
+    n = max(len(data), 1)
+    fig, axes = plt.subplots(1, n, figsize=(max(4.0, 3.2 * n), 4), squeeze=False)
+    for ax, (scen, items) in zip(axes[0], data.items()):
+        vals = [v if len(v) else np.array([np.nan]) for _, v in items]
+        ax.boxplot(vals, showfliers=True)
+        ax.set_xticks(range(1, len(items) + 1), [c for c, _ in items], rotation=30, ha="right", fontsize=8)
+        ax.set_title(scen, fontsize=9)
+        ax.set_yscale("log" if all(np.nanmin(v) > 0 for v in vals if np.isfinite(v).any()) else "linear")
+    axes[0, 0].set_ylabel(ylabel)
+    fig.tight_layout()
+    return fig
+
+
+def cycle_overlay(results: dict, title: str):
+    """The knee angle of each controller's run against the reference's; against percent of the gait
+    cycle with the data's +-1 SD band when the reference is a gait cycle, else against time."""
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    any_r = next(iter(results.values()))
+    ref = any_r.scenario.reference
+    pct = any_r.percent
+    if pct is not None:
+        T = ref.cycle_period
+        last = any_r.t >= any_r.t[-1] - T  # the last full cycle
+        x = pct
+        cyc = getattr(ref, "cycle", None)
+        c = cyc() if cyc is not None else None
+        if c is not None and c.theta_sd is not None:
+            knee = (c.theta[:, 0] - c.theta[:, 1]) * DEG
+            sd = c.theta_sd[:, 1] * DEG
+            ax.fill_between(c.percent, knee - sd, knee + sd, color="0.85", label="data +-1 SD")
+        ax.set_xlabel("gait cycle [%] (0 = heel strike)")
+    else:
+        last = np.ones_like(any_r.t, dtype=bool)
+        x = any_r.t
+        ax.set_xlabel("t [s]")
+    order = np.argsort(x[last])
+    ref_knee = (any_r.q_ref[:, 0] - any_r.q_ref[:, 1]) * DEG
+    ax.plot(x[last][order], ref_knee[last][order], "k--", lw=1.5, label="reference")
+    for label, r in results.items():
+        if not r.success:
+            label += " (diverged)"
+        keep = last[: len(r.t)] if len(r.t) == len(last) else np.ones(len(r.t), bool)
+        xs = (r.percent if r.percent is not None else r.t)[keep]
+        o = np.argsort(xs)
+        ax.plot(xs[o], ((r.q[:, 0] - r.q[:, 1]) * DEG)[keep][o], lw=1, label=label)
+    ax.set_ylabel("knee flexion theta1 - theta2 [deg]")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    return fig
