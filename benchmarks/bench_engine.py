@@ -1,16 +1,31 @@
-"""Engine speed, as ratios against baselines run in the same process (never a timed test).
+"""Engine speed as ratios against a plain C loop run in the same process (never a timed test).
 
-    python benchmarks/bench_engine.py [--repeats 200]
+    python benchmarks/bench_engine.py [--rounds 30] [--quick]
 
-Baselines: the same 10 s, 1 kHz BC run in plain C (gcc -O2, benchmarks/c/bc_loop.c), the
-pure-Python engine, and scipy's solve_ivp (RK45, rtol 1e-8) with the controller in the
-right-hand side. Also: the batch entry point (prange over gain sets, all cores) per run, and
-the first-call compile time, cold (empty numba cache) and cached.
+The baseline is benchmarks/c/bc_loop.c: the engine's loop (src/kneelab/engine/template.py) for
+one 10 s Backstepping run at 1 kHz (vector form, RK4 at dt = 1 ms, controller sampled every step
+with zero-order hold, saturation at 100 N m, constant load, sine reference, Table I leg), built
+here with ``cc -O2`` into a shared library and called through ctypes. Its result is checked
+against kneelab.simulate on the same scenario before anything is timed.
+
+The machine may be shared and noisy, so every ratio is measured once per round, round after round
+(a slow spell is spread over all of them), C and kneelab alternate within a round (ABBA order),
+and each ratio is the median over the rounds of the ratio within a round. Printed, one line each:
+
+* simulate() of that run / C, against the metrics-only C loop and the logging one;
+* simulate_batch per run (--batch runs on all cores) / C's single run, for every registered
+  controller, with perfect sensors and with noisy ones (position noise 1 mrad, differentiated
+  velocity); a batch in which runs diverged is flagged, since a run that stops early is cheap;
+* the Python-interpreted engine and scipy's solve_ivp (RK45, rtol 1e-8, continuous controller
+  in the right-hand side) / C, for context, over a few rounds;
+* start-up: the first simulate() in a fresh process whose cache is warm.
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
+import json
 import os
 import subprocess
 import sys
@@ -21,114 +36,273 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-TARGETS = {"compiled / C": 1.5, "batch per run / C": 1.5, "solve_ivp / compiled": 50.0}
+C_SOURCE = HERE / "c" / "bc_loop.c"
+X0 = (0.1, -0.1, 0.0, 0.0)  #: an initial error, so that the controller has something to do
+LOAD = (1.212, 0.5843)  #: constant load [N m] (kneelab.scenarios.PAPER_DISTURBANCE)
+NOISY = dict(position_noise=1e-3, velocity="differentiated")
+TARGET_SINGLE = 1.1
+TARGET_BATCH = 1.0
+TARGET_STARTUP = 1.0  #: [s]
 
 
-def best_of(fn, repeats):
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
+def bc_scenario(duration=10.0):
+    """The run bc_loop.c hard-codes (its constants are the ones below)."""
+    import kneelab
+    from kneelab.controllers import Backstepping
+    from kneelab.disturbances import Constant
+    from kneelab.model import LegParams, TwoLinkLeg
+    from kneelab.references import Sine
+
+    return kneelab.Scenario(
+        model=TwoLinkLeg(LegParams.paper(), gravity="up"), controller=Backstepping((9.0, 9.0, 9.0, 9.0), form="vector"),
+        reference=Sine(amplitude=0.5, frequency=1 / (2 * np.pi)), disturbances=(Constant(LOAD),),
+        duration=duration, dt=1e-3, control_period=1e-3, torque_limit=100.0, initial_state=X0, name="bench-bc",
+    )
+
+
+class CLoop:
+    """bc_loop.c, compiled now with cc -O2 and loaded into this process."""
+
+    def __init__(self, workdir):
+        so = Path(workdir) / "bc_loop.so"
+        cc = os.environ.get("CC", "cc")
+        subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", str(so), str(C_SOURCE), "-lm"], check=True)
+        self.lib = lib = ctypes.CDLL(str(so))
+        vp, d, lng = ctypes.c_void_p, ctypes.c_double, ctypes.c_long
+        lib.bc_run.argtypes = [vp, d, d, lng, vp, vp]
+        lib.bc_run_log.argtypes = [vp, d, d, lng, vp, vp] + [vp] * 6
+        lib.bc_run.restype = lib.bc_run_log.restype = lng
+        self.x0 = np.array(X0, dtype=float)
+        self.acc = np.empty(13)
+        self.out_x = np.empty(4)
+        self._head = (self.x0.ctypes.data, LOAD[0], LOAD[1])
+        self._tail = (self.acc.ctypes.data, self.out_x.ctypes.data)
+        self._logs = {}
+
+    def run(self, n_steps=10_000):
+        """Metrics only; returns the accumulator (13) and the final state (4)."""
+        self.lib.bc_run(*self._head, n_steps, *self._tail)
+        return self.acc, self.out_x
+
+    def logs(self, n_steps=10_000):
+        """The log arrays of bc_run_log (allocated once per length, as a C program would)."""
+        if n_steps not in self._logs:
+            m = n_steps + 1
+            lg = dict(t=np.empty(m), x=np.empty((m, 4)), r=np.empty((m, 4)), u=np.empty((m, 2)), f=np.empty((m, 2)),
+                      y=np.empty((m, 4)))
+            self._logs[n_steps] = lg, tuple(lg[k].ctypes.data for k in "txrufy")
+        return self._logs[n_steps]
+
+    def run_log(self, n_steps=10_000):
+        """Metrics and every sample logged; returns the logs by name (t, x, r, u, f, y)."""
+        lg, ptrs = self.logs(n_steps)
+        self.lib.bc_run_log(*self._head, n_steps, *self._tail, *ptrs)
+        return lg
+
+
+def c_stats(acc):
+    """kneelab's Result.stats from the C accumulator (the formulas of kneelab.engine._stats)."""
+    n = max(acc[11], 1.0)
+    return {"rms_error": np.sqrt(acc[0:2] / n), "max_abs_error": acc[2:4], "rms_torque": np.sqrt(acc[4:6] / n),
+            "rms_torque_rate": np.sqrt(acc[6:8] / max(acc[8], 1.0)), "saturated_fraction": acc[9:11] / n}
+
+
+def agreement(c, sc):
+    """Max differences between C and kneelab on the same run: the final state (simulate), the
+    metrics (relative; simulate's stats and simulate_batch's, the metrics-only path) and the logs."""
+    import kneelab
+
+    r = kneelab.simulate(sc)
+    kb = kneelab.simulate_batch(sc, seeds=np.arange(1))
+    acc, x = c.run(sc.n_steps)
+    dx = float(np.max(np.abs(x - r.x[-1])))
+    st = c_stats(acc)
+    batch = {"rms_error": kb.rms_error[0], "max_abs_error": kb.max_error[0], "rms_torque": kb.rms_torque[0],
+             "rms_torque_rate": kb.rms_torque_rate[0], "saturated_fraction": kb.saturated_fraction[0]}
+    dm = max(float(np.max(np.abs(st[k] - ref[k]) / np.maximum(np.abs(ref[k]), 1e-300)))
+             for ref in (r.stats, batch) for k in st)
+    lg = c.run_log(sc.n_steps)
+    pairs = [(lg["t"], r.t), (lg["x"], r.x), (lg["r"][:, :2], r.q_ref), (lg["r"][:, 2:], r.qd_ref), (lg["u"], r.tau),
+             (lg["f"], r.disturbance), (lg["y"], r.measured)]
+    dl = max(float(np.max(np.abs(a - b))) for a, b in pairs)
+    return dx, dm, dl
+
+
+def _time(fn, reps):
+    t0 = time.perf_counter()
+    for _ in range(reps):
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+    return (time.perf_counter() - t0) / reps
 
 
-def build_c(d):
-    exe = Path(d) / "bc_loop"
-    subprocess.run(["gcc", "-O2", "-o", str(exe), str(HERE / "c" / "bc_loop.c"), "-lm"], check=True)
-    return exe
+class Pair:
+    """One ratio: kneelab's call against C's, timed in alternating rounds."""
+
+    def __init__(self, c_fn, k_fn, c_reps=1, k_reps=1, per=1):
+        self.c_fn, self.k_fn, self.c_reps, self.k_reps, self.per = c_fn, k_fn, c_reps, k_reps, per
+        self.tc, self.tk = [], []
+
+    def measure(self, first_c):
+        if first_c:
+            self.tc.append(_time(self.c_fn, self.c_reps))
+            self.tk.append(_time(self.k_fn, self.k_reps) / self.per)
+        else:
+            self.tk.append(_time(self.k_fn, self.k_reps) / self.per)
+            self.tc.append(_time(self.c_fn, self.c_reps))
+
+    @property
+    def ratio(self):
+        """The median over the rounds of kneelab / C within a round."""
+        return float(np.median(np.array(self.tk) / np.array(self.tc)))
+
+    @property
+    def c_time(self):
+        return float(np.median(self.tc))
+
+    @property
+    def k_time(self):
+        return float(np.median(self.tk))
 
 
-def c_run(exe, repeats):
-    out = subprocess.run([str(exe), str(repeats)], check=True, capture_output=True, text=True).stdout.split()
-    return float(out[0]), np.array([float(v) for v in out[1:5]])
+def run_rounds(pairs, rounds, warm=1):
+    """Every pair once per round, round after round (a slow spell of a shared machine is spread over
+    all ratios instead of spoiling a few); within a pair, C and kneelab alternate (ABBA)."""
+    for p in pairs:
+        for _ in range(warm):
+            p.c_fn()
+            p.k_fn()
+    for i in range(rounds):
+        for p in pairs:
+            p.measure(first_c=i % 2 == 0)
 
 
-def compile_times():
-    code = "import kneelab.engine as e; print(e.warmup())"
-    with tempfile.TemporaryDirectory() as d:
-        env = dict(os.environ, NUMBA_CACHE_DIR=d)
-        cold = float(subprocess.run([sys.executable, "-c", code], env=env, check=True, capture_output=True, text=True).stdout)
-        warm = float(subprocess.run([sys.executable, "-c", code], env=env, check=True, capture_output=True, text=True).stdout)
-    return cold, warm
+def verdict(v, target, below=True):
+    ok = v <= target if below else v >= target
+    return f"target <= {target:g}: {'ok' if ok else 'MISSED'}"
+
+
+def line(label, ratio, extra=""):
+    print(f"  {label:<60} {ratio:8.2f}x  {extra}".rstrip())
 
 
 def solve_ivp_run(sc):
+    """The same run with scipy's RK45 (rtol 1e-8), the controller continuous in the right-hand side."""
     from scipy.integrate import solve_ivp
 
-    leg, ctrl, ref, F = sc.model, sc.controller, sc.reference, sc.disturbances[0].value
+    leg, ctrl, ref, F, lim = sc.true_plant, sc.controller, sc.reference, np.asarray(LOAD), sc.torque_limit
 
     def rhs(t, x):
-        tau = np.clip(ctrl.step(t, x, ref(t), np.zeros(0), 0.0).tau, -100, 100)
+        tau = np.clip(ctrl.step(t, x, ref(t), (), sc.control_period).tau, -lim, lim)
         return np.concatenate([x[2:], leg.forward_dynamics(x[:2], x[2:], tau, F)])
 
-    t_eval = np.linspace(0, sc.duration, sc.n_steps + 1)
-    return solve_ivp(rhs, (0, sc.duration), sc.x0(), method="RK45", rtol=1e-8, t_eval=t_eval)
+    return solve_ivp(rhs, (0.0, sc.duration), sc.x0(), method="RK45", rtol=1e-8,
+                     t_eval=np.linspace(0.0, sc.duration, sc.n_steps + 1))
 
 
-def main():
+STARTUP_CHILD = """
+import time
+t0 = time.perf_counter()
+import json
+import kneelab
+t1 = time.perf_counter()
+sc = kneelab.scenarios.paper("bc", form="vector").replace(initial_state={x0!r})
+t2 = time.perf_counter()
+kneelab.simulate(sc)
+t3 = time.perf_counter()
+print(json.dumps({{"import": t1 - t0, "first_simulate": t3 - t2}}))
+"""
+
+
+def startup():
+    """The first simulate() in a fresh process, after another process filled the cache."""
+    code = STARTUP_CHILD.format(x0=X0)
+    out = []
+    for _ in range(2):
+        t0 = time.perf_counter()
+        res = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+        d = json.loads(res.stdout.strip().splitlines()[-1])
+        d["process"] = time.perf_counter() - t0
+        out.append(d)
+    return out  # [fill run, warm run]
+
+
+def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=200)
-    ap.add_argument("--batch", type=int, default=256, help="gain sets in the batch run")
-    args = ap.parse_args()
+    ap.add_argument("--rounds", type=int, default=30, help="alternating rounds per ratio (default 30)")
+    ap.add_argument("--quick", action="store_true", help="3 rounds, batches of 8, 1 s context runs (a smoke test)")
+    ap.add_argument("--batch", type=int, default=64, help="runs per simulate_batch call (default 64)")
+    args = ap.parse_args(argv)
+    rounds = 3 if args.quick else args.rounds
+    if rounds < 1 or args.batch < 1:
+        ap.error("--rounds and --batch must be at least 1")
+    nbatch = min(args.batch, 8) if args.quick else args.batch
+    few = 1 if args.quick else 5  # rounds of the slow context baselines
+    py_duration = ivp_duration = 1.0 if args.quick else 10.0
+
+    import numba
 
     import kneelab
-    from kneelab.engine import _run_compiled, simulate_batch, warmup
+    from kneelab.controllers import CONTROLLERS
 
-    cold, warm = compile_times()
-    warmup()
-    sc = kneelab.scenarios.paper("bc", form="vector")
-
-    # C and the compiled engine alternate in rounds, so that a slow spell of this shared machine
-    # hits both; each keeps its best time
-    rounds = 5
-    t_c = t_kernel = t_api = np.inf
+    sc = bc_scenario()
     with tempfile.TemporaryDirectory() as d:
-        exe = build_c(d)
-        for _ in range(rounds):
-            tc, x_c = c_run(exe, max(1, args.repeats // rounds))
-            t_c = min(t_c, tc)
-            t_kernel = min(t_kernel, best_of(lambda: _run_compiled(sc), max(1, args.repeats // rounds)))
-            t_api = min(t_api, best_of(lambda: kneelab.simulate(sc), max(1, args.repeats // rounds)))
-    r = kneelab.simulate(sc)
-    same = np.max(np.abs(r.x[-1] - x_c))
-    t_py = best_of(lambda: kneelab.simulate(sc, engine="python"), 1)
-    t0 = time.perf_counter()
-    ivp = solve_ivp_run(sc)
-    t_ivp = time.perf_counter() - t0
-    ivp_dev = np.max(np.abs(ivp.y[:2].T - r.q))
+        c = CLoop(d)
+        dx, dm, dl = agreement(c, sc)
+        mism = "" if max(dx, dl) <= 1e-9 and dm <= 1e-9 else "  MISMATCH: the C loop is not the same run"
+        print(f"kneelab vs plain C (cc -O2, benchmarks/c/bc_loop.c): 10 s of BC at 1 kHz, RK4 dt = 1 ms; "
+              f"{os.cpu_count()} cores, numba {numba.__version__} ({numba.get_num_threads()} threads); "
+              f"medians of {rounds} alternating rounds; batches of {nbatch} runs" + (" (--quick: indicative only)" if args.quick else ""))
+        print(f"  C vs kneelab, max differences: final state {dx:.1e}, metrics {dm:.1e} (relative, simulate and "
+              f"simulate_batch), logs {dl:.1e}{mism}")
 
-    rng = np.random.default_rng(0)
-    gains = rng.uniform(5, 20, (args.batch, 4))
-    simulate_batch(sc, gains[:2])
-    t_batch = best_of(lambda: simulate_batch(sc, gains), 3) / args.batch
+        n = sc.n_steps
+        load0 = os.getloadavg()[0]
+        # the single run: simulate() allocates and fills the logs, as a user's call does
+        single = Pair(lambda: c.run(n), lambda: kneelab.simulate(sc), c_reps=5, k_reps=5)
+        single_log = Pair(lambda: c.run_log(n), lambda: kneelab.simulate(sc), c_reps=5, k_reps=5)
+        # batches: per-run time on all cores against C's single run
+        seeds = np.arange(nbatch)
+        batches = []
+        for name, cls in CONTROLLERS.items():
+            if name == "none":
+                continue
+            base = sc.replace(controller=cls())
+            for noisy in (False, True):
+                s = base.replace(sensors=kneelab.Sensors(**NOISY)) if noisy else base
+                b = kneelab.simulate_batch(s, seeds=seeds)
+                label = f"batch per run / C: {name}" + (" + sensor noise" if noisy else "")
+                bad = int(np.sum(~b.success))
+                note = f"({bad}/{nbatch} runs diverged, by t = {np.nanmax(b.failure_time):.3g} s: not comparable)" if bad else ""
+                pair = Pair(lambda: c.run(n), lambda s=s: kneelab.simulate_batch(s, seeds=seeds), c_reps=5, per=nbatch)
+                batches.append((label, note, pair))
+        run_rounds([single, single_log] + [p for _, _, p in batches], rounds)
+        line("simulate() / C", single.ratio,
+             f"{verdict(single.ratio, TARGET_SINGLE)}  (C {single.c_time * 1e3:.3f} ms, kneelab {single.k_time * 1e3:.3f} ms)")
+        line("simulate() / C logging every sample", single_log.ratio,
+             f"{verdict(single_log.ratio, TARGET_SINGLE)}  (C {single_log.c_time * 1e3:.3f} ms)")
+        for label, note, pair in batches:
+            line(label, pair.ratio, note.strip() if note else verdict(pair.ratio, TARGET_BATCH))
 
-    ratios = {
-        "compiled / C": t_kernel / t_c,
-        "simulate() incl. Python overhead / C": t_api / t_c,
-        "batch per run / C": t_batch / t_c,
-        "solve_ivp / compiled": t_ivp / t_kernel,
-        "python engine / compiled": t_py / t_kernel,
-    }
-    print(f"10 s of BC at 1 kHz (RK4, dt = 1 ms), {os.cpu_count()} cores, numba threads: "
-          f"{__import__('numba').get_num_threads()}")
-    print(f"  C -O2 baseline           {t_c * 1e3:9.3f} ms   (final state agrees with kneelab to {same:.1e})")
-    print(f"  compiled engine          {t_kernel * 1e3:9.3f} ms")
-    print(f"  simulate() (API)         {t_api * 1e3:9.3f} ms")
-    print(f"  batch, per run           {t_batch * 1e3:9.3f} ms   ({args.batch} gain sets)")
-    print(f"  pure-Python engine       {t_py * 1e3:9.1f} ms")
-    print(f"  solve_ivp RK45 rtol 1e-8 {t_ivp * 1e3:9.1f} ms   (continuous controller; max |q diff| {ivp_dev:.1e} rad)")
-    print(f"  compile: cold {cold:.2f} s, from cache {warm:.2f} s")
-    print("ratios:")
-    for k, v in ratios.items():
-        target = TARGETS.get(k)
-        if target is None:
-            verdict = ""
-        elif k.startswith("solve_ivp"):
-            verdict = f"  target >= {target:g}: {'ok' if v >= target else 'MISSED'}"
-        else:
-            verdict = f"  target <= {target:g}: {'ok' if v <= target else 'MISSED'}"
-        print(f"  {k:<38} {v:9.2f}{verdict}")
+        # context, over a few rounds: the interpreted engine and scipy
+        s_py = sc.replace(duration=py_duration)
+        s_ivp = sc.replace(duration=ivp_duration)
+        py = Pair(lambda: c.run(s_py.n_steps), lambda: kneelab.simulate(s_py, engine="python"), c_reps=5)
+        ivp = Pair(lambda: c.run(s_ivp.n_steps), lambda: solve_ivp_run(s_ivp), c_reps=5)
+        run_rounds([py, ivp], few)
+        line(f'engine="python" / C ({py_duration:g} s runs, {few} rounds)', py.ratio)
+        sol = solve_ivp_run(s_ivp)
+        dev = float(np.max(np.abs(sol.y[:2].T - kneelab.simulate(s_ivp).q)))
+        line(f"solve_ivp RK45 rtol 1e-8 / C ({ivp_duration:g} s runs, {few} rounds)", ivp.ratio,
+             f"(continuous control: max |q - kneelab| = {dev:.1e} rad, {sol.nfev} rhs calls)")
+
+    fill, warm = startup()
+    t = warm["first_simulate"]
+    ok = "ok" if t < TARGET_STARTUP else "MISSED"
+    print(f"  {'start-up: first simulate(), fresh process, warm cache':<60} {t:8.3f} s   target < {TARGET_STARTUP:g} s: "
+          f"{ok}  (import kneelab {warm['import']:.2f} s, whole process {warm['process']:.2f} s; "
+          f"cache-filling run {fill['first_simulate']:.2f} s)")
+    print(f"  load average {load0:.2f} before the rounds, {os.getloadavg()[0]:.2f} at the end (this machine has "
+          f"{os.cpu_count()} cores; other processes slow the batches most)")
 
 
 if __name__ == "__main__":

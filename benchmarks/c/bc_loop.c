@@ -1,85 +1,193 @@
-/* The baseline for benchmarks/bench_engine.py: the same 10 s, 1 kHz Backstepping run as
- * kneelab's compiled engine (vector form, sine reference, constant load, RK4 at 1 ms, torque
- * saturation, every sample logged), written in plain C. Build: gcc -O2 bc_loop.c -lm.
- * Usage: bc_loop REPEATS -> prints the best wall time per run [s] and the final state. */
+/* The C baseline of benchmarks/bench_engine.py: the loop of kneelab's engine
+ * (src/kneelab/engine/template.py) for one Backstepping (BC, vector form) run, written as
+ * plain C for gcc -O2 with everything that is fixed for this workload known at compile time.
+ *
+ *   plant:      the paper's Table I leg, gravity "up" (the inverted convention):
+ *               M = [[I1 + m1 r1^2 + m2 L1^2, k cos(q1-q2)], [k cos(q1-q2), I2 + m2 r2^2]],
+ *               C qd = [k sin(q1-q2) qd2^2, -k sin(q1-q2) qd1^2], k = m2 L1 r2,
+ *               G = -g [(m1 r1 + m2 L1) sin q1, m2 r2 sin q2],   M qdd + C qd + G + F = tau
+ *   reference:  q_d = 0.5 sin(t) on both links (kneelab's Sine with frequency 1/(2 pi))
+ *   controller: tau = M(q) v + C qd + G,  v = alpha_dot - e1 - K2 e2, gains (9, 9, 9, 9),
+ *               sampled at every step (control period = dt) and held (zero-order hold),
+ *               saturated at +-100 N m; perfect sensors
+ *   load:       constant F; it and the initial state are arguments
+ *   integrator: classical RK4, dt = 1 ms; a run stops if a state is not finite or |qd| > 100
+ *   metrics:    kneelab's accumulator (template.py's `acc`, 13 doubles): sums of e^2, max |e|,
+ *               sums of tau^2, sum of ((tau_k - tau_{k-1})/T)^2 and its count, saturated
+ *               counts, samples, divergence time (NaN if none)
+ *
+ * Two entry points, loaded with ctypes by the benchmark (cc -O2 -shared -fPIC):
+ *   bc_run     metrics only (compare with kneelab.simulate_batch, which logs nothing)
+ *   bc_run_log also logs every sample into caller-provided row-major arrays, as simulate() does
+ * Both return the number of steps taken before a divergence, or -1 for a completed run, and
+ * leave the final state in out_x.
+ *
+ * Where it differs from a literal transcription of the template (all exact rewrites except the
+ * last, which changes rounding at the 1e-16 level): the controller and the first RK4 stage share
+ * one evaluation of M(q) and C qd + G at x_k; each derivative evaluation computes sin q1,
+ * sin q2 and sin/cos(q1 - q2) once (gcc merges the last two into one sincos call); the
+ * accumulators live in registers; and 1/det, 1/T are multiplied instead of divided.
+ */
 #include <math.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <time.h>
 
-static const double m1 = 5.28, m2 = 2.23, I1 = 0.033, I2 = 0.033, L1 = 0.302, r1 = 0.236, r2 = 0.189, g = 9.81;
+#if defined(__GNUC__)
+#define HOT static inline __attribute__((always_inline))
+#else
+#define HOT static inline
+#endif
 
-static void terms(double q1, double q2, double v1, double v2, double *M11, double *M12, double *M22, double *n1, double *n2) {
-    double d = q1 - q2, k = m2 * L1 * r2;
-    *M11 = I1 + m1 * r1 * r1 + m2 * L1 * L1;
-    *M22 = I2 + m2 * r2 * r2;
-    *M12 = k * cos(d);
-    double h = k * sin(d);
-    *n1 = h * v2 * v2 - (m1 * r1 + m2 * L1) * g * sin(q1);
-    *n2 = -h * v1 * v1 - m2 * r2 * g * sin(q2);
+/* Table I */
+#define M1 5.28
+#define M2 2.23
+#define I1 0.033
+#define I2 0.033
+#define L1 0.302
+#define R1 0.236
+#define R2 0.189
+#define GRAV 9.81
+
+/* the run */
+#define DT 1e-3
+#define NSUB 1 /* RK4 steps per control sample */
+#define TC (NSUB * DT)
+#define LIM 100.0
+#define VMAX 100.0
+#define AMP 0.5
+#define TWO_PI 6.283185307179586
+#define OMEGA (TWO_PI * (1.0 / TWO_PI)) /* as kneelab computes it: 2 pi f, f = 1/(2 pi) */
+#define C1 9.0
+#define C2 9.0
+#define C3 9.0
+#define C4 9.0
+
+static const double KC = M2 * L1 * R2;                   /* k */
+static const double M11 = I1 + M1 * R1 * R1 + M2 * L1 * L1; /* constant inertia terms */
+static const double M22 = I2 + M2 * R2 * R2;
+static const double G1 = (M1 * R1 + M2 * L1) * GRAV;     /* gravity "up": s = +1 */
+static const double G2 = M2 * R2 * GRAV;
+
+/* M12 and the bias n = C qd + G at one state: the only state-dependent part of the dynamics */
+typedef struct {
+    double m12, n1, n2;
+} Terms;
+
+HOT Terms terms(double q1, double q2, double v1, double v2) {
+    double d = q1 - q2;
+    double sd = sin(d), cd = cos(d); /* one sincos */
+    double h = KC * sd;
+    Terms T;
+    T.m12 = KC * cd;
+    T.n1 = h * v2 * v2 - G1 * sin(q1);
+    T.n2 = -h * v1 * v1 - G2 * sin(q2);
+    return T;
 }
 
-static void accel(double q1, double q2, double v1, double v2, double u1, double u2, double *a1, double *a2) {
-    double M11, M12, M22, n1, n2;
-    terms(q1, q2, v1, v2, &M11, &M12, &M22, &n1, &n2);
-    double b1 = u1 - n1, b2 = u2 - n2, det = M11 * M22 - M12 * M12;
-    *a1 = (M22 * b1 - M12 * b2) / det;
-    *a2 = (M11 * b2 - M12 * b1) / det;
+/* qdd = M^-1 (u - n), u = tau - F */
+HOT void solve(Terms T, double u1, double u2, double *a1, double *a2) {
+    double b1 = u1 - T.n1, b2 = u2 - T.n2;
+    double inv = 1.0 / (M11 * M22 - T.m12 * T.m12);
+    *a1 = (M22 * b1 - T.m12 * b2) * inv;
+    *a2 = (M11 * b2 - T.m12 * b1) * inv;
 }
 
-static double clip(double v, double lim) { return v > lim ? lim : (v < -lim ? -lim : v); }
+HOT void accel(double q1, double q2, double v1, double v2, double u1, double u2, double *a1, double *a2) {
+    solve(terms(q1, q2, v1, v2), u1, u2, a1, a2);
+}
 
-static double run(double *t_log, double *x_log, double *r_log, double *u_log, double *f_log, double *out) {
-    const int N = 10000;
-    const double dt = 1e-3, h = 0.5 * dt, lim = 100.0, A = 0.5, w = 1.0, F1 = 1.212, F2 = 0.5843, c = 9.0;
-    double x1 = 0, x2 = 0, v1 = A * w, v2 = A * w, u1 = 0, u2 = 0, se = 0;
-    for (int k = 0; k <= N; k++) {
-        double t = k * dt, s = sin(w * t), co = cos(w * t);
-        double qd = A * s, qdd = A * w * co, qddd = -A * w * w * s;
-        double e11 = x1 - qd, e12 = x2 - qd, ed1 = v1 - qdd, ed2 = v2 - qdd;
-        double e21 = ed1 + c * e11, e22 = ed2 + c * e12;
-        double w1 = qddd - c * ed1 - e11 - c * e21, w2 = qddd - c * ed2 - e12 - c * e22;
-        double M11, M12, M22, n1, n2;
-        terms(x1, x2, v1, v2, &M11, &M12, &M22, &n1, &n2);
-        u1 = clip(M11 * w1 + M12 * w2 + n1, lim);
-        u2 = clip(M12 * w1 + M22 * w2 + n2, lim);
-        se += e11 * e11;
-        t_log[k] = t;
-        x_log[4 * k] = x1; x_log[4 * k + 1] = x2; x_log[4 * k + 2] = v1; x_log[4 * k + 3] = v2;
-        r_log[4 * k] = qd; r_log[4 * k + 1] = qd; r_log[4 * k + 2] = qdd; r_log[4 * k + 3] = qdd;
-        u_log[2 * k] = u1; u_log[2 * k + 1] = u2;
-        f_log[2 * k] = F1; f_log[2 * k + 1] = F2;
+HOT double clip(double v) { return v > LIM ? LIM : (v < -LIM ? -LIM : v); }
+
+HOT long run_core(const double *x0, double F1, double F2, long N, double *acc, double *out_x, int log,
+                  double *t_log, double *x_log, double *r_log, double *u_log, double *f_log, double *y_log) {
+    const double h = 0.5 * DT, h6 = DT / 6.0, lim_s = LIM * (1.0 - 1e-12), inv_tc = 1.0 / TC;
+    double x1 = x0[0], x2 = x0[1], v1 = x0[2], v2 = x0[3];
+    double u1 = 0.0, u2 = 0.0;
+    double se1 = 0.0, se2 = 0.0, me1 = 0.0, me2 = 0.0, st1 = 0.0, st2 = 0.0;
+    double sr1 = 0.0, sr2 = 0.0, nr = 0.0, sat1 = 0.0, sat2 = 0.0;
+    long fail = -1, k;
+    for (k = 0; k <= N; k++) {
+        const double t = k * DT;
+        /* reference: one sincos of t serves both links */
+        const double s = sin(OMEGA * t), c = cos(OMEGA * t);
+        const double qr = AMP * s, qdr = AMP * OMEGA * c, qddr = -AMP * OMEGA * OMEGA * s;
+        /* M(q), C qd + G at x_k: the controller's model and the first RK4 stage */
+        const Terms T0 = terms(x1, x2, v1, v2);
+        if (k % NSUB == 0) {
+            /* vector-form backstepping on y = x */
+            double e11 = x1 - qr, e12 = x2 - qr, ed1 = v1 - qdr, ed2 = v2 - qdr;
+            double e21 = ed1 + C1 * e11, e22 = ed2 + C3 * e12;
+            double w1 = qddr - C1 * ed1 - e11 - C2 * e21;
+            double w2 = qddr - C3 * ed2 - e12 - C4 * e22;
+            double n1 = clip(M11 * w1 + T0.m12 * w2 + T0.n1);
+            double n2 = clip(T0.m12 * w1 + M22 * w2 + T0.n2);
+            if (k > 0) {
+                double d1 = (n1 - u1) * inv_tc, d2 = (n2 - u2) * inv_tc;
+                sr1 += d1 * d1;
+                sr2 += d2 * d2;
+                nr += 1.0;
+            }
+            u1 = n1;
+            u2 = n2;
+        }
+        const double p1 = u1 - F1, p2 = u2 - F2; /* net torque, held over the step */
+        double a1, a2;
+        solve(T0, p1, p2, &a1, &a2);
+        {
+            double e1 = x1 - qr, e2 = x2 - qr;
+            se1 += e1 * e1;
+            se2 += e2 * e2;
+            const double a1e = fabs(e1), a2e = fabs(e2);
+            me1 = a1e > me1 ? a1e : me1; /* as Python's max(me, |e|); fmax would be a libm call */
+            me2 = a2e > me2 ? a2e : me2;
+            st1 += u1 * u1;
+            st2 += u2 * u2;
+            sat1 += fabs(u1) >= lim_s;
+            sat2 += fabs(u2) >= lim_s;
+        }
+        if (log) {
+            t_log[k] = t;
+            x_log[4 * k] = x1; x_log[4 * k + 1] = x2; x_log[4 * k + 2] = v1; x_log[4 * k + 3] = v2;
+            r_log[4 * k] = qr; r_log[4 * k + 1] = qr; r_log[4 * k + 2] = qdr; r_log[4 * k + 3] = qdr;
+            u_log[2 * k] = u1; u_log[2 * k + 1] = u2;
+            f_log[2 * k] = F1; f_log[2 * k + 1] = F2;
+            y_log[4 * k] = x1; y_log[4 * k + 1] = x2; y_log[4 * k + 2] = v1; y_log[4 * k + 3] = v2;
+        }
         if (k == N) break;
-        double a1, a2, b1, b2, c1, c2, d1, d2;
-        accel(x1, x2, v1, v2, u1 - F1, u2 - F2, &a1, &a2);
-        accel(x1 + h * v1, x2 + h * v2, v1 + h * a1, v2 + h * a2, u1 - F1, u2 - F2, &b1, &b2);
-        accel(x1 + h * (v1 + h * a1), x2 + h * (v2 + h * a2), v1 + h * b1, v2 + h * b2, u1 - F1, u2 - F2, &c1, &c2);
-        accel(x1 + dt * (v1 + h * b1), x2 + dt * (v2 + h * b2), v1 + dt * c1, v2 + dt * c2, u1 - F1, u2 - F2, &d1, &d2);
-        double nx1 = x1 + (dt / 6.0) * (v1 + 2.0 * (v1 + h * a1) + 2.0 * (v1 + h * b1) + (v1 + dt * c1));
-        double nx2 = x2 + (dt / 6.0) * (v2 + 2.0 * (v2 + h * a2) + 2.0 * (v2 + h * b2) + (v2 + dt * c2));
-        double nv1 = v1 + (dt / 6.0) * (a1 + 2.0 * b1 + 2.0 * c1 + d1);
-        double nv2 = v2 + (dt / 6.0) * (a2 + 2.0 * b2 + 2.0 * c2 + d2);
-        if (!isfinite(nx1) || !isfinite(nx2) || !isfinite(nv1) || !isfinite(nv2) || fabs(nv1) > 100 || fabs(nv2) > 100) break;
+        /* RK4 */
+        double w1b = v1 + h * a1, w2b = v2 + h * a2, b1, b2;
+        accel(x1 + h * v1, x2 + h * v2, w1b, w2b, p1, p2, &b1, &b2);
+        double w1c = v1 + h * b1, w2c = v2 + h * b2, c1, c2;
+        accel(x1 + h * w1b, x2 + h * w2b, w1c, w2c, p1, p2, &c1, &c2);
+        double w1d = v1 + DT * c1, w2d = v2 + DT * c2, d1, d2;
+        accel(x1 + DT * w1c, x2 + DT * w2c, w1d, w2d, p1, p2, &d1, &d2);
+        double nx1 = x1 + h6 * (v1 + 2.0 * w1b + 2.0 * w1c + w1d);
+        double nx2 = x2 + h6 * (v2 + 2.0 * w2b + 2.0 * w2c + w2d);
+        double nv1 = v1 + h6 * (a1 + 2.0 * b1 + 2.0 * c1 + d1);
+        double nv2 = v2 + h6 * (a2 + 2.0 * b2 + 2.0 * c2 + d2);
+        /* divergence: not finite or too fast */
+        if (!isfinite(nx1) || !isfinite(nx2) || !isfinite(nv1) || !isfinite(nv2) || fabs(nv1) > VMAX ||
+            fabs(nv2) > VMAX) {
+            x1 = nx1; x2 = nx2; v1 = nv1; v2 = nv2;
+            fail = k + 1;
+            break;
+        }
         x1 = nx1; x2 = nx2; v1 = nv1; v2 = nv2;
     }
-    out[0] = x1; out[1] = x2; out[2] = v1; out[3] = v2;
-    return se;
+    acc[0] = se1; acc[1] = se2; acc[2] = me1; acc[3] = me2; acc[4] = st1; acc[5] = st2;
+    acc[6] = sr1; acc[7] = sr2; acc[8] = nr; acc[9] = sat1; acc[10] = sat2;
+    acc[11] = (double)(fail < 0 ? N + 1 : fail);
+    acc[12] = fail < 0 ? NAN : fail * DT;
+    out_x[0] = x1; out_x[1] = x2; out_x[2] = v1; out_x[3] = v2;
+    return fail;
 }
 
-int main(int argc, char **argv) {
-    int reps = argc > 1 ? atoi(argv[1]) : 200;
-    const int R = 10001;
-    double *t_log = malloc(R * sizeof(double)), *x_log = malloc(4 * R * sizeof(double)), *r_log = malloc(4 * R * sizeof(double));
-    double *u_log = malloc(2 * R * sizeof(double)), *f_log = malloc(2 * R * sizeof(double));
-    double out[4], best = 1e9, sink = 0;
-    for (int i = 0; i < reps; i++) {
-        struct timespec a, b;
-        clock_gettime(CLOCK_MONOTONIC, &a);
-        sink += run(t_log, x_log, r_log, u_log, f_log, out);
-        clock_gettime(CLOCK_MONOTONIC, &b);
-        double dtm = (b.tv_sec - a.tv_sec) + 1e-9 * (b.tv_nsec - a.tv_nsec);
-        if (dtm < best) best = dtm;
-    }
-    printf("%.9e %.17g %.17g %.17g %.17g %g\n", best, out[0], out[1], out[2], out[3], sink);
-    return 0;
+/* metrics only */
+long bc_run(const double *x0, double F1, double F2, long N, double *acc, double *out_x) {
+    return run_core(x0, F1, F2, N, acc, out_x, 0, 0, 0, 0, 0, 0, 0);
+}
+
+/* metrics and every sample logged: t (N+1), x (N+1, 4), r (N+1, 4), tau (N+1, 2), F (N+1, 2),
+ * measured y (N+1, 4) */
+long bc_run_log(const double *x0, double F1, double F2, long N, double *acc, double *out_x, double *t_log,
+                double *x_log, double *r_log, double *u_log, double *f_log, double *y_log) {
+    return run_core(x0, F1, F2, N, acc, out_x, 1, t_log, x_log, r_log, u_log, f_log, y_log);
 }
