@@ -101,6 +101,30 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _cmd_stability_map(args) -> int:
+    from . import stability
+    from ._io import check_out_dir, write_all
+    from .config import load_scenario
+    from .report import figures
+
+    check_out_dir(args.out)
+    sc = load_scenario(args.scenario)
+    try:
+        rates = [float(x) for x in args.rates.split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError(f"--rates {args.rates!r} must be comma-separated numbers in Hz, e.g. 200,500,1000") from None
+    if not rates or any(not (0 < r < 1e6) for r in rates):
+        raise ConfigError(f"--rates {args.rates!r}: give rates between 0 and 1e6 Hz")
+    rows = stability.stability_map(sc, rates)
+    text = "control_rate_hz,max_stable_gamma\n" + "".join(f"{r:g},{g:.6g}\n" for r, g in rows)
+    png = figures.to_png(stability.plot(rows, f"{sc.name}: sampled adaptation loop"))
+    for r, g in rows:
+        _say(f"{r:>8g} Hz  largest stable factor on gamma {g:.4g}")
+    write_all(args.out, {"stability.csv": text, "stability.png": png})
+    _say(f"wrote stability.csv and stability.png to {args.out}/")
+    return 0
+
+
 def _cmd_scenario(args) -> int:
     from .config import scenario_to_toml
     from .scenarios import get
@@ -138,6 +162,11 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--scheduler", default=None, help="address of a dask scheduler (default: a LocalCluster)")
     m.add_argument("--quiet", action="store_true", help="no progress bar")
     m.set_defaults(func=_cmd_compare)
+    sm = sub.add_parser("stability-map", help="largest stable adaptation gain per control rate (docs/stability.md)")
+    sm.add_argument("scenario", help="scenario .toml file with an adaptive controller")
+    sm.add_argument("--rates", default="100,200,500,1000,2000,5000,10000", help="control rates in Hz, comma-separated")
+    sm.add_argument("--out", required=True, help="output directory")
+    sm.set_defaults(func=_cmd_stability_map)
     c = sub.add_parser("scenario", help="print a built-in scenario as TOML")
     from .scenarios import REGISTRY
 

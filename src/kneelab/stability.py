@@ -1,0 +1,92 @@
+"""Sampled-data stability map of an adaptive controller: for each control rate, the largest
+factor on the adaptation gain ``gamma`` for which the run stays stable.
+
+Why it exists: the Lyapunov argument for ABC is for continuous time. The estimate is updated once
+per control period by forward Euler, ``F^_{k+1} = F^_k - T Gamma M^-1 e2_k``, and e2 itself responds
+to F^ through the plant within the same period, so the discrete loop has a gain margin: above a
+gain of order ``1 / (T * |dF^-to-e2 coupling|)`` the estimate overshoots at every sample and rings
+at the Nyquist frequency until the run diverges. The limit scales roughly with the control rate,
+so a gain tuned at 1 kHz can be unstable on a 200 Hz embedded loop (the Open Source Leg's).
+
+Method: ``stable`` means the scenario's run completes without diverging (``max_velocity``,
+non-finite state). For each rate the scenario is re-run with ``control_period = 1/rate`` (and
+``dt`` reduced to it when the period is shorter), on a log grid of factors in one batch, then by
+bisection between the last stable and the first unstable factor (batches again), to a relative
+precision of 1 %. The factor multiplies the scenario's ``gamma`` vector: with ``gamma = [1, 1]``
+it is a common gamma.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ConfigError
+
+GRID = np.logspace(-3, 6, 46)
+
+
+def _scenario_at(sc, rate):
+    T = 1.0 / rate
+    dt = sc.dt
+    if T < dt * (1 - 1e-12):
+        dt = T
+    n = round(T / dt)
+    if abs(n * dt - T) > 1e-9 * T:
+        raise ConfigError(f"--rates: {rate:g} Hz gives a period of {T:g} s, not a multiple of dt = {dt:g} s; pick rates that divide 1/dt")
+    duration = round(sc.duration / dt) * dt
+    return sc.replace(control_period=T, dt=dt, duration=duration)
+
+
+def _stable(sc, gamma0, factors):
+    from .engine import simulate_batch
+
+    g = np.outer(factors, gamma0)
+    return simulate_batch(sc, params={"gamma": g}).success
+
+
+def max_stable_factor(sc, rate, precision=0.01):
+    """The largest factor on ``gamma`` that stays stable at ``rate`` Hz (inf if the whole grid is
+    stable, 0 if none is)."""
+    ctrl = sc.controller
+    if "gamma" not in {f for f in type(ctrl).layout()}:
+        raise ConfigError(f"controller {ctrl.type_name!r} has no adaptation gain 'gamma'; the stability map is for adaptive controllers")
+    gamma0 = np.asarray(ctrl.gamma, dtype=float)
+    if not np.any(gamma0 > 0):
+        raise ConfigError("controller.gamma is zero: give the gain direction to scale, e.g. gamma = [1, 1]")
+    s = _scenario_at(sc, rate)
+    ok = _stable(s, gamma0, GRID)
+    if ok.all():
+        return float("inf")
+    first_bad = int(np.argmin(ok))
+    if first_bad == 0:
+        return 0.0
+    lo, hi = GRID[first_bad - 1], GRID[first_bad]
+    while hi / lo > 1 + precision:
+        f = np.geomspace(lo, hi, 18)[1:-1]
+        o = _stable(s, gamma0, f)
+        if o.all():
+            lo = f[-1]
+        else:
+            i = int(np.argmin(o))
+            hi = f[i]
+            if i > 0:
+                lo = f[i - 1]
+    return float(lo)
+
+
+def stability_map(sc, rates) -> list[tuple[float, float]]:
+    return [(float(r), max_stable_factor(sc, r)) for r in rates]
+
+
+def plot(rows, title):
+    from .report.figures import plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    r = np.array([a for a, _ in rows])
+    g = np.array([b for _, b in rows])
+    ax.loglog(r, g, "o-")
+    ax.set_xlabel("control rate [Hz]")
+    ax.set_ylabel("largest stable factor on gamma")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    return fig

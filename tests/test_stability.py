@@ -1,0 +1,46 @@
+"""The sampled-data stability map: the limit it finds is where kneelab simulate changes its mind."""
+
+import numpy as np
+import pytest
+
+import kneelab
+from kneelab.cli import main
+from kneelab.stability import max_stable_factor
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return kneelab.scenarios.paper("abc", form="vector").replace(
+        controller=kneelab.AdaptiveBackstepping((11, 12, 15, 20), gamma=(1.0, 1.0)), duration=4.0, dt=2.5e-4)
+
+
+@pytest.mark.parametrize("rate", [200.0, 1000.0])
+def test_the_map_agrees_with_simulate_at_0_9_and_1_1_times_the_limit(scenario, rate):
+    g = max_stable_factor(scenario, rate)
+    assert np.isfinite(g) and g > 0
+    sc = scenario.replace(control_period=1.0 / rate)
+    below = kneelab.simulate(sc.replace(controller=kneelab.AdaptiveBackstepping((11, 12, 15, 20), gamma=(0.9 * g,) * 2)), throw=False)
+    above = kneelab.simulate(sc.replace(controller=kneelab.AdaptiveBackstepping((11, 12, 15, 20), gamma=(1.1 * g,) * 2)), throw=False)
+    assert below.success and not above.success
+
+
+def test_the_limit_scales_with_the_control_rate(scenario):
+    """Forward-Euler adaptation: the gain margin is of order 1/T, so the limit is about
+    proportional to the rate (measured: 123 at 1 kHz against 25 at 200 Hz on the paper's scenario)."""
+    g200, g1000 = max_stable_factor(scenario, 200.0), max_stable_factor(scenario, 1000.0)
+    assert 4.0 < g1000 / g200 < 6.0
+    assert 100 < g1000 < 150  # the issue's "about 125" at 1 kHz
+
+
+def test_cli_writes_the_map(tmp_path, capsys):
+    p = tmp_path / "s.toml"
+    p.write_text("[controller]\ntype = 'adaptive-backstepping'\ngamma = [1, 1]\n[[disturbance]]\ntype = 'constant'\n"
+                 "value = [1.212, 0.5843]\n[simulation]\nduration = 2.0\n")
+    assert main(["stability-map", str(p), "--rates", "200,1000", "--out", str(tmp_path / "o")]) == 0
+    lines = (tmp_path / "o" / "stability.csv").read_text().splitlines()
+    assert lines[0] == "control_rate_hz,max_stable_gamma" and len(lines) == 3
+    assert (tmp_path / "o" / "stability.png").stat().st_size > 1000
+    assert main(["stability-map", str(p), "--rates", "fast", "--out", str(tmp_path / "x")]) == 2
+    p.write_text("[controller]\ntype = 'backstepping'\n")
+    assert main(["stability-map", str(p), "--out", str(tmp_path / "y")]) == 2
+    assert "adaptive" in capsys.readouterr().err
