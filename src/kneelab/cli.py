@@ -125,6 +125,21 @@ def _cmd_stability_map(args) -> int:
     return 0
 
 
+def _cmd_animate(args) -> int:
+    from .report.animate import animate
+
+    out = Path(args.out)
+    if not str(args.out).strip() or out.is_dir():
+        raise ConfigError(f"--out {args.out!r} must be a file name such as leg.gif")
+    if out.suffix.lower() != ".gif":
+        raise ConfigError(f"--out {args.out!r} must end in .gif")
+    if not out.parent.is_dir() and str(out.parent):
+        raise ConfigError(f"--out {args.out!r}: the folder {str(out.parent)!r} does not exist")
+    n = animate(args.result_dir, out)
+    _say(f"wrote {out} ({n} frames)")
+    return 0
+
+
 def _cmd_scenario(args) -> int:
     from .config import scenario_to_toml
     from .scenarios import get
@@ -167,6 +182,10 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--rates", default="100,200,500,1000,2000,5000,10000", help="control rates in Hz, comma-separated")
     sm.add_argument("--out", required=True, help="output directory")
     sm.set_defaults(func=_cmd_stability_map)
+    an = sub.add_parser("animate", help="draw a simulated run as a stick-figure GIF, the reference as a ghost")
+    an.add_argument("result_dir", help="a folder written by 'kneelab simulate'")
+    an.add_argument("--out", required=True, help="the .gif file to write")
+    an.set_defaults(func=_cmd_animate)
     c = sub.add_parser("scenario", help="print a built-in scenario as TOML")
     from .scenarios import REGISTRY
 
