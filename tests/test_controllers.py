@@ -194,7 +194,7 @@ BUILTIN = sorted(k for k, c in CONTROLLERS.items() if c.__module__.startswith("k
 
 def test_the_builtin_registry():
     assert set(BUILTIN) == {"none", "backstepping", "adaptive-backstepping", "pid", "computed-torque", "sliding-mode",
-                            "backstepping-sliding-mode"}
+                            "backstepping-sliding-mode", "impedance-fsm"}
 
 
 @pytest.mark.parametrize("kind", BUILTIN)
@@ -209,6 +209,8 @@ def test_every_default_runs_the_paper_scenario(kind):
     """`type = "..."` alone must run: each default controller on the paper's 10 s scenario."""
     if kind == "none":
         return  # open loop: the inverted leg falls (test_model shows it)
+    if kind == "impedance-fsm":
+        return  # knee-only, tau1 = 0, does not track: tests/test_impedance_fsm.py runs it on a knee-only gait
     sc = kneelab.scenario_from_dict({"controller": {"type": kind}, "disturbance": [{"type": "constant", "value": [1.212, 0.5843]}]})
     r = kneelab.simulate(sc)
     assert r.success and np.all(kneelab.metrics.rms_error(r) < 0.1)

@@ -8,6 +8,7 @@ from ..schema import REGISTRY, from_table
 from .backstepping import ADAPTIVE_LAWS, FORMS, AdaptiveBackstepping, Backstepping
 from .base import ControlOutput, Controller, ZeroTorque
 from .computed_torque import ComputedTorque
+from .impedance_fsm import ImpedanceFSM
 from .pid import PID
 from .sliding_mode import BacksteppingSlidingMode, SlidingMode
 
@@ -29,6 +30,7 @@ __all__ = [
     "ComputedTorque",
     "ControlOutput",
     "Controller",
+    "ImpedanceFSM",
     "SlidingMode",
     "ZeroTorque",
     "make_controller",
