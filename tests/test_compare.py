@@ -111,3 +111,13 @@ def test_the_paper_suite_runs(tmp_path, capsys):
     abc = next(r for r in rows if r["controller"].startswith("ABC"))
     np.testing.assert_allclose(float(bc["rms_q1_deg_p50"]), np.degrees(0.027446), rtol=1e-3)  # Table III, BC
     np.testing.assert_allclose(float(abc["rms_q2_deg_p50"]), np.degrees(5.0719e-5), rtol=1e-3)
+
+
+@pytest.mark.parametrize("suite", sorted((ROOT / "examples" / "suites").glob("*.toml")), ids=lambda p: p.stem)
+def test_every_example_suite_runs(suite, tmp_path, capsys):
+    name, scenarios, seeds, controllers, unc = load_suite(suite)
+    assert main(["compare", str(suite), "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    rows = read(tmp_path / "o" / "summary.csv")
+    assert len(rows) == len(scenarios) * len(controllers)
+    assert all(int(r["runs"]) == seeds for r in rows)
+    assert len(read(tmp_path / "o" / "runs.csv")) == seeds * len(rows)
