@@ -82,13 +82,21 @@ def test_a_killed_runs_temporary_folder_is_removed_by_the_next_run(tmp_path, cap
 
 def test_ctrl_c_exits_130_on_one_line_and_writes_nothing(tmp_path):
     p = tmp_path / "long.toml"
-    p.write_text("[controller]\ntype = 'backstepping'\n[simulation]\nduration = 40000.0\nlog_every = 4000\n")
+    p.write_text("[controller]\ntype = 'backstepping'\n[simulation]\nduration = 100000.0\nlog_every = 10000\n")
     warm = cli("simulate", str(PAPER_BC), "--out", str(tmp_path / "warm"))  # engine compiled and cached
     assert warm.returncode == 0
     out = tmp_path / "o"
     proc = subprocess.Popen([sys.executable, "-m", "kneelab.cli", "simulate", str(p), "--out", str(out), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(3.0)
+    # interrupt once the run is well under way (past the imports: about 0.7 s of CPU), however
+    # loaded the machine is: the child's CPU time from /proc
+    tick = os.sysconf("SC_CLK_TCK")
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:
+        fields = Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        if (int(fields[11]) + int(fields[12])) / tick > 2.0:
+            break
+        time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err

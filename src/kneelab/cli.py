@@ -54,8 +54,8 @@ def _cmd_simulate(args) -> int:
         st.write("result.csv", result.to_csv())
         st.write("metrics.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
         st.write("scenario.toml", resolved)
-        rms = summary["rms_error"]
-        _say(f"{scenario.name}: {result.message}; RMS error [{rms[0]:.4g}, {rms[1]:.4g}] rad; wrote {args.out}/")
+        rms = ", ".join("non-finite" if v is None else f"{v:.4g}" for v in summary["rms_error"])
+        _say(f"{_line(scenario.name)}: {_line(result.message)}; RMS error [{rms}] rad; wrote {_line(args.out)}/")
         st.commit()
     if not result.success:
         print(f"kneelab: {_line(result.message)}", file=sys.stderr)

@@ -135,8 +135,8 @@ class Scenario:
             object.__setattr__(self, key, int(v))
         if self.seed < 0 or self.seed >= 2**63:
             raise ConfigError(f"simulation.seed = {self.seed} must be a whole number from 0 to 2^63 - 1")
-        if self.log_every < 1:
-            raise ConfigError(f"simulation.log_every = {self.log_every} must be >= 1 (1 keeps every sample)")
+        if self.log_every < 1 or self.log_every > MAX_STEPS:
+            raise ConfigError(f"simulation.log_every = {self.log_every} must be >= 1 (1 keeps every sample) and at most {MAX_STEPS:.0e}")
         if not isinstance(self.name, str):
             raise ConfigError(f"name = {self.name!r} must be a string")
         if not isinstance(self.description, str):

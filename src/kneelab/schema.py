@@ -126,6 +126,7 @@ class Vector(Spec):
     positive: bool = False
     nonnegative: bool = False
     names: str = "link 1, link 2"
+    high: float | None = None  #: bound on |value| (refuses values that overflow downstream)
 
     @property
     def size(self):
@@ -150,6 +151,8 @@ class Vector(Spec):
                 raise ConfigError(f"{key}[{i}] = {v!r} is not a number; {key} must be {self.describe()}")
         arr = np.array([_to_float(v, f"{key}[{i}]") for i, v in enumerate(value)], dtype=float)
         _bounds_check(arr, key, self.positive, self.nonnegative)
+        if self.high is not None and np.any(np.abs(arr) > self.high):
+            raise ConfigError(f"{key} = {_show(arr)} is beyond +-{self.high:g}; give values of at most {self.high:g}")
         arr.setflags(write=False)
         return arr
 
@@ -161,6 +164,8 @@ class Vector(Spec):
 
     def check_array(self, arr, key):
         _bounds_check(arr, key, self.positive, self.nonnegative)
+        if self.high is not None and np.any(np.abs(arr) > self.high):
+            raise ConfigError(f"{key} has values beyond +-{self.high:g}")
         return arr
 
 

@@ -50,7 +50,7 @@ class Sine(Disturbance):
     """``F = amplitude * sin(2 pi frequency t + phase)`` per joint."""
 
     amplitude: np.ndarray = param(1.0, Vector(unit="N m"), "amplitude per joint")
-    frequency: np.ndarray = param(1 / (2 * np.pi), Vector(unit="Hz", nonnegative=True), "frequency per joint")
+    frequency: np.ndarray = param(1 / (2 * np.pi), Vector(unit="Hz", nonnegative=True, high=1e4), "frequency per joint")
     phase: np.ndarray = param(0.0, Vector(unit="rad"), "phase per joint")
 
     kernel = sine_kernel

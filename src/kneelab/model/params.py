@@ -27,6 +27,9 @@ _FIELDS_DOC = {
 MAX_VALUE = {"m1": 1e4, "m2": 1e4, "I1": 1e4, "I2": 1e4, "L1": 100.0, "L2": 100.0, "r1": 100.0, "r2": 100.0, "g": 1e3}
 
 
+MIN_VALUE = {"m1": 1e-6, "m2": 1e-6, "I1": 1e-12, "I2": 1e-12, "L1": 1e-6, "L2": 1e-6, "r1": 1e-9, "r2": 1e-9, "g": 0.0}
+
+
 @dataclass(frozen=True)
 class LegParams:
     """Frozen, validated SI parameters of the paper's 2-DOF leg (its Table I by ``paper()``).
@@ -60,6 +63,10 @@ class LegParams:
             object.__setattr__(self, name, value)
             if not math.isfinite(value):
                 raise ConfigError(f"LegParams.{name} = {value} is not finite; give a finite {_FIELDS_DOC[name]}")
+            if name != "g" and 0 < value < MIN_VALUE[name]:
+                raise ConfigError(
+                    f"LegParams.{name} = {value:g} is below any leg (at least {MIN_VALUE[name]:g}); give the {_FIELDS_DOC[name]}"
+                )
             if value > MAX_VALUE[name]:
                 raise ConfigError(
                     f"LegParams.{name} = {value:g} is beyond any leg (at most {MAX_VALUE[name]:g}); give the {_FIELDS_DOC[name]}"
