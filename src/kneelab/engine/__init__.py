@@ -2,11 +2,11 @@
 component kernels (:mod:`.codegen`).
 
 * ``engine="compiled"`` (default): the loop compiled by numba and cached on disk.
-* ``engine="python"``: the *same* loop source run by the Python interpreter, calling the same
-  kernels; slow, for stepping through with a debugger. Agreement between the two says little
-  about correctness (they share every kernel); the physics is checked independently in the tests
-  (sympy derivation, a plain-numpy reference integrator, analytic error dynamics, energy,
-  Lyapunov decrease).
+* ``engine="python"``: the *same* loop source (``run.py_func``, reading the kernels themselves)
+  run by the Python interpreter, calling the same kernels; slow, for stepping through with a
+  debugger. Agreement between the two says little about correctness (they share every kernel);
+  the physics is checked independently in the tests (sympy derivation, a plain-numpy reference
+  integrator, analytic error dynamics, energy, Lyapunov decrease).
 """
 
 from __future__ import annotations
@@ -41,18 +41,63 @@ def _kernel(component, what):
     return k
 
 
+def _components(sc):
+    return (sc.controller, sc.reference, sc.sensors, *sc.disturbances)
+
+
+def _kernels(sc):
+    """The kernels the engine runs: each component's class kernel, except that a component with an
+    ``engine_kernel()`` method (the sensors) picks an equivalent one (perfect sensors)."""
+    ctrl = _kernel(sc.controller, "controller")
+    ref = _kernel(sc.reference, "reference")
+    sens = _kernel(sc.sensors, "sensors")
+    pick = getattr(sc.sensors, "engine_kernel", None)
+    if pick is not None:
+        sens = pick()
+    dist = [_kernel(d, "disturbance") for d in sc.disturbances]
+    for k, what in ((ctrl, "controller"), (ref, "reference"), (sens, "sensor"), *((k, "disturbance") for k in dist)):
+        codegen.kernel_key(k, what)  # not a numba function: a ConfigError, before anything else
+    return ctrl, ref, sens, dist
+
+
+def _run_signature(sc, p):
+    """numba types of run()'s arguments as simulate() passes them (simulate_batch's are the same)."""
+    from numba import typeof
+
+    nc = p.cs0.size
+    e = np.empty
+    args = (p.pp, p.pc, p.cs0, p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0, *p.args, p.seed32, sc.log_every, 0, 1, e(10), 0,
+            e(0), e((0, 4)), e((0, 4)), e((0, 2)), e((0, 2)), e((0, nc)), e((0, 4)), e(NACC), e(4))
+    return tuple(typeof(a) for a in args)
+
+
+def _engine(sc, compiled: bool = True):
+    """``(packed scenario, engine module)``, built once per scenario object (again if a component
+    class's kernel was replaced); with ``compiled``, ``run`` is compiled (or loaded from numba's
+    cache) too."""
+    p = sc.__dict__.get("_packed")
+    e = None if p is None else p.engine
+    if e is not None and (e[1] or not compiled) and all(type(c).kernel is k for c, k in zip(_components(sc), e[2])):
+        return p, e[0]
+    class_kernels = tuple(type(c).kernel for c in _components(sc))
+    kernels = _kernels(sc)  # a missing or non-numba kernel is reported before anything else
+    p = _packed(sc)
+    mod = codegen.build(*kernels, knee=p.knee, nsub1=p.nsub1, signature=(lambda: _run_signature(sc, p)) if compiled else None)
+    p.engine = (mod, compiled, class_kernels)  # one assignment: another thread sees the old or the new
+    return p, mod
+
+
 def engine_module(scenario):
     """The generated engine for this scenario's components (built and cached once)."""
-    return codegen.engine_for(
-        _kernel(scenario.controller, "controller"),
-        _kernel(scenario.reference, "reference"),
-        _kernel(scenario.sensors, "sensors"),
-        [_kernel(d, "disturbance") for d in scenario.disturbances],
-    )
+    return _engine(scenario)[1]
 
 
 class _Packed:
-    """The scenario as the loop reads it (built once per scenario object)."""
+    """The scenario as the loop reads it (built once per scenario object), and its engine."""
+
+    #: set by _engine: (engine module, whether its run is compiled for these arguments, the
+    #: components' class kernels it was built from)
+    engine = None
 
     def __init__(self, sc):
         self.pp = sc.true_plant.packed()
@@ -69,6 +114,11 @@ class _Packed:
         self.ss0 = sc.sensors.initial_state(self.x0)
         self.pds = tuple(d.pack() for d in sc.disturbances)
         self.args = (sc.dt, sc.n_steps, sc.steps_per_control, sc.control_period, sc.torque_limit, sc.max_velocity)
+        self.knee = bool(self.pp[10] != 0.0)  #: compiled into the engine (simulate_batch cannot vary it)
+        self.nsub1 = sc.steps_per_control == 1
+        self.seed32 = np.uint32(seed32_of(sc))
+        self.rows = sc.n_log_rows
+        self.state_names = tuple(sc.controller.state_names)
 
 
 def _packed(sc) -> _Packed:
@@ -99,6 +149,24 @@ def _progress(total, show):
     return tqdm(total=total, unit="step", unit_scale=True, desc="simulating", leave=False)
 
 
+_LOG_WIDTHS = (1, 4, 4, 2, 2, 4)  #: t, x, r, u, f, y (scenario.LOG_ROW_DOUBLES is their sum)
+
+
+def _log_arrays(M, nc):
+    """The logs, (M,) t and (M, 4) x, r, (M, 2) u, f, (M, 4) y, (M, nc) controller state: views of
+    one block. One block instead of seven: glibc's malloc then keeps the memory of the previous
+    run's block for the next instead of returning it to the system and faulting fresh pages in
+    (about 0.25 ms, 20 %, of a 10 s run at 1 kHz)."""
+    block = np.empty(M * (sum(_LOG_WIDTHS) + nc))
+    out = []
+    i = 0
+    for width in _LOG_WIDTHS:
+        out.append(block[i:i + M] if width == 1 else block[i:i + width * M].reshape(M, width))
+        i += width * M
+    out.append(block[i:].reshape(M, nc))
+    return out
+
+
 def simulate(scenario, *, engine: str = "compiled", throw: bool = True, progress: bool = False) -> Result:
     """Run a :class:`~kneelab.scenario.Scenario`; returns a :class:`~kneelab.result.Result`.
 
@@ -113,29 +181,22 @@ def simulate(scenario, *, engine: str = "compiled", throw: bool = True, progress
     if engine == "auto":
         engine = "compiled"
     sc = scenario
-    mod = engine_module(sc)
-    p = _packed(sc)
-    M = sc.n_log_rows
+    p, mod = _engine(sc, compiled=engine == "compiled")
+    M = p.rows
     nc = p.cs0.size
-    t_log = np.empty(M)
-    x_log = np.empty((M, 4))
-    r_log = np.empty((M, 4))
-    u_log = np.empty((M, 2))
-    f_log = np.empty((M, 2))
-    c_log = np.empty((M, nc))
-    y_log = np.empty((M, 4))
+    t_log, x_log, r_log, u_log, f_log, y_log, c_log = _log_arrays(M, nc)
     acc = np.empty(NACC)
     out_x = np.full(4, np.nan)
     cs = p.cs0.copy()
     cu = p.cs0.copy()
     ss = p.ss0.copy()
     carry = np.empty(10)
-    fn = mod.run if engine == "compiled" else mod.run.py_func
+    fn = mod.run if engine == "compiled" else mod.run_python
     N = sc.n_steps
     chunk = CHUNK_STEPS if engine == "compiled" else 2_000
     bar = _progress(N, progress and N >= PROGRESS_STEPS)
     rows, fail, k0 = 0, -1, 0
-    seed = np.uint32(seed32_of(sc))
+    seed = p.seed32
     try:
         while k0 <= N and fail < 0:
             k1 = min(k0 + chunk, N + 1)
@@ -156,7 +217,7 @@ def simulate(scenario, *, engine: str = "compiled", throw: bool = True, progress
     result = Result(
         t=t_log[:rows], q=x[:, :2], qd=x[:, 2:], q_ref=r_log[:rows, :2], qd_ref=r_log[:rows, 2:],
         tau=u_log[:rows], disturbance=f_log[:rows], controller_state=c_log[:rows], measured=y_log[:rows],
-        success=success, message=message, engine=engine, state_names=tuple(sc.controller.state_names),
+        success=success, message=message, engine=engine, state_names=p.state_names,
         stats=_stats(acc[None, :], sc)[0], failure_time=ft, failure_state=fx, scenario=sc,
     )
     if throw and not success:
@@ -272,7 +333,7 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
         seeds_int = s.astype(np.int64)
     seeds32 = np.array([seed32(int(s)) for s in seeds_int], dtype=np.uint32)
     out = np.empty((n, NACC))
-    mod = engine_module(sc)
+    mod = _engine(sc)[1]
     mod.batch(np.ascontiguousarray(pp), np.ascontiguousarray(pc), p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0, *p.args, seeds32, out)
     st = _stats(out, sc)
     ft = out[:, 12].copy()

@@ -10,6 +10,23 @@ an edited kernel gets a new engine and a stale cache is never used.
 
 The cache folder is ``$KNEELAB_CACHE_DIR`` or ``$XDG_CACHE_HOME/kneelab`` (default
 ``~/.cache/kneelab``), falling back to the temporary directory if that is not writable.
+
+Three builds of an engine (:func:`build` picks one; all give the same bits):
+
+* fast, when every kernel is kneelab's own: each kernel is compiled *as part of* ``run``
+  (:func:`inline_copy`) and ``run`` is compiled without numba's reference counting
+  (:data:`FAST_RUN_OPTIONS`);
+* inline, when a kernel comes from outside kneelab: the same inlining, with reference counting.
+  Not the fast build, because numba compiles everything a function calls under that function's
+  reference-counting switch and files the result (or the typing failure) under the callee
+  alone: a user's helper would then keep a version compiled without reference counting, or a
+  cached failure (an allocating helper), for every later caller, inside and outside kneelab;
+* safe: the kernels called as they are, with reference counting. :func:`build` falls back to it
+  when the first choice does not compile (and remembers that in the cache folder).
+
+Without the fast build's switch (numba lacks it), kneelab's own kernels get the inline build.
+Knee-only mode and "a control sample at every step" are compiled in (``KNEE``, ``NSUB1``), so
+they are part of an engine's key.
 """
 
 from __future__ import annotations
@@ -20,9 +37,11 @@ import inspect
 import os
 import sys
 import tempfile
+import types
 from pathlib import Path
 
 from ..errors import ConfigError
+from ..model._kernels import NPACK
 from . import template
 
 #: kernels by key, read by the generated modules at import
@@ -94,28 +113,138 @@ def cache_dir() -> Path:
     raise ConfigError(f"no writable cache folder for the compiled engine; set KNEELAB_CACHE_DIR to a writable folder (tried {base})")
 
 
-def render(ctrl_key: str, ref_key: str, sens_key: str, dist_keys: list[str], key: str) -> str:
+#: The extra numba options of ``run`` in the fast build, and the one place kneelab uses ``_nrt``:
+#: numba's (underscored, so unofficial) switch for its reference counting. Without it the arrays
+#: the loop is handed are not reference-counted around the kernels' work on them (3-9 % of a run
+#: with noisy sensors, nothing measurable with perfect ones); the loop allocates nothing, and
+#: kneelab's kernels do not either. Only for kneelab's own kernels (module doc); if such a build
+#: does not compile, :func:`build` falls back to the safe one.
+FAST_RUN_OPTIONS = ", _nrt=False"
+
+
+def _fast_supported() -> bool:
+    """Whether this numba knows the option of :data:`FAST_RUN_OPTIONS`."""
+    try:
+        from numba.core.cpu import CPUTargetOptions
+    except ImportError:  # pragma: no cover - another numba layout
+        return False
+    return hasattr(CPUTargetOptions, "_nrt")
+
+
+def _own(kernel) -> bool:
+    """Whether ``kernel`` is kneelab's own (it and everything it calls are kneelab's)."""
+    mod = getattr(getattr(kernel, "py_func", None), "__module__", None) or ""
+    return mod == "kneelab" or mod.startswith("kneelab.")
+
+
+#: numba options of a kernel that compiling it as part of ``run`` keeps as they are (``run``
+#: has error_model="numpy"; an unset error_model is inherited from the caller anyway)
+_INLINE_SAFE = {
+    "nopython": lambda v: v is True,
+    "boundscheck": lambda v: not v,
+    "error_model": lambda v: v == "numpy",
+    "nogil": lambda v: True,
+    "inline": lambda v: True,
+    "no_cpython_wrapper": lambda v: True,
+    "no_cfunc_wrapper": lambda v: True,
+}
+
+
+def inlinable(kernel) -> bool:
+    """Whether compiling ``kernel`` as part of ``run`` changes nothing but speed: a plain
+    ``@njit`` function whose options are run's (not fastmath, not error_model="python", ...)."""
+    try:
+        from numba.core.compiler import Compiler
+        from numba.core.registry import CPUDispatcher
+    except ImportError:  # pragma: no cover
+        return False
+    if not isinstance(kernel, CPUDispatcher) or getattr(kernel, "locals", None):
+        return False
+    if getattr(getattr(kernel, "_compiler", None), "pipeline_class", None) is not Compiler:
+        return False
+    opts = getattr(kernel, "targetoptions", None)
+    if not isinstance(opts, dict):
+        return False
+    return all(k in _INLINE_SAFE and _INLINE_SAFE[k](v) for k, v in opts.items())
+
+
+_INLINED: dict[str, tuple] = {}
+
+
+def inline_copy(key: str):
+    """The kernel ``KERNELS[key]`` re-jitted with ``inline="always"``: numba then compiles it as
+    part of the loop that calls it, under the loop's options. Not cached on its own (it would
+    share the kernel's cache file): it lives on in the compiled, cached ``run``."""
+    from numba import njit
+
+    kernel = KERNELS[key]
+    hit = _INLINED.get(key)
+    if hit is None or hit[0] is not kernel:
+        hit = (kernel, njit(error_model="numpy", inline="always")(kernel.py_func))
+        _INLINED[key] = hit
+    return hit[1]
+
+
+def render(ctrl_key: str, ref_key: str, sens_key: str, dist_keys: list[str], key: str, *, knee: bool = False,
+           nsub1: bool = False, inline: tuple = (), run_options: str = "") -> str:
+    """The engine's source. ``inline[i]``: whether kernel i (controller, reference, sensor, then the
+    disturbances) is compiled as part of ``run``; ``run_options``: extra numba options of ``run``."""
     n = len(dist_keys)
+    inline = tuple(inline) + (False,) * (3 + n - len(inline))
+
+    def slot(i, k):
+        return f"inline_copy({k!r})" if inline[i] else f"KERNELS[{k!r}]"
+
     dargs = "".join(f"pd{i}, " for i in range(n))
-    dist_globals = "\n".join(f"D{i} = KERNELS[{k!r}]" for i, k in enumerate(dist_keys))
+    dist_globals = "\n".join(f"D{i} = {slot(3 + i, k)}" for i, k in enumerate(dist_keys))
     body = "\n".join(
         f"    a, b = D{i}(pd{i}, t, (x1, x2, v1, v2))\n    f1 += a\n    f2 += b" for i in range(n)
     ) or "    pass"
-    return template.SOURCE.format(key=key, ctrl=ctrl_key, ref=ref_key, sens=sens_key, dist_globals=dist_globals,
-                                  dargs=dargs, dist_body=body, nacc=template.NACC)
+    pq = "(" + ", ".join(f"pp[{i}]" for i in range(NPACK)) + ")"
+    return template.SOURCE.format(key=key, ctrl=slot(0, ctrl_key), ref=slot(1, ref_key), sens=slot(2, sens_key),
+                                  dist_globals=dist_globals, dargs=dargs, dist_body=body, nacc=template.NACC,
+                                  knee=bool(knee), nsub1=bool(nsub1), pq=pq, run_options=run_options)
 
 
-def engine_for(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels):
-    """The generated engine module (with ``run`` and ``batch``) for these kernels."""
+def _python_run(module, kernels):
+    """``run.py_func`` reading the kernels themselves (compiled once and cached on disk) instead of
+    their uncached inlining copies: what ``engine="python"`` runs."""
+    fn = module.run.py_func
+    g = dict(fn.__globals__)
+    g.update(kernels)
+    return types.FunctionType(fn.__code__, g, fn.__name__, fn.__defaults__, fn.__closure__)
+
+
+BUILDS = ("fast", "inline", "safe")
+
+
+def _ident(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, knee, nsub1, build):
+    if build not in BUILDS:
+        raise ValueError(f"build = {build!r}; use one of {BUILDS}")
     keys = [kernel_key(ctrl_kernel, "controller"), kernel_key(ref_kernel, "reference"), kernel_key(sens_kernel, "sensor")]
-    dkeys = [kernel_key(k, "disturbance") for k in dist_kernels]
-    for k, fn in zip(keys + dkeys, [ctrl_kernel, ref_kernel, sens_kernel, *dist_kernels]):
+    keys += [kernel_key(k, "disturbance") for k in dist_kernels]
+    kernels = [ctrl_kernel, ref_kernel, sens_kernel, *dist_kernels]
+    inline = tuple(build != "safe" and inlinable(k) for k in kernels)
+    options = FAST_RUN_OPTIONS if build == "fast" else ""
+    how = {"fast": f"fast[{options.lstrip(', ')}]:", "inline": "inline:", "safe": "safe"}[build]
+    if build != "safe":
+        how += "".join("1" if i else "0" for i in inline)
+    ident = "|".join([template.TEMPLATE_VERSION, *keys, f"knee={bool(knee)}|nsub1={bool(nsub1)}|{how}"])
+    return keys, kernels, inline, options, ident, hashlib.sha256(ident.encode()).hexdigest()[:20]
+
+
+def engine_for(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, *, knee: bool = False, nsub1: bool = False,
+               build: str = "safe"):
+    """The generated engine module (with ``run``, ``batch`` and ``run_python``) for these kernels:
+    the ``build`` named (module doc), with knee-only mode and ``nsub1`` (a control sample at every
+    step) compiled in. Imported, not compiled (numba compiles at the first call)."""
+    keys, kernels, inline, options, ident, digest = _ident(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, knee,
+                                                           nsub1, build)
+    for k, fn in zip(keys, kernels):
         KERNELS[k] = fn
-    ident = "|".join([template.TEMPLATE_VERSION, *keys, *dkeys])
-    digest = hashlib.sha256(ident.encode()).hexdigest()[:20]
     if digest in _MODULES:
         return _MODULES[digest]
-    src = render(keys[0], keys[1], keys[2], dkeys, ident)
+    src = render(keys[0], keys[1], keys[2], keys[3:], ident, knee=knee, nsub1=nsub1, inline=inline, run_options=options)
     d = cache_dir()
     path = d / f"kneelab_engine_{digest}.py"
     if not path.exists() or path.read_text(encoding="utf-8") != src:
@@ -128,5 +257,81 @@ def engine_for(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels):
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     spec.loader.exec_module(module)
+    slots = ["CTRL", "REF", "SENS", *(f"D{i}" for i in range(len(keys) - 3))]
+    module.run_python = _python_run(module, dict(zip(slots, kernels)))
     _MODULES[digest] = module
+    return module
+
+
+def _numba_version() -> str:
+    import numba
+
+    return str(numba.__version__)
+
+
+_SAFE: dict[str, bool] = {}  #: by the first choice's digest: whether to take the safe build instead
+
+
+def _safe_marker(digest: str) -> Path:
+    """The file saying that the build of this digest does not compile with this numba."""
+    return cache_dir() / f"kneelab_engine_{digest}.safe"
+
+
+def _use_safe(digest: str) -> bool:
+    if digest not in _SAFE:
+        try:
+            _SAFE[digest] = _safe_marker(digest).read_text(encoding="utf-8") == _numba_version()
+        except OSError:
+            _SAFE[digest] = False
+    return _SAFE[digest]
+
+
+def first_choice(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels) -> str:
+    """The build :func:`build` tries first for these kernels (module doc)."""
+    kernels = [ctrl_kernel, ref_kernel, sens_kernel, *dist_kernels]
+    if all(_own(k) for k in kernels) and _fast_supported():
+        return "fast"
+    return "inline" if any(inlinable(k) for k in kernels) else "safe"
+
+
+_BUILT: dict[tuple, tuple] = {}  #: build()'s answers in this process: (module, compiled)
+
+
+def build(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, *, knee: bool = False, nsub1: bool = False,
+          signature=None):
+    """The engine for these kernels: the fast or inline build, or the safe one when that does not
+    compile (module doc). ``signature``: a function giving the numba types of ``run``'s arguments;
+    with it ``run`` is compiled (or loaded from numba's cache) now, so that a failure shows here,
+    at build time, and not in the middle of a run; without it (the interpreted engine) nothing is
+    compiled. Remembered in this process, by the kernels' identities."""
+    args = (ctrl_kernel, ref_kernel, sens_kernel, dist_kernels)
+    memo = (ctrl_kernel, ref_kernel, sens_kernel, tuple(dist_kernels), bool(knee), bool(nsub1))
+    hit = _BUILT.get(memo)
+    if hit is not None and (hit[1] or signature is None):
+        return hit[0]
+    first = first_choice(*args)
+    digest = _ident(*args, knee, nsub1, first)[-1]
+    fell_back = False
+    if first != "safe" and not _use_safe(digest):
+        try:
+            module = engine_for(*args, knee=knee, nsub1=nsub1, build=first)
+            if signature is not None:
+                module.run.compile(signature())
+            _BUILT[memo] = (module, signature is not None)
+            return module
+        except ConfigError:
+            raise
+        except Exception:  # it does not compile (a kernel numba cannot inline, an old numba): the safe build
+            fell_back = True
+    module = engine_for(*args, knee=knee, nsub1=nsub1, build="safe")
+    if signature is not None:
+        module.run.compile(signature())  # a genuine error in a kernel shows here, as numba words it
+    _BUILT[memo] = (module, signature is not None)
+    if fell_back and signature is not None:  # remembered, so that this process and the next do not try again
+        _SAFE[digest] = True
+        marker = _safe_marker(digest)
+        fd, tmp = tempfile.mkstemp(dir=marker.parent, prefix=".tmp-", suffix=".safe")
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(_numba_version())
+        os.replace(tmp, marker)
     return module

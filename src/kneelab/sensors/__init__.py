@@ -67,6 +67,16 @@ def sensor_kernel(p, s, t, x, Tc):
     return y1, y2, v1, v2
 
 
+@njit(cache=True, error_model="numpy")
+def perfect_kernel(p, s, t, x, Tc):
+    """What sensor_kernel computes (y and the state it writes) when ``Sensors.perfect``: without
+    the branches on p, so that the compiled loop sees y = x."""
+    s[4] = 1.0
+    s[0] = x[0]
+    s[1] = x[1]
+    return x[0], x[1], x[2], x[3]
+
+
 @dataclass(frozen=True, eq=False)
 class Sensors(Component):
     """The sensor model; the defaults are perfect sensors (y = x)."""
@@ -81,6 +91,19 @@ class Sensors(Component):
     type_name = "sensors"
     kernel = sensor_kernel
     state_names = ("y_prev1", "y_prev2", "v_filt1", "v_filt2", "started")
+
+    @property
+    def perfect(self) -> bool:
+        """True when y = x exactly: no position noise, no encoder, the true velocity (read off the
+        packed vector, as sensor_kernel reads it)."""
+        p = self.pack()
+        return bool(p[0] == 0.0 and p[1] == 0.0 and not p[2] > 0.0 and p[3] == 0.0)
+
+    def engine_kernel(self):
+        """The kernel the engine runs: the class's, or perfect_kernel when that is sensor_kernel and
+        the model is perfect (the same numbers, a faster loop)."""
+        k = type(self).kernel
+        return perfect_kernel if k is sensor_kernel and self.perfect else k
 
     @property
     def random(self) -> bool:
@@ -98,4 +121,4 @@ class Sensors(Component):
         return np.array(y), s
 
 
-__all__ = ["Sensors", "VELOCITY_MODES", "sensor_kernel"]
+__all__ = ["Sensors", "VELOCITY_MODES", "perfect_kernel", "sensor_kernel"]
