@@ -232,6 +232,11 @@ RAW_CASES = {
     "inertia-absurd": ("[model]\nI2 = 1e308\n", "model.I2"),
     "key-with-newline": ('[controller]\ntype = "backstepping"\n"ga\\nins" = 1\n', "unknown key controller.'ga\\nins'"),
     "key-with-esc": ('[controller]\ntype = "backstepping"\n"\\u001b[31m" = 1\n', "unknown key controller."),
+    # found by a black-box campaign against the CLI
+    "frequency-overflows": ("[controller]\ntype = 'backstepping'\n[reference]\ntype = 'sine'\nfrequency = 1e308\n", "reference.frequency"),
+    "log-every-2^64": ("[controller]\ntype = 'backstepping'\n[simulation]\nlog_every = 18446744073709551615\n", "simulation.log_every"),
+    "denormal-mass": ("[controller]\ntype = 'backstepping'\n[model]\nm2 = 5e-324\n", "model.m2"),
+    "load-frequency-overflows": ("[[disturbance]]\ntype = 'sine'\nfrequency = [1e300, 1]\n", "disturbance[0].frequency"),
 }
 
 
@@ -302,20 +307,3 @@ def test_the_fuzz_targets_cover_every_registered_key():
     assert len(TARGETS) > 60 and np.all([isinstance(t[3], (Real, Vector, Choice, Flag, Integer, Text)) for t in TARGETS])
     assert kneelab.schema.types("controller")
 
-
-RED_TEAM = {  # found by a black-box campaign against the CLI
-    "frequency-overflows": ("[controller]\ntype = 'backstepping'\n[reference]\ntype = 'sine'\nfrequency = 1e308\n", "reference.frequency"),
-    "log-every-2^64": ("[controller]\ntype = 'backstepping'\n[simulation]\nlog_every = 18446744073709551615\n", "simulation.log_every"),
-    "denormal-mass": ("[controller]\ntype = 'backstepping'\n[model]\nm2 = 5e-324\n", "model.m2"),
-    "load-frequency-overflows": ("[[disturbance]]\ntype = 'sine'\nfrequency = [1e300, 1]\n", "disturbance[0].frequency"),
-}
-
-
-@pytest.mark.parametrize("case", sorted(RED_TEAM))
-def test_the_red_team_findings_are_refused(case, tmp_path, capsys):
-    text, message = RED_TEAM[case]
-    p = tmp_path / "case.toml"
-    p.write_text(text)
-    out = tmp_path / "out"
-    code = main(["simulate", str(p), "--out", str(out), "--quiet"])
-    assert_refused(code, capsys.readouterr().err, out, [message])
