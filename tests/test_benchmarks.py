@@ -1,0 +1,21 @@
+"""The benchmark scripts run (their numbers are read by people, not asserted: machines are noisy)."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_bench_engine_quick_runs_and_c_agrees():
+    p = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_engine.py"), "--quick"], capture_output=True,
+                       text=True, timeout=900)
+    assert p.returncode == 0, p.stderr
+    assert "simulate() / C" in p.stdout and "start-up" in p.stdout
+
+
+def test_bench_compare_runs():
+    p = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_compare.py"), "--seeds", "2"], capture_output=True,
+                       text=True, timeout=900)
+    assert p.returncode == 0, p.stderr
+    assert "runs                                   84" in p.stdout and "per run (batches) / C run" in p.stdout
