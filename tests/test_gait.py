@@ -126,7 +126,7 @@ def test_a_csv_reference_needs_its_path(tmp_path, capsys):
     sc.write_text("[reference]\ntype = 'csv'\n[controller]\ntype = 'backstepping'\n")
     assert main(["simulate", str(sc), "--out", str(tmp_path / "o")]) == 2
     assert "reference.path is required for type 'csv'" in capsys.readouterr().err
-    with pytest.raises(ConfigError, match="does not exist"):
+    with pytest.raises(ConfigError, match="is not a readable file"):
         CsvCycle(path=str(tmp_path / "nope.csv"))
     assert kneelab.references.REFERENCES["csv"] is CsvCycle
 

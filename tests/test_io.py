@@ -202,3 +202,25 @@ def test_long_runs_show_a_progress_bar_on_a_terminal(monkeypatch, capsys):
     monkeypatch.setattr(sys, "stderr", TTY())
     r = kneelab.simulate(kneelab.scenarios.paper("bc").replace(duration=2.0), progress=True)
     assert r.success and "simulating" in TTY.text and "2.00k" in TTY.text
+
+
+def test_second_red_team_findings(tmp_path, capsys):
+    # Controller.step with a state of the wrong length wrote out of bounds: now refused
+    c = kneelab.BacksteppingSlidingMode(model=TwoLinkLeg())
+    with pytest.raises(ConfigError, match="state must have 5 values"):
+        c.step(0.0, [0.1, 0.2, 0.3, 0.4], [0.0] * 6, [], 0.001)
+    with pytest.raises(ConfigError, match="y 4 values"):
+        kneelab.PID(model=TwoLinkLeg()).step(0.0, [0.1, 0.2], [0.0] * 6, np.zeros(4), 0.001)
+    # Sensors.measure works
+    y, s = kneelab.Sensors().measure(0.0, [0.1, 0.2, 0.3, 0.4], kneelab.Sensors().initial_state(np.zeros(4)), 0.001)
+    np.testing.assert_array_equal(y, [0.1, 0.2, 0.3, 0.4])
+    # a 4301-digit integer and a NUL in a csv path: one line, exit 2
+    for text, msg in (("[simulation]\nseed = " + "1" * 4301 + "\n", "malformed TOML"),
+                      ('[reference]\ntype = "csv"\npath = "c\\u0000.csv"\n', "reference.path")):
+        p = tmp_path / "bad.toml"
+        p.write_text(text)
+        assert main(["simulate", str(p), "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err
+        assert msg in err and err.count("\n") == 1
+    assert main(["simulate", str(PAPER_BC), "--out", str(tmp_path / "o"), "--max-memory", "0.5b"]) == 2
+    assert "positive size" in capsys.readouterr().err

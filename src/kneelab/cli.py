@@ -78,13 +78,15 @@ def _bytes(text: str, flag: str) -> int:
         v = float(num) * units[unit]
     except (ValueError, KeyError):
         raise ConfigError(f"{flag} {text!r} is not a size; write e.g. 4G, 512M or 1.5G") from None
-    if not v > 0 or v == float("inf"):
+    if not v >= 1024 or v == float("inf"):
         raise ConfigError(f"{flag} {text!r} must be a positive size, e.g. 4G")
     return int(v)
 
 
 def _say(text: str) -> None:
     """Print to stdout now, so that a failing stdout stops the command before files are moved in."""
+    if sys.stdout is None:
+        raise OSError("standard output is closed")
     print(text)
     sys.stdout.flush()
 

@@ -93,9 +93,12 @@ def scenario_from_dict(d: dict, name: str = "scenario", base_dir=None) -> Scenar
     ctrl = from_table("controller", d.get("controller", {"type": "none"}), "controller")
     ref_t = d.get("reference", {"type": "sine"})
     if isinstance(ref_t, dict) and isinstance(ref_t.get("path"), str) and base_dir is not None:
-        p = Path(ref_t["path"])
-        if not p.is_absolute():
-            ref_t = {**ref_t, "path": str((Path(base_dir) / p).resolve())}
+        try:
+            p = Path(ref_t["path"])
+            if not p.is_absolute():
+                ref_t = {**ref_t, "path": str((Path(base_dir) / p).resolve())}
+        except (ValueError, OSError) as exc:
+            raise ConfigError(f"reference.path = {ref_t['path'][:80]!r} is not a usable file path ({exc})") from None
     ref = from_table("reference", ref_t, "reference", default_type=None)
 
     dist_t = d.get("disturbance", [])
@@ -148,6 +151,8 @@ def load_scenario(path) -> Scenario:
         raise ConfigError(f"{path}: {_toml_message(str(exc), text)}") from None
     except RecursionError:
         raise ConfigError(f"{path}: malformed TOML: arrays or tables nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer literal of more than 4300 digits
+        raise ConfigError(f"{path}: malformed TOML: {str(exc).splitlines()[0][:200]}") from None
     if not d:
         raise ConfigError(
             f"{path}: the file has no keys (empty, or comments only); it would run the uncontrolled default leg. "

@@ -83,9 +83,16 @@ class Controller(Component):
     def step(self, t, y, ref, state, period, torque_limit=np.inf) -> ControlOutput:
         """One sample from Python through the same kernel as the engine (``ref`` a RefSample
         or 6 numbers). Does not mutate ``state``; returns the next state."""
-        s = np.array(state, dtype=float)
-        r = ref if not hasattr(ref, "qdd") else (*ref.q, *ref.qd, *ref.qdd)
-        out = type(self).kernel(self.pack(), s, float(t), tuple(float(v) for v in y), tuple(float(v) for v in r),
+        try:
+            s = np.array(state, dtype=float).ravel()
+            r = tuple(float(v) for v in (ref if not hasattr(ref, "qdd") else (*ref.q, *ref.qd, *ref.qdd)))
+            yy = tuple(float(v) for v in y)
+        except (TypeError, ValueError):
+            raise ConfigError("step(t, y, ref, state, period): y must be 4 numbers, ref a RefSample or 6 numbers, state numbers") from None
+        if s.size != len(self.state_names) or len(r) != 6 or len(yy) != 4:
+            raise ConfigError(f"step(): state must have {len(self.state_names)} values ({', '.join(self.state_names) or 'none'}), "
+                              f"got {s.size}; y 4 values, got {len(yy)}; ref 6 values, got {len(r)}")
+        out = type(self).kernel(self.pack(), s, float(t), yy, r,
                                 float(period), float(torque_limit))
         B = None if out[2] == 0.0 and out[3] == 0.0 else np.array([[0.0, out[2]], [out[3], 0.0]])
         return ControlOutput(np.array(out[:2]), s, B)

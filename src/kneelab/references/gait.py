@@ -183,8 +183,12 @@ def read_cycle_csv(path) -> Cycle:
     positive, degrees). Every error names the file, the row and the column."""
     path = Path(path)
     where = str(path)
-    if not path.is_file():
-        raise ConfigError(f"reference.path = {where!r} does not exist; give a CSV file with columns percent, hip_deg, knee_deg")
+    try:
+        exists = path.is_file()
+    except (OSError, ValueError):
+        exists = False
+    if not exists:
+        raise ConfigError(f"reference.path = {where[:120]!r} is not a readable file; give a CSV file with columns percent, hip_deg, knee_deg")
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:

@@ -117,7 +117,7 @@ class Sensors(Component):
     def measure(self, t, x, state, period):
         """One sample from Python: ``(y (4,), next_state)``; the same kernel the engine runs."""
         s = np.array(state, dtype=float)
-        y = self.kernel(self.pack(), s, float(t), tuple(float(v) for v in x), float(period))
+        y = type(self).kernel(self.pack(), s, float(t), tuple(float(v) for v in x), float(period))
         return np.array(y), s
 
 
