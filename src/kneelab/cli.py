@@ -1,18 +1,36 @@
 """The command line: a thin layer over the Python API.
 
-Exit codes: 0 success, 1 a simulation diverged, 2 bad input (one line on stderr, no traceback).
+Exit codes (also in ``kneelab --help``): 0 success; 1 the run failed (a simulation diverged, its
+files still written, or the outputs could not be written: disk full, file too large, standard
+output closed; nothing replaced); 2 bad input or usage, including a bad ``--out`` (checked before
+the run; one line on stderr, no traceback, nothing written); 130 Ctrl-C (SIGINT), 143 SIGTERM,
+129 SIGHUP (128 + the signal number: the staging folder removed, the old outputs whole).
+Heavy imports are done inside ``main()``, so an interruption there is handled too.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import errno
+import re
+import signal
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from .errors import ConfigError, KneelabError
+
+EXIT_CODES = """\
+exit codes:
+  0    success
+  1    the run failed: a simulation diverged (its files are still written), or the
+       outputs could not be written (disk full, file too large, standard output
+       closed; nothing was replaced)
+  2    bad input or usage: an unknown option, a bad scenario or suite file, a bad
+       --out (checked before the run); one line on stderr, nothing written
+  130  interrupted by Ctrl-C (SIGINT)
+  143  stopped by SIGTERM, 129 by SIGHUP (128 + the signal number)
+  An interrupted command removes its staging folder and leaves the old outputs whole.
+"""
 
 
 def _cmd_reproduce(args) -> int:
@@ -28,6 +46,10 @@ def _cmd_reproduce(args) -> int:
 
 
 def _cmd_simulate(args) -> int:
+    import json
+
+    import numpy as np
+
     from . import metrics
     from ._io import Staged, check_out_dir
     from .config import load_scenario, scenario_to_toml
@@ -45,7 +67,7 @@ def _cmd_simulate(args) -> int:
         )
     warnings = scenario.warnings()
     for w in warnings:
-        print(f"kneelab: warning: {_line(w)}", file=sys.stderr)
+        print(f"kneelab: warning: {_shorten(_line(w))}", file=sys.stderr)
     resolved = scenario_to_toml(scenario)
     result = simulate(scenario, engine=args.engine, throw=False, progress=not args.quiet)
     summary = metrics.summary(result)
@@ -55,10 +77,11 @@ def _cmd_simulate(args) -> int:
         st.write("metrics.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
         st.write("scenario.toml", resolved)
         rms = ", ".join("non-finite" if v is None else f"{v:.4g}" for v in summary["rms_error"])
-        _say(f"{_line(scenario.name)}: {_line(result.message)}; RMS error [{rms}] rad; wrote {_line(args.out)}/")
+        _say(f"{_line(scenario.name)}: {_line(result.message)}; RMS error [{rms}] rad")  # stdout works
         st.commit()
+    _say(f"wrote {_line(args.out)}/")  # only once the files are in place
     if not result.success:
-        print(f"kneelab: {_line(result.message)}", file=sys.stderr)
+        print(f"kneelab: {_shorten(_line(result.message))}", file=sys.stderr)
         return 1
     return 0
 
@@ -158,7 +181,8 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
-    p = _Parser(prog="kneelab", description="Prosthetic-leg control: simulate, compare, reproduce.")
+    p = _Parser(prog="kneelab", description="Prosthetic-leg control: simulate, compare, reproduce.",
+                epilog=EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"kneelab {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     r = sub.add_parser("reproduce", help="write the paper's Table III, figures and a report")
@@ -209,24 +233,121 @@ def _line(text: str) -> str:
     return "".join(out)
 
 
-def main(argv=None) -> int:
+_LONG = 100  # a word or quoted value longer than this is shortened in a message
+_HEAD, _TAIL = 80, 20
+_MAX_MESSAGE = 1000
+
+
+# a quoted value: the quote opens after a space, '=', '(' ... and closes before one (not prose between two values)
+_QUOTED = re.compile(r"""(?:(?<=[\s=(\[{,:])|^)(?:'[^']{%d,}'|"[^"]{%d,}")(?=[\s,;:.)\]}]|$)""" % (_LONG, _LONG))
+
+
+def _cut(text: str) -> str:
+    return text[:_HEAD] + "\u2026" + text[-_TAIL:]
+
+
+def _shorten(text: str) -> str:
+    """A message with each over-long value (a word or a quoted string of more than 100 characters)
+    cut to its first 80 and last 20 characters around an ellipsis; the start of the message, the
+    end of each value (a file name) and the advice that follows are kept."""
+    text = str(text)
+    if len(text) <= _LONG:
+        return text
+    text = _QUOTED.sub(lambda m: _cut(m.group(0)), text)
+    text = re.sub(r"\S{%d,}" % (_LONG + 1), lambda m: _cut(m.group(0)), text)
+    if len(text) > _MAX_MESSAGE:
+        text = text[:_MAX_MESSAGE - 300] + " \u2026 " + text[-250:]
+    return text
+
+
+_BAD_PATH_ERRNOS = {errno.ENAMETOOLONG, errno.ENOTDIR, errno.ELOOP}
+_SIGNAL_NAMES = {getattr(signal, n): n for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n)}
+_stopped_by: list[int] = []
+
+
+def _stop(signum, frame):
+    _stopped_by.append(signum)
+    raise KeyboardInterrupt
+
+
+def _install_handlers() -> dict:
+    """SIGTERM and SIGHUP end the command like Ctrl-C (unless they are ignored, as under nohup)."""
+    old = {}
     try:
-        parser = build_parser()
-        args = parser.parse_args(argv)
-        return args.func(args)
+        for name in ("SIGTERM", "SIGHUP"):
+            s = getattr(signal, name, None)
+            if s is None:
+                continue
+            prev = signal.getsignal(s)
+            if prev in (signal.SIG_IGN, None):
+                continue
+            old[s] = prev
+            signal.signal(s, _stop)
+    except ValueError:  # not the main thread: leave the signals alone
+        pass
+    return old
+
+
+def _restore_handlers(old: dict) -> None:
+    for s, prev in old.items():
+        try:
+            signal.signal(s, prev)
+        except (ValueError, TypeError):
+            pass
+
+
+def _err(text: str) -> None:
+    try:
+        print(text, file=sys.stderr)
+        sys.stderr.flush()
+    except (OSError, ValueError, AttributeError):  # the terminal is gone (SIGHUP)
+        pass
+
+
+def _interrupted(committed: list) -> int:
+    signum = _stopped_by[0] if _stopped_by else signal.SIGINT
+    how = "interrupted" if signum == signal.SIGINT else f"stopped by {_SIGNAL_NAMES.get(signum, signum)}"
+    if committed:
+        where = ", ".join(f"{_line(p)}/" for p in committed)
+        _err(f"kneelab: {how} after the outputs were written to {_shorten(where)}")
+    else:
+        _err(f"kneelab: {how}; nothing was written")
+    return 128 + int(signum)
+
+
+def main(argv=None) -> int:
+    _stopped_by.clear()
+    old = {}
+    committed_before = None
+    try:
+        try:
+            old = _install_handlers()
+            from . import _io
+
+            committed_before = len(_io.COMMITTED)
+            parser = build_parser()
+            args = parser.parse_args(argv)
+            return args.func(args)
+        finally:
+            _restore_handlers(old)
     except KeyboardInterrupt:
-        print("kneelab: interrupted; nothing was written", file=sys.stderr)
-        return 130
+        committed = []
+        if committed_before is not None:
+            from . import _io
+
+            committed = _io.COMMITTED[committed_before:]
+        return _interrupted(committed)
     except ConfigError as exc:
-        print(f"kneelab: error: {_line(exc)}", file=sys.stderr)
+        _err(f"kneelab: error: {_shorten(_line(exc))}")
         return 2
     except KneelabError as exc:
-        print(f"kneelab: {_line(exc)}", file=sys.stderr)
+        _err(f"kneelab: {_shorten(_line(exc))}")
         return 1
     except OSError as exc:
         where = f": {exc.filename}" if getattr(exc, "filename", None) else ""
-        print(f"kneelab: error: {_line(exc.strerror or exc)}{_line(where)}", file=sys.stderr)
-        return 1
+        _err(f"kneelab: error: {_shorten(_line(exc.strerror or exc) + _line(where))}")
+        # a path that cannot name a file (too long, through a file, a symlink loop) is bad input
+        return 2 if exc.errno in _BAD_PATH_ERRNOS and where else 1
 
 
 if __name__ == "__main__":
