@@ -79,6 +79,10 @@ def bad_value(spec):
             opts.append(st.sampled_from([0, 0.0, -1.0, -1e-300, -(10**30)]))
         elif spec.nonnegative:
             opts.append(st.sampled_from([-1.0, -1e-300]))
+        if spec.low is not None:
+            opts.append(st.sampled_from([spec.low - 1.0, spec.low / 10 if spec.low > 0 else spec.low - 1e-3, -1e-300]))
+        if spec.high is not None:
+            opts.append(st.sampled_from([spec.high * 10 + 1.0, 1e300]))
         return st.one_of(*opts)
     if isinstance(spec, Vector):
         wrong_len = st.integers(0, 6).filter(lambda n: n != spec.n).map(lambda n: [1.0] * n)
@@ -91,6 +95,8 @@ def bad_value(spec):
             opts.append(st.just([0.0] * spec.n))
         elif spec.nonnegative:
             opts.append(st.just([-1.0] * spec.n))
+        if spec.high is not None:
+            opts.append(st.just([spec.high * 10 + 1.0] * spec.n))
         return st.one_of(*opts)
     if isinstance(spec, Choice):
         return st.one_of(st.text(min_size=0, max_size=12).filter(lambda s: s not in spec.options),
@@ -237,6 +243,21 @@ RAW_CASES = {
     "log-every-2^64": ("[controller]\ntype = 'backstepping'\n[simulation]\nlog_every = 18446744073709551615\n", "simulation.log_every"),
     "denormal-mass": ("[controller]\ntype = 'backstepping'\n[model]\nm2 = 5e-324\n", "model.m2"),
     "load-frequency-overflows": ("[[disturbance]]\ntype = 'sine'\nfrequency = [1e300, 1]\n", "disturbance[0].frequency"),
+    # red-team pass 3: suspicious values that ran silently (with null metrics, or for days)
+    "initial-angle-1e6": ("[controller]\ntype = 'backstepping'\n[simulation]\ninitial_state = [1e6, 0, 0, 0]\n", "simulation.initial_state"),
+    "initial-angle-degrees": ("[simulation]\ninitial_state = [0, -30, 0, 0]\n", "not degrees"),
+    "steps-1e12": ("[controller]\ntype = 'pid'\n[simulation]\nduration = 1e9\ndt = 0.001\nlog_every = 100000\n", "1e+12 steps, more than"),
+    "steps-2e9": ("[simulation]\nduration = 2e6\ndt = 0.001\nlog_every = 1000\n", "of computing"),
+    "gait-period-tiny": ("[reference]\ntype = 'gait'\nperiod = 1e-6\n", "reference.period"),
+    "gait-moment-period-tiny": ("[[disturbance]]\ntype = 'gait-moment'\nperiod = 0.01\n", "disturbance[0].period"),
+    "shank-mass-1e300": ("[model]\nm2 = 1e300\n", "model.m2"),
+    "thigh-20m": ("[model]\nL1 = 20.0\nr1 = 10.0\n", "model.L1"),
+    "plant-shank-scaled-1e300": ("[plant]\nscale = { m2 = 1e300 }\n", "plant.m2"),
+    "inertia-1e6": ("[plant]\nI1 = 1e6\n", "plant.I1"),
+    "gravity-500": ("[model]\ng = 500\n", "model.g"),
+    "reference-offset-1e6": ("[reference]\ntype = 'sine'\noffset = 1e6\n", "reference.offset"),
+    "reference-peak-degrees": ("[reference]\ntype = 'sine'\noffset = 10\namplitude = 5\n", "offset"),
+    "minjerk-end-degrees": ("[reference]\ntype = 'minimum-jerk'\nend = [0, 90]\n", "reference.end"),
 }
 
 
@@ -251,10 +272,16 @@ def test_the_campaigns_minimal_inputs_are_refused(case, tmp_path, capsys):
     assert_refused(code, err, out, [message])
 
 
+def test_a_utf8_byte_order_mark_is_accepted(tmp_path):
+    code, err, out = _run_quiet(tmp_path, "\ufeff" + tomli_w.dumps(base()))
+    assert code == 0, err
+    assert (out / "result.csv").exists()
+
+
 def valid_value(spec):
     if isinstance(spec, Real):
-        lo = 0.1 if spec.positive else 0.0
-        return st.floats(lo, 5.0)
+        lo = spec.low if spec.low is not None else 0.1 if spec.positive else 0.0
+        return st.floats(lo, min(5.0, spec.high) if spec.high is not None else 5.0)
     if isinstance(spec, Vector):
         lo = 0.1 if spec.positive else (0.0 if spec.nonnegative else -1.0)
         return st.lists(st.floats(lo, 5.0), min_size=spec.n, max_size=spec.n)

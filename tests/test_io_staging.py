@@ -394,6 +394,12 @@ def test_shorten_keeps_short_messages_and_the_ends_of_long_values():
 
 
 # -- 10. a UTF-8 byte-order mark ------------------------------------------------------------------
+def test_a_scenario_file_with_a_byte_order_mark(tmp_path, capsys):
+    p = tmp_path / "bom.toml"
+    p.write_bytes(b"\xef\xbb\xbf" + PAPER_BC.read_bytes())
+    assert main(["simulate", str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 0, capsys.readouterr().err
+
+
 def test_a_new_out_folder_respects_the_umask(tmp_path):
     import stat
 

@@ -62,6 +62,17 @@ def check_controller(controller, scenario=None, duration: float = 0.5) -> list[s
     if len(set(keys)) != len(keys):
         _fail(name, "two fields share a name")
 
+    from ._validate import scalar
+    from .scenario import Scenario
+    from .schema import _short
+
+    if scenario is not None and not isinstance(scenario, Scenario):
+        hint = " (a file: kneelab.load_scenario(path); a built-in: kneelab.scenarios.get(name))" if isinstance(scenario, str) else ""
+        _fail(name, f"scenario = {_short(scenario, 40)} is not a kneelab.Scenario{hint}; pass a Scenario or None (the paper's)")
+    try:
+        duration = scalar(duration, "duration", positive=True, high=1e4)
+    except ConfigError as exc:
+        _fail(name, f"{exc} [s] (the length of the default scenario's runs)")
     sc = scenario if scenario is not None else paper("bc").replace(duration=duration)
     sc = sc.replace(controller=ctrl, name=f"check-{cls.type_name}")
     c = sc.controller

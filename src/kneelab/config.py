@@ -15,7 +15,7 @@ import tomli_w
 from .errors import ConfigError
 from .model import ACTUATION, GRAVITY_CONVENTIONS, LegParams, TwoLinkLeg
 from .scenario import Scenario
-from .schema import _kind_of, _safe, from_table, spec_fields, to_table
+from .schema import _kind_of, _safe, _short, from_table, spec_fields, to_table
 from .sensors import Sensors
 
 TOP_KEYS = ("name", "description", "model", "plant", "controller", "reference", "disturbance", "sensors", "simulation",
@@ -129,39 +129,64 @@ def scenario_from_dict(d: dict, name: str = "scenario", base_dir=None) -> Scenar
                     name=nm, description=desc, uncertainty=unc, **sim_t)
 
 
+def _show_path(path) -> str:
+    """A path as an error message shows it: one line, at most 80 characters and '…'."""
+    s = str(path)
+    return s if len(s) <= 80 else s[:80] + "…"
+
+
 def load_scenario(path) -> Scenario:
-    """Read a scenario TOML file (``docs/scenario-files.md``); raises ConfigError on bad input."""
-    if not isinstance(path, (str, Path)):
-        raise ConfigError(f"load_scenario takes a file path, got {_kind_of(path)}")
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"scenario file {str(path)!r} does not exist; give the path of a .toml file")
+    """Read a scenario TOML file (``docs/scenario-files.md``; UTF-8, a byte-order mark is allowed);
+    raises ConfigError on bad input."""
+    if isinstance(path, bytes) or not isinstance(path, (str, Path)):
+        raise ConfigError(f"load_scenario takes a file path (str or pathlib.Path), got {_kind_of(path)} {_short(path, 40)}")
+    shown = _show_path(path)
+    if str(path) == "":
+        raise ConfigError("load_scenario: the path is empty; give the path of a .toml file")
+    if "\x00" in str(path):
+        raise ConfigError(f"scenario file {shown!r} is not a usable path (it has a NUL byte); give the path of a .toml file")
+    try:
+        path = Path(path)
+        is_dir = path.is_dir()
+        is_file = path.is_file()
+    except ValueError:  # an embedded NUL byte
+        raise ConfigError(f"scenario file {shown!r} is not a usable path (it has a NUL byte); give the path of a .toml file") from None
+    except OSError as exc:  # e.g. File name too long
+        raise ConfigError(f"scenario file {shown!r} is not a usable path ({exc.strerror or exc}); give the path of a .toml file") from None
+    if is_dir:
+        raise ConfigError(f"scenario file {shown!r} is a directory; give the path of a .toml file in it")
+    if not is_file:
+        raise ConfigError(f"scenario file {shown!r} does not exist; give the path of a .toml file")
     try:
         size = path.stat().st_size
         if size > MAX_FILE_BYTES:
-            raise ConfigError(f"{path}: {size} bytes is not a scenario file (at most {MAX_FILE_BYTES} bytes)")
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise ConfigError(f"{path}: not a UTF-8 text file") from None
+            raise ConfigError(f"{_safe(shown)}: {size} bytes is not a scenario file (at most {MAX_FILE_BYTES} bytes)")
+        text = path.read_bytes().decode("utf-8-sig")  # a UTF-8 byte-order mark (Windows editors) is allowed
+    except UnicodeDecodeError as exc:
+        raw = path.read_bytes()
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise ConfigError(f"{_safe(shown)}: not a UTF-8 text file (line {line} has the byte 0x{raw[exc.start]:02x}, which is not UTF-8); "
+                          "save it as UTF-8") from None
     except OSError as exc:
-        raise ConfigError(f"{path}: cannot be read: {exc.strerror or exc}") from None
+        raise ConfigError(f"{_safe(shown)}: cannot be read: {exc.strerror or exc}") from None
+    shown = _safe(shown)  # the file's name heads every message below: control characters escaped
     try:
         d = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: {_toml_message(str(exc), text)}") from None
+        raise ConfigError(f"{shown}: {_toml_message(str(exc), text)}") from None
     except RecursionError:
-        raise ConfigError(f"{path}: malformed TOML: arrays or tables nested too deeply") from None
+        raise ConfigError(f"{shown}: malformed TOML: arrays or tables nested too deeply") from None
     except ValueError as exc:  # e.g. an integer literal of more than 4300 digits
-        raise ConfigError(f"{path}: malformed TOML: {str(exc).splitlines()[0][:200]}") from None
+        raise ConfigError(f"{shown}: malformed TOML: {str(exc).splitlines()[0][:200]}") from None
     if not d:
         raise ConfigError(
-            f"{path}: the file has no keys (empty, or comments only); it would run the uncontrolled default leg. "
+            f"{shown}: the file has no keys (empty, or comments only); it would run the uncontrolled default leg. "
             "Give at least a [controller] table (docs/scenario-files.md)"
         )
     try:
         return scenario_from_dict(d, name=path.stem, base_dir=path.parent)
     except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from None
+        raise ConfigError(f"{shown}: {exc}") from None
 
 
 MAX_FILE_BYTES = 1_000_000
@@ -185,12 +210,20 @@ def _toml_message(msg: str, text: str) -> str:
     return f"malformed TOML: {msg}"
 
 
+def _need_scenario(sc, where: str):
+    if not isinstance(sc, Scenario):
+        hint = " (read a file with kneelab.load_scenario first)" if isinstance(sc, (str, Path)) else ""
+        raise ConfigError(f"{where} takes a kneelab.Scenario, got {type(sc).__name__} {_short(sc, 40)}{hint}; "
+                          "build one with kneelab.Scenario(...) or kneelab.scenarios.get('paper-bc')")
+
+
 def _leg_table(leg: TwoLinkLeg) -> dict:
     return {k: float(v) for k, v in leg.params.as_dict().items()}
 
 
 def scenario_to_dict(sc: Scenario) -> dict:
     """The fully resolved scenario as TOML tables, every default explicit."""
+    _need_scenario(sc, "scenario_to_dict")
     nominal = sc.controller.model
     d = {"name": sc.name}
     if sc.description:
@@ -220,6 +253,7 @@ def scenario_to_toml(sc: Scenario) -> str:
     """A TOML text that ``load_scenario`` reads back into a scenario that simulates the same, bit
     for bit (every default explicit). ``[model]`` is the controller's nominal model, ``[plant]``
     the simulated leg when it differs."""
+    _need_scenario(sc, "scenario_to_toml")
     return tomli_w.dumps(_plain(scenario_to_dict(sc)))
 
 

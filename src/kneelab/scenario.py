@@ -11,9 +11,16 @@ from ._validate import scalar
 from .errors import ConfigError
 from .model import TwoLinkLeg
 from .references import Sine
+from .schema import MAX_ANGLE, ArgumentError, CheckedCall, _short, closest
 from .sensors import Sensors
 
-MAX_STEPS = 1e12  #: integration steps a run may take (a day of simulated time at 10 kHz is 8.6e8)
+#: integration steps a run may take: a day of simulated time at 10 kHz is 8.6e8; 1e9 steps take
+#: about 100 s of computing at the engine's ~1e7 steps/s (README), and logging every step of them
+#: would need 136 GB. Beyond it a run is refused; above WARN_STEPS it is warned about.
+MAX_STEPS = 1e9
+WARN_STEPS = 1e8
+STEPS_PER_SECOND = 1e7  #: the compiled engine's rough speed, for the estimates in messages
+# MAX_ANGLE (kneelab.schema, 4 pi rad): the |angle| an initial state may have; beyond +-pi is warned about
 MAX_LOG_ROWS = 20_000_001  #: rows a run may log (about 20 doubles per row: 3.2 GB); use log_every beyond
 LOG_ROW_DOUBLES = 17  #: doubles per logged row, plus one per controller state
 
@@ -28,15 +35,32 @@ def _ratio(a: float, b: float, what: str) -> int:
     return k
 
 
+def _human_time(s: float) -> str:
+    for unit, n in (("days", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if s >= n:
+            return f"{s / n:.3g} {unit}"
+    return f"{s:.3g} s"
+
+
+def _human_bytes(b: float) -> str:
+    for unit, n in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if b >= n:
+            return f"{b / n:.3g} {unit}"
+    return f"{b:.0f} bytes"
+
+
 def seed32(seed: int) -> int:
     """The 32-bit seed of the MT19937 stream the sensors draw from, for integer ``seed``."""
     return int(np.random.SeedSequence(int(seed)).generate_state(1, np.uint32)[0])
 
 
-@dataclass(frozen=True, eq=False)
-class Scenario:
+@dataclass(frozen=True, eq=False, kw_only=True)
+class Scenario(metaclass=CheckedCall):
     """A nominal model, a plant, a controller, a reference, disturbances, sensors and the
-    simulation settings. Times in s, torques in N m, angles in rad.
+    simulation settings. Times in s, torques in N m, angles in rad. Fields are given by name.
+
+    Limits: at most :data:`MAX_STEPS` (1e9) integration steps, and an initial state's angles
+    within +-:data:`MAX_ANGLE` (4 pi rad, two turns).
 
     ``model`` is the controller's nominal model (a controller given its own ``model`` keeps it);
     ``plant`` is the simulated leg, the nominal model when ``None``. They share the gravity
@@ -117,7 +141,9 @@ class Scenario:
         if not steps <= MAX_STEPS:
             raise ConfigError(
                 f"simulation.duration / dt = {self.duration:g} s / {self.dt:g} s = {steps:.3g} steps, more than the "
-                f"{MAX_STEPS:.0e} a run may take; shorten the duration or use a larger dt"
+                f"{MAX_STEPS:.0e} a run may take (about {_human_time(steps / STEPS_PER_SECOND)} of computing at "
+                f"{STEPS_PER_SECOND:.0e} steps/s; logging every step would need {_human_bytes(steps * 8 * LOG_ROW_DOUBLES)}); "
+                "shorten the duration or use a larger dt ([simulation] log_every thins the logs, not the computing)"
             )
         cp = self.dt if self.control_period is None else scalar(self.control_period, "simulation.control_period", positive=True)
         if cp > self.duration:
@@ -168,6 +194,11 @@ class Scenario:
             from .schema import Vector
 
             x0 = Vector(n=4, broadcast=False, names="q1, q2, qd1, qd2").check(self.initial_state, "simulation.initial_state")
+            if np.max(np.abs(x0[:2])) > MAX_ANGLE:
+                raise ConfigError(
+                    f"simulation.initial_state has an angle of {np.max(np.abs(x0[:2])):g} rad, beyond +-4 pi = {MAX_ANGLE:.4g} rad "
+                    "(two turns); give angles in rad (every pose of the leg is within +-pi), not degrees"
+                )
             if np.max(np.abs(x0[2:])) > self.max_velocity:
                 raise ConfigError(
                     f"simulation.initial_state has a velocity of {np.max(np.abs(x0[2:])):g} rad/s, above max_velocity = "
@@ -178,6 +209,12 @@ class Scenario:
     def warnings(self) -> list[str]:
         """What is suspicious but possible (the CLI prints each once and records them in metrics.json)."""
         out = []
+        if self.n_steps > WARN_STEPS:
+            out.append(f"simulation: {self.n_steps:.3g} steps per run take about {_human_time(self.n_steps / STEPS_PER_SECOND)} "
+                       f"of computing at {STEPS_PER_SECOND:.0e} steps/s and log {_human_bytes(self.memory_bytes())}")
+        if not isinstance(self.initial_state, str) and np.max(np.abs(self.initial_state[:2])) > math.pi:
+            out.append(f"simulation.initial_state has an angle of {np.max(np.abs(self.initial_state[:2])):g} rad, beyond +-pi "
+                       "(more than half a turn from vertical): is it in degrees?")
         for comp in (self.controller, self.reference, *self.disturbances, self.sensors):
             out += comp.warnings(self)
         return out
@@ -219,7 +256,8 @@ class Scenario:
         names = {f.name for f in fields(self)}
         unknown = sorted(set(changes) - names)
         if unknown:
-            raise ConfigError(f"Scenario has no field {unknown[0]!r}; fields: {', '.join(sorted(names))}")
+            raise ArgumentError(f"Scenario has no field {_short(unknown[0], 40)}{closest(unknown[0], names)}; "
+                                f"fields: {', '.join(sorted(names))}")
         if "model" in changes and "controller" not in changes:
             changes["controller"] = self._given_controller
         return replace(self, **changes)

@@ -16,6 +16,7 @@ reads. Everything else is derived from those fields, never listed by hand:
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import numbers
 from dataclasses import dataclass, field
@@ -25,7 +26,98 @@ import numpy as np
 from .errors import ConfigError
 
 KINDS = ("controller", "reference", "disturbance")
+#: |angle| [rad] a scenario's initial state and a reference accept: two full turns. Every pose of
+#: the leg has its (absolute) angles within +-pi; the margin allows an angle carried over from a
+#: wound-up run, and the bound refuses 1e6 rad and degrees typed as radians beyond 720.
+MAX_ANGLE = 4 * math.pi
 REGISTRY: dict[str, dict[str, type]] = {kind: {} for kind in KINDS}
+
+
+SHOW_CHARS = 80  #: a value echoed in an error message is cut to this many characters (and '…')
+
+
+def _short(v, limit: int = SHOW_CHARS) -> str:
+    """``repr(v)`` on one line, cut to ``limit`` characters plus '…' (an error names a huge value without flooding)."""
+    if isinstance(v, np.ndarray) and v.size > 8:
+        return f"array of shape {v.shape}"
+    try:
+        s = repr(v)
+    except Exception:  # a user's object whose repr fails still gets a message
+        s = f"<{type(v).__name__}>"
+    s = s.replace("\n", "\\n").replace("\r", "\\r")
+    return s if len(s) <= limit else s[:limit] + "…"
+
+
+class ArgumentError(ConfigError, TypeError):
+    """A constructor called with an unknown keyword, a positional argument where keywords are
+    required, or a required key missing: a :class:`ConfigError` (bad input, one line naming the key
+    and the fix) that is also a ``TypeError``, as Python reports a bad call."""
+
+
+def closest(name, options) -> str:
+    """``" (did you mean 'x'?)"`` for the closest of ``options`` to ``name`` (difflib), else ``""``."""
+    if not isinstance(name, str):
+        return ""
+    m = difflib.get_close_matches(name, list(options), n=1, cutoff=0.6)
+    return f" (did you mean {m[0]!r}?)" if m else ""
+
+
+def _call_info(cls):
+    """(init field names, positional field names in order, required names) of a dataclass, cached per class."""
+    info = cls.__dict__.get("_kneelab_call_info")
+    if info is None:
+        fs = [f for f in dataclasses.fields(cls) if f.init]
+        names = tuple(f.name for f in fs)
+        positional = tuple(f.name for f in fs if not f.kw_only)
+        required = tuple(f.name for f in fs if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING)
+        info = (names, positional, required)
+        type.__setattr__(cls, "_kneelab_call_info", info)
+    return info
+
+
+def check_call(cls, args: tuple, kwargs: dict, label: str | None = None):
+    """Check a call ``cls(*args, **kwargs)`` of a dataclass before it runs: every keyword is a field,
+    positional arguments only for the leading fields the class names in ``positional_keys``, every
+    required field given. Raises :class:`ArgumentError` naming the key and the fix."""
+    if not dataclasses.is_dataclass(cls):
+        return
+    names, positional, required = _call_info(cls)
+    label = label or cls.__name__
+    allowed_pos = tuple(getattr(cls, "positional_keys", ()))
+    if allowed_pos != positional[: len(allowed_pos)]:
+        raise ArgumentError(f"{label}.positional_keys = {allowed_pos!r} must be the leading fields in order, {positional[:len(allowed_pos)]!r}")
+    if len(args) > len(allowed_pos):
+        i = len(allowed_pos)
+        value = _short(args[i], 40)
+        order = positional + tuple(n for n in names if n not in positional)  # keyword-only fields (LegParams) in order
+        target = order[i] if i < len(order) else None
+        if not allowed_pos:
+            fix = f"write {label}({target}={value})" if target else f"give its keys by name: {', '.join(names) or 'it has none'}"
+            raise ArgumentError(f"{label}() takes keyword arguments only, got the positional argument {value}; {fix}")
+        fix = f"write {target}={value}" if target else "remove it"
+        raise ArgumentError(f"{label}() takes at most {len(allowed_pos)} positional argument(s) ({', '.join(allowed_pos)}), "
+                            f"got {len(args)}; give the others by name: {fix}")
+    given = set(positional[: len(args)])
+    for key in kwargs:
+        if key not in names:
+            raise ArgumentError(f"{label}() has no key {_short(key, 40)}{closest(key, names)}; "
+                                f"allowed keys: {', '.join(sorted(names)) or 'none'}")
+        if key in given:
+            raise ArgumentError(f"{label}() got {key} twice, by position and by name; give it once")
+    missing = [n for n in required if n not in kwargs and n not in given]
+    if missing:
+        raise ArgumentError(f"{label}() needs {', '.join(missing)}; give {'it' if len(missing) == 1 else 'them'} by name, "
+                            f"e.g. {label}({missing[0]}=...)")
+
+
+class CheckedCall(type):
+    """Metaclass of kneelab's frozen dataclasses (components, LegParams, Scenario): a bad call
+    (unknown keyword, positional argument, missing key) is an :class:`ArgumentError` naming the key,
+    not dataclasses' raw ``TypeError``. Only explicit calls are checked (pickle and copy are not calls)."""
+
+    def __call__(cls, *args, **kwargs):
+        check_call(cls, args, kwargs)
+        return super().__call__(*args, **kwargs)
 
 
 def _is_number(v) -> bool:
@@ -34,11 +126,11 @@ def _is_number(v) -> bool:
 
 def _to_float(v, key: str) -> float:
     if not _is_number(v):
-        raise ConfigError(f"{key} = {v!r} is not a number")
+        raise ConfigError(f"{key} = {_short(v)} is not a number")
     try:
         f = float(v)
     except OverflowError:
-        raise ConfigError(f"{key} = {v!r} is too large for a float; give a finite number") from None
+        raise ConfigError(f"{key} = {_short(v)} is too large for a float; give a finite number") from None
     return f
 
 
@@ -68,18 +160,20 @@ class Spec:
         raise ConfigError(f"{key} cannot be varied per run")
 
 
-def _bounds_check(x, key, positive, nonnegative, low=None, high=None):
+def _bounds_check(x, key, positive, nonnegative, low=None, high=None, unit=""):
     x = np.asarray(x, dtype=float)
+    u = f" {unit}" if unit else ""
+    rng = f"; give a value from {low:g} to {high:g}{u}" if low is not None and high is not None else ""
     if not np.all(np.isfinite(x)):
         raise ConfigError(f"{key} = {_show(x)} must be finite")
     if positive and np.any(x <= 0):
-        raise ConfigError(f"{key} = {_show(x)} must be > 0")
+        raise ConfigError(f"{key} = {_show(x)}{u} must be > 0{rng}")
     if nonnegative and np.any(x < 0):
-        raise ConfigError(f"{key} = {_show(x)} must be >= 0")
+        raise ConfigError(f"{key} = {_show(x)}{u} must be >= 0{rng}")
     if low is not None and np.any(x < low):
-        raise ConfigError(f"{key} = {_show(x)} must be >= {low:g}")
+        raise ConfigError(f"{key} = {_show(x)}{u} must be >= {low:g}{u}{rng}")
     if high is not None and np.any(x > high):
-        raise ConfigError(f"{key} = {_show(x)} must be <= {high:g}")
+        raise ConfigError(f"{key} = {_show(x)}{u} must be <= {high:g}{u}{rng}")
 
 
 def _show(x):
@@ -103,11 +197,16 @@ class Real(Spec):
         if value is None and self.optional:
             return None
         v = _to_float(value, key)
-        _bounds_check(v, key, self.positive, self.nonnegative, self.low, self.high)
+        _bounds_check(v, key, self.positive, self.nonnegative, self.low, self.high, self.unit)
         return v
 
     def describe(self):
-        return "a number" + (" > 0" if self.positive else " >= 0" if self.nonnegative else "")
+        if self.low is not None and self.high is not None:
+            return f"a number from {self.low:g} to {self.high:g}"
+        out = "a number" + (f" >= {self.low:g}" if self.low is not None else " > 0" if self.positive else " >= 0" if self.nonnegative else "")
+        if self.high is not None:
+            out += f" {'and ' if out != 'a number' else ''}at most {self.high:g}"
+        return out
 
     def encode(self, value):
         return [0.0 if value is None else float(value)]
@@ -135,7 +234,8 @@ class Vector(Spec):
     def describe(self):
         pre = "a number or " if self.broadcast else ""
         cond = " > 0" if self.positive else " >= 0" if self.nonnegative else ""
-        return f"{pre}a list of {self.n} numbers{cond} [{self.names}]"
+        bound = "" if self.high is None else f" and at most {self.high:.4g}" if cond else f", each within +-{self.high:.4g}"
+        return f"{pre}a list of {self.n} numbers{cond}{bound} [{self.names}]"
 
     def check(self, value, key):
         if self.broadcast and _is_number(value):
@@ -143,16 +243,17 @@ class Vector(Spec):
         if isinstance(value, np.ndarray):
             value = value.tolist()
         if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{key} = {value!r} must be {self.describe()}")
+            raise ConfigError(f"{key} = {_short(value)} must be {self.describe()}")
         if len(value) != self.n:
-            raise ConfigError(f"{key} = {value!r} has {len(value)} values; it must be {self.describe()}")
+            raise ConfigError(f"{key} = {_short(value)} has {len(value)} values; it must be {self.describe()}")
         for i, v in enumerate(value):
             if not _is_number(v):
-                raise ConfigError(f"{key}[{i}] = {v!r} is not a number; {key} must be {self.describe()}")
+                raise ConfigError(f"{key}[{i}] = {_short(v)} is not a number; {key} must be {self.describe()}")
         arr = np.array([_to_float(v, f"{key}[{i}]") for i, v in enumerate(value)], dtype=float)
         _bounds_check(arr, key, self.positive, self.nonnegative)
         if self.high is not None and np.any(np.abs(arr) > self.high):
-            raise ConfigError(f"{key} = {_show(arr)} is beyond +-{self.high:g}; give values of at most {self.high:g}")
+            u = f" {self.unit}" if self.unit else ""
+            raise ConfigError(f"{key} = {_show(arr)}{u} is beyond +-{self.high:g}{u}; give values within +-{self.high:g}{u}")
         arr.setflags(write=False)
         return arr
 
@@ -176,7 +277,7 @@ class Choice(Spec):
 
     def check(self, value, key):
         if not isinstance(value, str) or value not in self.options:
-            raise ConfigError(f"{key} = {value!r} is not allowed; use one of {', '.join(map(repr, self.options))}")
+            raise ConfigError(f"{key} = {_short(value)} is not allowed; use one of {', '.join(map(repr, self.options))}")
         return value
 
     def encode(self, value):
@@ -195,7 +296,7 @@ class Flag(Spec):
 
     def check(self, value, key):
         if not isinstance(value, (bool, np.bool_)):
-            raise ConfigError(f"{key} = {value!r} must be true or false")
+            raise ConfigError(f"{key} = {_short(value)} must be true or false")
         return bool(value)
 
     def encode(self, value):
@@ -220,7 +321,7 @@ class Integer(Spec):
             return None
         if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
             extra = " or absent" if self.optional else ""
-            raise ConfigError(f"{key} = {value!r} must be a whole number{extra}")
+            raise ConfigError(f"{key} = {_short(value)} must be a whole number{extra}")
         v = int(value)
         if self.low is not None and v < self.low:
             raise ConfigError(f"{key} = {v} must be >= {self.low}")
@@ -245,7 +346,7 @@ class Text(Spec):
 
     def check(self, value, key):
         if not isinstance(value, str):
-            raise ConfigError(f"{key} = {value!r} must be a string")
+            raise ConfigError(f"{key} = {_short(value)} must be a string")
         return value
 
     def encode(self, value):
@@ -278,18 +379,23 @@ def spec_fields(cls_or_obj) -> list[dataclasses.Field]:
     return [f for f in dataclasses.fields(cls_or_obj) if "spec" in f.metadata]
 
 
-class Component:
+class Component(metaclass=CheckedCall):
     """Base of every registered component. Subclasses are ``@dataclass(frozen=True, eq=False)``.
 
     Class attributes a subclass sets: ``kernel`` (a numba ``@njit`` function with its kind's
     signature, see ``docs/architecture.md``), and optionally ``state_names`` (a tuple of column
     names, one per float of state). ``type_name`` and ``kind`` are set by :func:`register`.
+
+    Keys are given by name: ``PID(kp=1.0)``; ``PID(1.0)`` and ``PID(kpp=1.0)`` are
+    :class:`ArgumentError` s naming the key. A class may list in ``positional_keys`` the leading
+    fields that may also be given by position (``Constant((1.0, 0.5))``: ``("value",)``).
     """
 
     kind = "component"
     type_name = "?"
     kernel = None
     state_names: tuple = ()
+    positional_keys: tuple = ()  #: leading fields that may be given by position (none by default)
 
     def __post_init__(self):
         where = f"{self.kind}"
@@ -317,7 +423,8 @@ class Component:
         names = {f.name for f in dataclasses.fields(self)}
         unknown = sorted(set(changes) - names)
         if unknown:
-            raise ConfigError(f"{self.kind} {self.type_name!r} has no key {unknown[0]!r}; keys: {', '.join(sorted(names))}")
+            raise ArgumentError(f"{self.kind} {self.type_name!r} has no key {_short(unknown[0], 40)}{closest(unknown[0], names)}; "
+                                f"keys: {', '.join(sorted(names))}")
         return dataclasses.replace(self, **changes)
 
     def __eq__(self, other):
@@ -378,6 +485,11 @@ def register(kind: str, name: str):
         old = REGISTRY[kind].get(name)
         if old is not None and old.__module__.startswith("kneelab.") and old.__qualname__ != cls.__qualname__:
             raise ConfigError(f"{kind} type {name!r} is a built-in; register your component under another name")
+        if dataclasses.is_dataclass(cls):
+            positional = _call_info(cls)[1]
+            keys = tuple(getattr(cls, "positional_keys", ()))
+            if keys != positional[: len(keys)]:
+                raise ConfigError(f"{cls.__name__}.positional_keys = {keys!r} must be its leading fields in order, {positional[:len(keys)]!r}")
         cls.kind = kind
         cls.type_name = name
         REGISTRY[kind][name] = cls
@@ -416,7 +528,7 @@ def from_table(kind: str, table, where: str | None = None, default_type: str | N
     if t is None:
         raise ConfigError(f"[{where}] needs a type; use one of {', '.join(map(repr, registry))}")
     if not isinstance(t, str) or t not in registry:
-        raise ConfigError(f"{where}.type = {t!r} is unknown; use one of {', '.join(map(repr, registry))}")
+        raise ConfigError(f"{where}.type = {_short(t)} is unknown; use one of {', '.join(map(repr, registry))}")
     cls = registry[t]
     allowed = {f.name for f in spec_fields(cls)}
     for key in table:

@@ -19,22 +19,24 @@ import numpy as np
 from .errors import ConfigError
 from .model import TwoLinkLeg
 from .model._kernels import PLANT_KEYS
-from .schema import Integer, Real, _kind_of, _safe
+from .schema import CheckedCall, Integer, Real, _kind_of, _safe, _short
 
 DISTRIBUTIONS = ("uniform", "normal")
 
 
 @dataclass(frozen=True)
-class Uncertainty:
+class Uncertainty(metaclass=CheckedCall):
     distribution: str = "uniform"
     spreads: dict = field(default_factory=dict)  #: {parameter: relative spread}
     seed: int = 0
 
+    positional_keys = ("distribution", "spreads")  #: Uncertainty("normal", {"m2": 0.2}, seed=1)
+
     def __post_init__(self):
-        if self.distribution not in DISTRIBUTIONS:
-            raise ConfigError(f"uncertainty.distribution = {self.distribution!r} is not allowed; use one of 'uniform', 'normal'")
+        if not isinstance(self.distribution, str) or self.distribution not in DISTRIBUTIONS:
+            raise ConfigError(f"uncertainty.distribution = {_short(self.distribution)} is not allowed; use one of 'uniform', 'normal'")
         if not isinstance(self.spreads, dict):
-            raise ConfigError("uncertainty spreads must be a table of parameter = relative spread")
+            raise ConfigError(f"uncertainty spreads = {_short(self.spreads)} must be a table (dict) of parameter = relative spread, e.g. {{'m2': 0.2}}")
         clean = {}
         for k, v in self.spreads.items():
             if k not in PLANT_KEYS:

@@ -72,6 +72,8 @@ def bs_core(p, g, per_link, y, r):
 class Backstepping(Controller):
     """Backstepping controller (the paper's BC, Section III); stateless."""
 
+    positional_keys = ("gains",)  #: Backstepping((9, 9, 9, 9)); every other key by name
+
     gains: np.ndarray = param((9.0, 9.0, 9.0, 9.0), GAINS, "[c1, c2, c3, c4] in Table II's order (default: Table II, BC)")
     form: str = param("vector", Choice(options=FORMS), '"vector" or "per-link" (the paper\'s eqs. 30/42; its loop is solved exactly)')
 
@@ -113,6 +115,7 @@ class AdaptiveBackstepping(Controller):
     initial_estimate: np.ndarray = param(0.0, Vector(unit="N m"), "F^(0)")
 
     state_names = ("Fhat1", "Fhat2")
+    positional_keys = ("gains",)  #: AdaptiveBackstepping((11, 12, 15, 20), gamma=...); every other key by name
 
     needs_plant_acceleration = Backstepping.needs_plant_acceleration
 

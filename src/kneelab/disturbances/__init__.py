@@ -20,8 +20,13 @@ TWO_PI = 2.0 * math.pi
 
 class Disturbance(Component):
     def __call__(self, t, x):
-        x = tuple(float(v) for v in np.asarray(x, dtype=float).ravel()[:4])
-        return np.array(type(self).kernel(self.pack(), float(t), x))
+        """The load F (2,) [N m] at time ``t`` [s] and state ``x = [q1, q2, qd1, qd2]`` (4 finite real numbers)."""
+        from .._validate import time, vector
+
+        where = f"disturbance {self.type_name!r}"
+        t = time(t, f"{where}: t")
+        x = tuple(float(v) for v in vector(x, f"{where}: x", 4, "q1, q2, qd1, qd2", "rad and rad/s"))
+        return np.array(type(self).kernel(self.pack(), t, x))
 
 
 @njit(cache=True, error_model="numpy")
@@ -33,6 +38,8 @@ def constant_kernel(p, t, x):
 @dataclass(frozen=True, eq=False)
 class Constant(Disturbance):
     """``F = value`` for all t."""
+
+    positional_keys = ("value",)  #: Constant((1.0, 0.5))
 
     value: np.ndarray = param(0.0, Vector(unit="N m"), "load torque per joint")
 
@@ -48,6 +55,8 @@ def sine_kernel(p, t, x):
 @dataclass(frozen=True, eq=False)
 class Sine(Disturbance):
     """``F = amplitude * sin(2 pi frequency t + phase)`` per joint."""
+
+    positional_keys = ("amplitude", "frequency")  #: Sine((1.0, 1.0), (0.7, 0.7)); phase by name
 
     amplitude: np.ndarray = param(1.0, Vector(unit="N m"), "amplitude per joint")
     frequency: np.ndarray = param(1 / (2 * np.pi), Vector(unit="Hz", nonnegative=True, high=1e4), "frequency per joint")
@@ -67,6 +76,8 @@ def step_kernel(p, t, x):
 @dataclass(frozen=True, eq=False)
 class Step(Disturbance):
     """``F = value`` from ``time`` on (per joint; a single time applies to both), 0 before."""
+
+    positional_keys = ("value", "time")  #: Step((2.0, 1.0), 0.5)
 
     value: np.ndarray = param(1.0, Vector(unit="N m"), "load torque per joint after the step")
     time: np.ndarray = param(0.0, Vector(unit="s", nonnegative=True), "step time per joint")

@@ -56,7 +56,7 @@ class GaitMoment(Disturbance):
     body_mass: float = param(70.0, Real(unit="kg", positive=True, high=500.0), "the wearer's body mass")
     dataset: str = param("schwartz2008", Choice(options=("schwartz2008", "gaitanalysistoolkit")), "the gait data")
     speed: str = param("free", Choice(options=("very-slow", "slow", "free", "fast", "very-fast")), "speed class of schwartz2008")
-    period: float | None = param(None, Real(unit="s", positive=True, high=60.0, optional=True), "stride time (default: the dataset's, as for type = 'gait')")
+    period: float | None = param(None, Real(unit="s", low=0.2, high=60.0, optional=True), "stride time (default: the dataset's, as for type = 'gait')")
 
     kernel = gait_moment_kernel
 

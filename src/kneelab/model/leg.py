@@ -20,24 +20,19 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._validate import vector
 from ..errors import ConfigError
+from ..schema import ArgumentError, _short, closest
 from .params import LegParams
 
 GRAVITY_CONVENTIONS = ("up", "down")
 ACTUATION = ("both", "knee")
+_UNITS = {"q": "rad", "qd": "rad/s", "qdd": "rad/s^2", "tau": "N m", "disturbance": "N m"}
 
 
 def _vec(v, name: str) -> np.ndarray:
-    """A (2,) finite float array or a ConfigError naming the argument."""
-    try:
-        a = np.asarray(v, dtype=float)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} = {v!r} must be 2 numbers [link 1, link 2]") from None
-    if a.shape != (2,):
-        raise ConfigError(f"{name} has shape {a.shape}; it must be 2 numbers [link 1, link 2]")
-    if not np.all(np.isfinite(a)):
-        raise ConfigError(f"{name} = {a.tolist()} must be finite")
-    return a
+    """A (2,) finite float array (real numbers: not bool, not complex) or a ConfigError naming the argument."""
+    return vector(v, name, 2, "link 1, link 2", _UNITS.get(name, ""))
 
 
 class TwoLinkLeg:
@@ -49,15 +44,23 @@ class TwoLinkLeg:
     (``docs/derivation.md``, knee-only).
     """
 
-    def __init__(self, params: LegParams | None = None, gravity: str = "up", actuated: str = "both"):
+    def __init__(self, params: LegParams | None = None, *args, gravity: str = "up", actuated: str = "both", **unknown):
+        if args:
+            raise ArgumentError(f"TwoLinkLeg() takes params by position and the rest by name, got the extra positional "
+                                f"argument {_short(args[0], 40)}; write TwoLinkLeg(params, gravity=..., actuated=...)")
+        if unknown:
+            key = sorted(unknown, key=str)[0]
+            raise ArgumentError(f"TwoLinkLeg() has no key {_short(key, 40)}{closest(key, ('params', 'gravity', 'actuated'))}; "
+                                "allowed keys: params, gravity, actuated (a parameter such as m2 goes in "
+                                "LegParams, or use leg.replace(m2=...))")
         if params is None:
             params = LegParams.paper()
         if not isinstance(params, LegParams):
-            raise ConfigError(f"params must be a LegParams, got {type(params).__name__}")
-        if gravity not in GRAVITY_CONVENTIONS:
-            raise ConfigError(f"gravity = {gravity!r} is not allowed; use 'up' (the paper's) or 'down'")
-        if actuated not in ACTUATION:
-            raise ConfigError(f"actuated = {actuated!r} is not allowed; use 'both' or 'knee' (knee-only prosthesis)")
+            raise ConfigError(f"params = {_short(params, 40)} must be a LegParams (e.g. LegParams.paper()), got {type(params).__name__}")
+        if not isinstance(gravity, str) or gravity not in GRAVITY_CONVENTIONS:
+            raise ConfigError(f"gravity = {_short(gravity, 40)} is not allowed; use 'up' (the paper's) or 'down'")
+        if not isinstance(actuated, str) or actuated not in ACTUATION:
+            raise ConfigError(f"actuated = {_short(actuated, 40)} is not allowed; use 'both' or 'knee' (knee-only prosthesis)")
         self.params = params
         self.gravity_convention = gravity
         self.actuated = actuated
@@ -81,7 +84,7 @@ class TwoLinkLeg:
         """A copy with parameters (``m2=...``), ``gravity`` or ``actuated`` changed."""
         gravity = changes.pop("gravity", self.gravity_convention)
         actuated = changes.pop("actuated", self.actuated)
-        return TwoLinkLeg(self.params.replace(**changes) if changes else self.params, gravity, actuated)
+        return TwoLinkLeg(self.params.replace(**changes) if changes else self.params, gravity=gravity, actuated=actuated)
 
     # -- the terms of the equation of motion -------------------------------------------------
     def mass_matrix(self, q) -> np.ndarray:
@@ -104,6 +107,8 @@ class TwoLinkLeg:
     def mass_matrix_dot(self, q, qd) -> np.ndarray:
         """dM/dt along the motion, (2, 2)."""
         p = self.params
+        q = _vec(q, "q")
+        qd = _vec(qd, "qd")
         h = p.m2 * p.L1 * p.r2 * np.sin(q[0] - q[1])
         v = -h * (qd[0] - qd[1])
         return np.array([[0.0, v], [v, 0.0]])
@@ -118,33 +123,37 @@ class TwoLinkLeg:
 
     def bias(self, q, qd) -> np.ndarray:
         """C(q, qd) qd + G(q), (2,) [N m]."""
-        return self.coriolis(q, qd) @ np.asarray(qd, dtype=float) + self.gravity(q)
+        q = _vec(q, "q")
+        qd = _vec(qd, "qd")
+        return self.coriolis(q, qd) @ qd + self.gravity(q)
 
     def forward_dynamics(self, q, qd, tau, disturbance=(0.0, 0.0)) -> np.ndarray:
         """qdd (2,) [rad/s^2] from M qdd + C qd + G + F = tau."""
-        rhs = np.asarray(tau, dtype=float) - np.asarray(disturbance, dtype=float) - self.bias(q, qd)
+        q, qd = _vec(q, "q"), _vec(qd, "qd")
+        rhs = _vec(tau, "tau") - _vec(disturbance, "disturbance") - self.bias(q, qd)
         return np.linalg.solve(self.mass_matrix(q), rhs)
 
     def inverse_dynamics(self, q, qd, qdd, disturbance=(0.0, 0.0)) -> np.ndarray:
         """tau (2,) [N m] that produces qdd."""
-        return self.mass_matrix(q) @ np.asarray(qdd, dtype=float) + self.bias(q, qd) + np.asarray(disturbance, dtype=float)
+        q, qd = _vec(q, "q"), _vec(qd, "qd")
+        return self.mass_matrix(q) @ _vec(qdd, "qdd") + self.bias(q, qd) + _vec(disturbance, "disturbance")
 
     # -- energy -------------------------------------------------------------------------------
     def kinetic_energy(self, q, qd) -> float:
-        qd = np.asarray(qd, dtype=float)
+        qd = _vec(qd, "qd")
         return 0.5 * float(qd @ self.mass_matrix(q) @ qd)
 
     def potential_energy(self, q) -> float:
         """+s g (m1 y1 + m2 y2) with y from eq. (1); zero at q = 0 would be s g (m1 r1 + m2 (L1 + r2))."""
         p = self.params
-        q = np.asarray(q, dtype=float)
+        q = _vec(q, "q")
         y1 = p.r1 * np.cos(q[0])
         y2 = p.L1 * np.cos(q[0]) + p.r2 * np.cos(q[1])
         return float(self._s * p.g * (p.m1 * y1 + p.m2 * y2))
 
     def energy(self, x) -> float:
         """Total mechanical energy [J] of the state x = [q1, q2, qd1, qd2]."""
-        x = np.asarray(x, dtype=float)
+        x = vector(x, "x", 4, "q1, q2, qd1, qd2", "rad and rad/s")
         return self.kinetic_energy(x[:2], x[2:]) + self.potential_energy(x[:2])
 
     def packed(self) -> np.ndarray:

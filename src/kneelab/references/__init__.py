@@ -13,7 +13,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ..schema import REGISTRY, Component, Real, Vector, from_table, param, register
+from ..errors import ConfigError
+from ..schema import MAX_ANGLE, REGISTRY, Component, Real, Vector, _show, from_table, param, register
 
 TWO_PI = 2.0 * math.pi
 
@@ -28,7 +29,10 @@ class Reference(Component):
     """Base of the references: ``__call__(t)`` evaluates the kernel."""
 
     def __call__(self, t: float) -> RefSample:
-        r = type(self).kernel(self.pack(), float(t))
+        """The desired motion at time ``t`` [s] (a finite real number; bool, complex and NaN are refused)."""
+        from .._validate import time
+
+        r = type(self).kernel(self.pack(), time(t, f"reference {self.type_name!r}: t"))
         return RefSample(np.array(r[0:2]), np.array(r[2:4]), np.array(r[4:6]))
 
 
@@ -56,12 +60,20 @@ def sine_kernel(p, t):
 class Sine(Reference):
     """``q_d = offset + amplitude * sin(2 pi frequency t + phase)`` per joint."""
 
-    amplitude: np.ndarray = param(0.5, Vector(unit="rad"), "amplitude per joint")
+    amplitude: np.ndarray = param(0.5, Vector(unit="rad", high=MAX_ANGLE), "amplitude per joint; abs(offset) + abs(amplitude) at most 4 pi (two turns)")
     frequency: np.ndarray = param(1 / (2 * np.pi), Vector(unit="Hz", nonnegative=True, high=1e4), "frequency per joint")
     phase: np.ndarray = param(0.0, Vector(unit="rad"), "phase per joint")
-    offset: np.ndarray = param(0.0, Vector(unit="rad"), "offset per joint")
+    offset: np.ndarray = param(0.0, Vector(unit="rad", high=MAX_ANGLE), "offset per joint (see amplitude)")
 
     kernel = sine_kernel
+
+    def validate(self):
+        peak = np.abs(self.offset) + np.abs(self.amplitude)
+        if np.any(peak > MAX_ANGLE):
+            raise ConfigError(
+                f"reference: |offset| + |amplitude| = {_show(peak)} rad is beyond +-4 pi = {MAX_ANGLE:.4g} rad (two turns); "
+                "give angles in rad (every pose of the leg is within +-pi), not degrees"
+            )
 
     def warnings(self, scenario):
         nyquist = 0.5 / scenario.control_period
@@ -95,8 +107,8 @@ class MinimumJerk(Reference):
     beginning at ``t0``; it rests at ``start`` before and at ``end`` after:
     ``q = start + (end - start) (10 s^3 - 15 s^4 + 6 s^5)``, ``s = clip((t - t0)/duration, 0, 1)``."""
 
-    start: np.ndarray = param(0.0, Vector(unit="rad"), "start angles")
-    end: np.ndarray = param(0.5, Vector(unit="rad"), "end angles")
+    start: np.ndarray = param(0.0, Vector(unit="rad", high=MAX_ANGLE), "start angles (4 pi: two turns)")
+    end: np.ndarray = param(0.5, Vector(unit="rad", high=MAX_ANGLE), "end angles")
     duration: float = param(1.0, Real(unit="s", low=1e-3, high=1e6), "duration of the move, 1 ms to 1e6 s")
     t0: float = param(0.0, Real(unit="s", nonnegative=True, high=1e9), "start time of the move")
 

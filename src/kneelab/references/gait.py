@@ -37,6 +37,10 @@ from . import Reference
 
 DEG = math.pi / 180.0
 MAX_HARMONICS = 20
+#: the stride times [s] a gait cycle may be repeated at. 0.2 s is 5 strides a second, about twice an
+#: elite sprinter's cadence (the vendored data span 0.67 .. 1.5 s); a shorter period makes the
+#: fitted harmonics (up to 20 per stride) faster than any control rate and is a typo or a unit slip.
+MIN_PERIOD, MAX_PERIOD = 0.2, 60.0
 FIT_TOLERANCE_DEG = 0.5
 DATASETS = ("schwartz2008", "gaitanalysistoolkit")
 LEG_LENGTH = 0.302 + 0.332  #: [m] L1 + L2 of the paper's Table I: scales Schwartz's dimensionless stride times
@@ -277,7 +281,7 @@ class Gait(_CycleReference):
 
     dataset: str = param("schwartz2008", Choice(options=DATASETS), '"schwartz2008" (five speeds) or "gaitanalysistoolkit" (one adult)')
     speed: str = param("free", Choice(options=SPEEDS), "speed class of schwartz2008")
-    period: float | None = param(None, Real(unit="s", positive=True, high=60.0, optional=True), "stride time (default: the dataset's)")
+    period: float | None = param(None, Real(unit="s", low=MIN_PERIOD, high=MAX_PERIOD, optional=True), "stride time (default: the dataset's)")
     harmonics: int | None = param(None, Integer(low=1, high=MAX_HARMONICS, optional=True), "Fourier harmonics (default: the fewest within 0.5 deg)")
 
     def validate(self):
@@ -301,7 +305,7 @@ class CsvCycle(_CycleReference):
     """A user's gait cycle from a CSV file (columns percent, hip_deg, knee_deg), repeated every period."""
 
     path: str = param(REQUIRED, Text(), "CSV file of one cycle: percent (0-100), hip_deg, knee_deg (flexion positive); relative to the scenario file")
-    period: float = param(1.1, Real(unit="s", positive=True, high=60.0), "stride time")
+    period: float = param(1.1, Real(unit="s", low=MIN_PERIOD, high=MAX_PERIOD), "stride time")
     harmonics: int | None = param(None, Integer(low=1, high=MAX_HARMONICS, optional=True), "Fourier harmonics (default: the fewest within 0.5 deg)")
 
     def validate(self):
