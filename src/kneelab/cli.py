@@ -126,6 +126,24 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _cmd_tune(args) -> int:
+    from pathlib import Path
+
+    from .tuning.cli import run
+    from .tuning.store import STORE_NAME
+
+    try:
+        return run(args, _say)
+    except KeyboardInterrupt:
+        log = Path(args.out) / STORE_NAME
+        if not log.exists():
+            raise
+        signum = _stopped_by[0] if _stopped_by else signal.SIGINT
+        how = "interrupted" if signum == signal.SIGINT else f"stopped by {_SIGNAL_NAMES.get(signum, signum)}"
+        _err(f"kneelab: {how}; the finished generations are kept in {_shorten(_line(log))}: rerun with --resume to continue")
+        return 128 + int(signum)
+
+
 def _cmd_stability_map(args) -> int:
     from . import stability
     from ._io import check_out_dir, write_all
@@ -203,6 +221,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--scheduler", default=None, help="address of a dask scheduler (default: a LocalCluster)")
     m.add_argument("--quiet", action="store_true", help="no progress bar")
     m.set_defaults(func=_cmd_compare)
+    from .tuning.cli import add_parser as add_tune
+
+    add_tune(sub, _cmd_tune)
     sm = sub.add_parser("stability-map", help="largest stable adaptation gain per control rate (docs/stability.md)")
     sm.add_argument("scenario", help="scenario .toml file with an adaptive controller")
     sm.add_argument("--rates", default="100,200,500,1000,2000,5000,10000", help="control rates in Hz, comma-separated")

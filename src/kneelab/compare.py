@@ -49,14 +49,20 @@ def load_suite(path):
     if not path.is_file():
         raise ConfigError(f"suite file {str(path)!r} does not exist; give the path of a .toml file")
     try:
-        d = tomllib.loads(path.read_text(encoding="utf-8"))
+        d = tomllib.loads(path.read_text(encoding="utf-8-sig"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: malformed TOML: {exc}") from None
     except (UnicodeDecodeError, RecursionError):
         raise ConfigError(f"{path}: not a readable TOML text file") from None
+    return suite_from_dict(d, path)
+
+
+def suite_from_dict(d: dict, path, extra_top=()):
+    """:func:`load_suite` on the parsed table ``d`` of the suite file ``path``."""
+    path = Path(path)
     where = str(path)
     for k in d:
-        if k not in SUITE_TOP:
+        if k not in SUITE_TOP and k not in extra_top:
             raise ConfigError(f"{where}: unknown key {_safe(k)}; a suite has [suite], [[controller]] and [uncertainty]")
     s = d.get("suite")
     if not isinstance(s, dict):

@@ -1,0 +1,780 @@
+"""Population optimizers for gain tuning, behind one ask/tell protocol.
+
+Every optimizer works in the unit hypercube ``[0, 1]^dim``; the caller maps a point to real gains
+(and back). One generation is asked for as a whole, so the caller can evaluate the population in a
+single batched call (``simulate_batch``)::
+
+    opt = make_optimizer("cmaes", dim=6, popsize=20, budget=2000, seed=1)
+    while not opt.done:
+        X = opt.ask()                 # (k, dim) in [0, 1], k <= popsize
+        opt.tell(X, cost(X))          # (k,) costs; +inf / nan / large penalties are fine
+    opt.best_x, opt.best_f
+
+Protocol
+--------
+* ``ask()`` returns ``k = min(popsize, budget - n_evals)`` points, so the last generation may be
+  truncated and the total number of evaluations is exactly ``budget``. Calling ``ask()`` twice
+  without ``tell()``, ``tell()`` without ``ask()`` or ``ask()`` once ``done`` raises ``RuntimeError``.
+* ``tell(X, f)``: ``X`` must be the array ``ask()`` returned (checked); ``f`` has shape ``(k,)``.
+  ``nan`` is treated as ``+inf``; an infinite cost is never preferred to a finite one.
+* ``best_x`` / ``best_f``: the best point evaluated so far (``None`` / ``inf`` before the first tell).
+* ``get_state()`` returns a dict of plain Python values, numpy arrays and (for CMA-ES only) one
+  ``bytes`` blob; it is picklable, and ``state_to_json`` / ``state_from_json`` turn it into a JSON
+  string and back bit-exactly. ``set_state(state)`` on a fresh optimizer of the same kind (or
+  ``optimizer_from_state(state)``) resumes it: the following asks and the final result are
+  bit-identical to an uninterrupted run.
+
+Randomness comes only from ``np.random.default_rng(seed)`` (one ``Generator`` per optimizer, whose
+``bit_generator.state`` is in the state); the same seed gives the same bits, and the global numpy
+random state is neither used nor disturbed (CMA-ES, which by default draws from the global state,
+is isolated, see ``CMAES``).
+
+Optimizers: ``BatAlgorithm`` ("bat"), ``GreyWolf`` ("gwo"), ``DifferentialEvolution`` ("de"),
+``CMAES`` ("cmaes") and ``RandomSearch`` ("random"); ``make_optimizer`` builds one by name and
+``minimize`` drives one on a vectorized cost function.
+"""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import copy
+import json
+import numbers
+import pickle
+
+import numpy as np
+
+from ..errors import ConfigError
+
+__all__ = [
+    "CMAES",
+    "OPTIMIZERS",
+    "BatAlgorithm",
+    "DifferentialEvolution",
+    "GreyWolf",
+    "Optimizer",
+    "RandomSearch",
+    "make_optimizer",
+    "minimize",
+    "optimizer_from_state",
+    "state_from_json",
+    "state_to_json",
+]
+
+STATE_FORMAT = 1
+
+
+# --------------------------------------------------------------------------------------------
+# validation helpers
+
+
+def _check_int(name, value, minimum, hint=""):
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ConfigError(f"{name} must be an integer, got {value!r} ({type(value).__name__})")
+    value = int(value)
+    if value < minimum:
+        raise ConfigError(f"{name} {value} is below the minimum of {minimum}{hint}")
+    return value
+
+
+def _check_real(name, value, lo, hi, lo_open=False, hi_open=False):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(value):
+        raise ConfigError(f"option {name} must be a finite number, got {value!r}")
+    value = float(value)
+    bad_lo = value <= lo if lo_open else value < lo
+    bad_hi = value >= hi if hi_open else value > hi
+    if bad_lo or bad_hi:
+        interval = ("(" if lo_open else "[") + f"{lo:g}, {hi:g}" + (")" if hi_open else "]")
+        raise ConfigError(f"option {name}={value!r} is outside {interval}")
+    return value
+
+
+def _clean_costs(f, k):
+    f = np.asarray(f, dtype=float)
+    if f.shape != (k,):
+        raise ConfigError(f"tell() needs costs of shape ({k},) (one per asked point), got shape {f.shape}")
+    return np.where(np.isnan(f), np.inf, f)
+
+
+def _copy_value(v):
+    if isinstance(v, np.ndarray):
+        return v.copy()
+    return copy.deepcopy(v)
+
+
+# --------------------------------------------------------------------------------------------
+# base class
+
+
+class Optimizer:
+    """Base class of the ask/tell optimizers on ``[0, 1]^dim``.
+
+    Parameters
+    ----------
+    dim : int >= 1
+        Number of variables.
+    popsize : int
+        Points per generation (``min_popsize`` of the subclass at least).
+    budget : int >= popsize
+        Total number of cost evaluations; the last generation is truncated to hit it exactly.
+    seed : int >= 0
+        Seed of the optimizer's own ``np.random.default_rng``.
+    **opts
+        Algorithm options (see the subclass); unknown names raise ``ConfigError``.
+
+    Subclasses implement ``_setup()``, ``_ask(k) -> (k, dim)`` and ``_tell(X, f)`` (``f`` already
+    cleaned of nan) and list their mutable attributes in ``_state_attrs``.
+    """
+
+    name = "base"
+    min_popsize = 1
+    popsize_reason = ""
+    defaults: dict = {}
+    _state_attrs: tuple = ()
+
+    def __init__(self, dim, popsize, budget, seed, **opts):
+        self.dim = _check_int("dim", dim, 1)
+        hint = f" for {self.name}" + (f" ({self.popsize_reason})" if self.popsize_reason else "")
+        hint += f"; raise --popsize to at least {self.min_popsize}"
+        self.popsize = _check_int("popsize", popsize, self.min_popsize, hint)
+        self.budget = _check_int("budget", budget, 1)
+        if self.budget < self.popsize:
+            raise ConfigError(f"budget {self.budget} is below one population of {self.popsize}; "
+                              f"raise --budget to at least {self.popsize}")
+        self.seed = _check_int("seed", seed, 0)
+        self.opts = self._check_opts(opts)
+        self.rng = np.random.default_rng(self.seed)
+        self._n_evals = 0
+        self._iteration = 0  # completed generations (tells)
+        self._best_x = None
+        self._best_f = np.inf
+        self._pending = None
+        self._setup()
+
+    # ---- options -----------------------------------------------------------------------------
+    def _check_opts(self, opts):
+        unknown = sorted(set(opts) - set(self.defaults))
+        if unknown:
+            allowed = ", ".join(sorted(self.defaults)) or "none"
+            raise ConfigError(f"unknown option {unknown[0]!r} for {self.name}; allowed options: {allowed}")
+        merged = {**self.defaults, **opts}
+        return self._validate_opts(merged)
+
+    def _validate_opts(self, opts):
+        return opts
+
+    # ---- subclass hooks ----------------------------------------------------------------------
+    def _setup(self):
+        pass
+
+    def _ask(self, k):
+        raise NotImplementedError
+
+    def _tell(self, X, f):
+        raise NotImplementedError
+
+    # ---- protocol ----------------------------------------------------------------------------
+    @property
+    def done(self):
+        """True once ``n_evals >= budget``."""
+        return self._n_evals >= self.budget
+
+    @property
+    def n_evals(self):
+        """Number of cost evaluations told so far."""
+        return self._n_evals
+
+    @property
+    def iteration(self):
+        """Number of completed generations (tells), the initial one included."""
+        return self._iteration
+
+    @property
+    def best_x(self):
+        """Best point told so far (a copy), or ``None`` before the first tell."""
+        return None if self._best_x is None else self._best_x.copy()
+
+    @property
+    def best_f(self):
+        """Cost of ``best_x`` (``inf`` before the first tell or if every cost was inf/nan)."""
+        return float(self._best_f)
+
+    def ask(self):
+        """The next generation: an array ``(k, dim)`` in ``[0, 1]``, ``k = min(popsize, budget - n_evals)``."""
+        if self._pending is not None:
+            raise RuntimeError("ask() called twice: tell() the costs of the previous population first")
+        if self.done:
+            raise RuntimeError(f"the budget of {self.budget} evaluations is used up (check .done before ask())")
+        k = min(self.popsize, self.budget - self._n_evals)
+        X = np.clip(np.asarray(self._ask(k), dtype=float), 0.0, 1.0)
+        assert X.shape == (k, self.dim)
+        self._pending = X
+        return X.copy()
+
+    def tell(self, X, f):
+        """Report the costs ``f`` (shape ``(k,)``) of the points ``X`` returned by the last ``ask()``."""
+        if self._pending is None:
+            raise RuntimeError("tell() without a pending ask()")
+        P = self._pending
+        X = np.asarray(X, dtype=float)
+        if X.shape != P.shape or not np.array_equal(X, P):
+            raise ConfigError(f"tell() needs the array the last ask() returned (shape {P.shape}), got one of shape {X.shape} "
+                              "or with changed values")
+        f = _clean_costs(f, P.shape[0])
+        self._tell(P, f)
+        i = int(np.argmin(f))
+        if self._best_x is None or f[i] < self._best_f:
+            self._best_x, self._best_f = P[i].copy(), float(f[i])
+        self._n_evals += P.shape[0]
+        self._iteration += 1
+        self._pending = None
+
+    # ---- state -------------------------------------------------------------------------------
+    def get_state(self):
+        """A snapshot to resume from: a dict of Python scalars, lists, dicts and numpy arrays
+        (``CMAES`` adds one ``bytes`` blob). Picklable; ``state_to_json`` makes it a JSON string.
+
+        Keys: ``format``, ``optimizer`` (registry name), ``dim``, ``popsize``, ``budget``, ``seed``,
+        ``opts``, ``rng`` (``Generator.bit_generator.state``), ``n_evals``, ``iteration``,
+        ``best_x`` (array or None), ``best_f``, ``pending`` (asked, untold array or None) and
+        ``algo`` (the algorithm's own arrays and counters, by attribute name).
+        """
+        return {
+            "format": STATE_FORMAT,
+            "optimizer": self.name,
+            "dim": self.dim,
+            "popsize": self.popsize,
+            "budget": self.budget,
+            "seed": self.seed,
+            "opts": copy.deepcopy(self.opts),
+            "rng": self.rng.bit_generator.state,
+            "n_evals": self._n_evals,
+            "iteration": self._iteration,
+            "best_x": _copy_value(self._best_x),
+            "best_f": float(self._best_f),
+            "pending": _copy_value(self._pending),
+            "algo": {a: _copy_value(getattr(self, a)) for a in self._state_attrs},
+        }
+
+    def set_state(self, state):
+        """Restore a ``get_state()`` snapshot (of the same optimizer kind) into this optimizer."""
+        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+            raise ConfigError(f"not an optimizer state of format {STATE_FORMAT}")
+        if state["optimizer"] != self.name:
+            raise ConfigError(f"state is of optimizer {state['optimizer']!r}, cannot restore it into {self.name!r}")
+        self.dim, self.popsize, self.budget, self.seed = (int(state[k]) for k in ("dim", "popsize", "budget", "seed"))
+        self.opts = self._check_opts(copy.deepcopy(state["opts"]))
+        self.rng = np.random.default_rng()
+        self.rng.bit_generator.state = copy.deepcopy(state["rng"])
+        self._n_evals = int(state["n_evals"])
+        self._iteration = int(state["iteration"])
+        bx = state["best_x"]
+        self._best_x = None if bx is None else np.array(bx, dtype=float)
+        self._best_f = float(state["best_f"])
+        p = state["pending"]
+        self._pending = None if p is None else np.array(p, dtype=float).reshape(-1, self.dim)
+        for a in self._state_attrs:
+            v = state["algo"][a]
+            setattr(self, a, v.copy() if isinstance(v, np.ndarray) else copy.deepcopy(v))
+        self._after_set_state()
+
+    def _after_set_state(self):
+        pass
+
+    def __repr__(self):
+        return (f"{type(self).__name__}(dim={self.dim}, popsize={self.popsize}, budget={self.budget}, seed={self.seed}, "
+                f"n_evals={self._n_evals}, best_f={self._best_f:g})")
+
+
+# --------------------------------------------------------------------------------------------
+# random search
+
+
+class RandomSearch(Optimizer):
+    """Uniform random samples in ``[0, 1]^dim``: the baseline every optimizer must beat."""
+
+    name = "random"
+
+    def _ask(self, k):
+        return self.rng.random((k, self.dim))
+
+    def _tell(self, X, f):
+        pass
+
+
+# --------------------------------------------------------------------------------------------
+# bat algorithm
+
+
+class BatAlgorithm(Optimizer):
+    """Bat algorithm of X.-S. Yang, "A New Metaheuristic Bat-Inspired Algorithm", in *Nature Inspired
+    Cooperative Strategies for Optimization (NICSO 2010)*, Studies in Computational Intelligence 284,
+    Springer 2010, pp. 65-74 (arXiv:1004.4170).
+
+    Generation 0 evaluates ``popsize`` uniform random bats (velocities 0). Each later generation,
+    for every bat ``i`` (vectorized; ``x*`` is the best bat when the generation is asked):
+
+    * frequency ``Q_i = fmin + (fmax - fmin) * beta``, ``beta ~ U(0, 1)``;
+    * velocity ``v_i += (x_i - x*) * Q_i`` and candidate ``x_new = x_i + v_i``;
+    * if ``rand > r_i`` the candidate is replaced by a local random walk around the best,
+      ``x_new = x* + step * eps * mean(A)``, ``eps ~ U(-1, 1)^dim``: Yang's ``x* + eps A^t`` with the
+      mean loudness ``A^t``, scaled to the unit box by ``step`` (default 0.05, i.e. 5 % of the box
+      while the loudness is 1, shrinking as the bats grow quieter);
+    * the candidate is clipped to ``[0, 1]`` and evaluated;
+    * Yang's acceptance rule: the bat moves to ``x_new`` iff ``rand < A_i and f_new <= f_i``; on
+      acceptance ``A_i <- alpha * A_i`` and ``r_i <- r0_i * (1 - exp(-gamma * t))``, ``t`` the
+      generation counter (1 for the first move). (niapy's ``random() > A`` reverses this.)
+    * ``x*`` is replaced by any evaluated ``x_new`` with ``f_new <= f(x*)`` (accepted or not).
+
+    Options (defaults): ``fmin=0``, ``fmax=2``, ``alpha=0.9``, ``gamma=0.9``, ``A0=1`` (initial
+    loudness of every bat; Yang suggests [1, 2], 1 is the deterministic choice), ``r0=0.5``
+    (asymptotic pulse rate; a bat's rate starts at ``r0 * (1 - exp(0)) = 0``, so early generations
+    are mostly local walks), ``step=0.05`` (local-walk scale, see above), ``vmax=None`` (optional
+    clamp ``|v| <= vmax`` per component; None = Yang's unclamped velocities).
+
+    Attributes ``loudness`` (A_i), ``pulse_rate`` (r_i), ``positions``, ``velocities`` and
+    ``fitness`` are per-bat arrays, and ``x_star`` / ``f_star`` the attractor.
+    """
+
+    name = "bat"
+    min_popsize = 2
+    popsize_reason = "a swarm needs at least 2 bats"
+    defaults = {"fmin": 0.0, "fmax": 2.0, "alpha": 0.9, "gamma": 0.9, "A0": 1.0, "r0": 0.5, "step": 0.05, "vmax": None}
+    _state_attrs = ("positions", "velocities", "fitness", "loudness", "pulse_rate", "r0_i", "x_star", "f_star")
+
+    def _validate_opts(self, o):
+        o["fmin"] = _check_real("fmin", o["fmin"], -np.inf, np.inf)
+        o["fmax"] = _check_real("fmax", o["fmax"], -np.inf, np.inf)
+        if o["fmax"] < o["fmin"]:
+            raise ConfigError(f"option fmax={o['fmax']!r} is below fmin={o['fmin']!r}")
+        o["alpha"] = _check_real("alpha", o["alpha"], 0.0, 1.0, lo_open=True)
+        o["gamma"] = _check_real("gamma", o["gamma"], 0.0, np.inf, lo_open=True)
+        o["A0"] = _check_real("A0", o["A0"], 0.0, np.inf)
+        o["r0"] = _check_real("r0", o["r0"], 0.0, 1.0)
+        o["step"] = _check_real("step", o["step"], 0.0, np.inf, lo_open=True)
+        if o["vmax"] is not None:
+            o["vmax"] = _check_real("vmax", o["vmax"], 0.0, np.inf, lo_open=True)
+        return o
+
+    def _setup(self):
+        n, d = self.popsize, self.dim
+        self.positions = np.zeros((n, d))
+        self.velocities = np.zeros((n, d))
+        self.fitness = np.full(n, np.inf)
+        self.loudness = np.full(n, self.opts["A0"])
+        self.r0_i = np.full(n, self.opts["r0"])
+        self.pulse_rate = self.r0_i * (1.0 - np.exp(-self.opts["gamma"] * 0))  # = 0 at t = 0
+        self.x_star = np.full(d, 0.5)
+        self.f_star = np.inf
+
+    def _ask(self, k):
+        if self._iteration == 0:
+            return self.rng.random((k, self.dim))
+        o = self.opts
+        Q = o["fmin"] + (o["fmax"] - o["fmin"]) * self.rng.random(k)
+        v = self.velocities[:k] + (self.positions[:k] - self.x_star) * Q[:, None]
+        if o["vmax"] is not None:
+            v = np.clip(v, -o["vmax"], o["vmax"])
+        self.velocities[:k] = v
+        X = self.positions[:k] + v
+        walk = self.rng.random(k) > self.pulse_rate[:k]
+        eps = self.rng.uniform(-1.0, 1.0, (k, self.dim))
+        local = self.x_star + o["step"] * eps * self.loudness.mean()
+        X = np.where(walk[:, None], local, X)
+        return np.clip(X, 0.0, 1.0)
+
+    def _tell(self, X, f):
+        k = X.shape[0]
+        if self._iteration == 0:
+            self.positions[:k] = X
+            self.fitness[:k] = f
+        else:
+            t = self._iteration
+            accept = (self.rng.random(k) < self.loudness[:k]) & (f <= self.fitness[:k])
+            idx = np.flatnonzero(accept)
+            self.positions[idx] = X[idx]
+            self.fitness[idx] = f[idx]
+            self.loudness[idx] *= self.opts["alpha"]
+            self.pulse_rate[idx] = self.r0_i[idx] * (1.0 - np.exp(-self.opts["gamma"] * t))
+        i = int(np.argmin(f))
+        if f[i] <= self.f_star:
+            self.x_star, self.f_star = X[i].copy(), float(f[i])
+
+
+# --------------------------------------------------------------------------------------------
+# grey wolf optimizer
+
+
+class GreyWolf(Optimizer):
+    """Grey Wolf Optimizer of S. Mirjalili, S. M. Mirjalili and A. Lewis, "Grey Wolf Optimizer",
+    *Advances in Engineering Software* 69 (2014) 46-61, doi:10.1016/j.advengsoft.2013.12.007.
+
+    Generation 0 evaluates ``popsize`` uniform random wolves. Each later generation moves every wolf
+    ``X`` with, for each leader ``L`` in (alpha, beta, delta) and fresh ``r1, r2 ~ U(0, 1)^dim``:
+    ``A = 2 a r1 - a``, ``C = 2 r2``, ``D = |C L - X|``, ``X_L = L - A D``; the new position is
+    ``(X_alpha + X_beta + X_delta) / 3``, clipped to ``[0, 1]``.
+
+    ``a = 2 - 2 t / T`` (property ``a``), ``t`` the number of completed generations and
+    ``T = budget // popsize``: 2 before anything is told, 0 when the budget's full generations are
+    done (a truncated remainder generation, if any, uses ``a = 0``). The moves of generations
+    1..T-1 thus use ``a = 2 - 2/T`` down to ``2/T``.
+
+    alpha, beta and delta (``leader_x`` (3, dim), ``leader_f`` (3,)) are the three best wolves ever
+    evaluated, properly ranked: a wolf better than alpha becomes alpha, the old alpha becomes beta
+    and the old beta delta (likewise below), wolves being considered in index order with strict
+    ``<`` as in the paper's code.
+    """
+
+    name = "gwo"
+    min_popsize = 3
+    popsize_reason = "it needs three leaders, alpha, beta and delta"
+    _state_attrs = ("positions", "leader_x", "leader_f", "leader_set")
+
+    def _setup(self):
+        self.positions = np.zeros((self.popsize, self.dim))
+        self.leader_x = np.full((3, self.dim), np.nan)
+        self.leader_f = np.full(3, np.inf)
+        self.leader_set = np.zeros(3, dtype=bool)
+
+    @property
+    def n_iterations(self):
+        """``T = budget // popsize``, the number of full generations."""
+        return self.budget // self.popsize
+
+    @property
+    def a(self):
+        """Control parameter, linear from 2 (t = 0) to 0 (t = T)."""
+        return max(0.0, 2.0 - 2.0 * self._iteration / self.n_iterations)
+
+    @property
+    def alpha(self):
+        return self.leader_x[0].copy(), float(self.leader_f[0])
+
+    @property
+    def beta(self):
+        return self.leader_x[1].copy(), float(self.leader_f[1])
+
+    @property
+    def delta(self):
+        return self.leader_x[2].copy(), float(self.leader_f[2])
+
+    def _ask(self, k):
+        if self._iteration == 0:
+            return self.rng.random((k, self.dim))
+        a = self.a
+        X = self.positions[:k]
+        r1 = self.rng.random((3, k, self.dim))
+        r2 = self.rng.random((3, k, self.dim))
+        L = self.leader_x[:, None, :]
+        A = 2.0 * a * r1 - a
+        C = 2.0 * r2
+        D = np.abs(C * L - X[None])
+        return np.clip((L - A * D).sum(axis=0) / 3.0, 0.0, 1.0)
+
+    def update_leaders(self, X, f):
+        """Insert the wolves ``X`` (costs ``f``) into the ranked alpha/beta/delta, in index order."""
+        for x, fx in zip(X, f):
+            for j in range(3):
+                if not self.leader_set[j] or fx < self.leader_f[j]:
+                    self.leader_x[j + 1:] = self.leader_x[j:2].copy()
+                    self.leader_f[j + 1:] = self.leader_f[j:2].copy()
+                    self.leader_set[j + 1:] = self.leader_set[j:2].copy()
+                    self.leader_x[j], self.leader_f[j], self.leader_set[j] = x, fx, True
+                    break
+
+    def _tell(self, X, f):
+        self.positions[:X.shape[0]] = X
+        self.update_leaders(X, f)
+
+
+# --------------------------------------------------------------------------------------------
+# differential evolution
+
+
+class DifferentialEvolution(Optimizer):
+    """DE/rand/1/bin of R. Storn and K. Price, "Differential Evolution - A Simple and Efficient
+    Heuristic for Global Optimization over Continuous Spaces", *J. Global Optimization* 11 (1997)
+    341-359.
+
+    Generation 0 evaluates ``popsize`` uniform random points. Then, for every target ``x_i``
+    (vectorized): three distinct indices ``r1, r2, r3 != i``, mutant ``v = x_r1 + F (x_r2 - x_r3)``,
+    binomial crossover (each component from ``v`` with probability ``CR``, one random component
+    always), and greedy selection: the trial replaces the target iff ``f_trial <= f_target``.
+
+    Options: ``F=0.5`` (a float, or a pair ``(lo, hi)`` for dither: one ``F ~ U(lo, hi)`` per
+    generation), ``CR=0.9``. Bounds: a trial component outside ``[0, 1]`` is set half-way between
+    the target's component and the violated bound ("bounce-back", Price, Storn & Lampinen 2005),
+    which keeps the search inside the box without piling points on the bounds.
+    """
+
+    name = "de"
+    min_popsize = 4
+    popsize_reason = "DE/rand/1 needs the target and three distinct other points"
+    defaults = {"F": 0.5, "CR": 0.9}
+    _state_attrs = ("population", "fitness")
+
+    def _validate_opts(self, o):
+        F = o["F"]
+        if isinstance(F, (list, tuple)):
+            if len(F) != 2:
+                raise ConfigError(f"option F={F!r} must be a number or a pair (lo, hi)")
+            lo, hi = (_check_real("F", v, 0.0, 2.0, lo_open=True) for v in F)
+            if hi < lo:
+                raise ConfigError(f"option F={F!r}: hi is below lo")
+            o["F"] = [lo, hi]
+        else:
+            o["F"] = _check_real("F", F, 0.0, 2.0, lo_open=True)
+        o["CR"] = _check_real("CR", o["CR"], 0.0, 1.0)
+        return o
+
+    def _setup(self):
+        self.population = np.zeros((self.popsize, self.dim))
+        self.fitness = np.full(self.popsize, np.inf)
+
+    def _ask(self, k):
+        if self._iteration == 0:
+            return self.rng.random((k, self.dim))
+        n, d = self.popsize, self.dim
+        P = self.population
+        idx = np.argsort(self.rng.random((k, n - 1)), axis=1)[:, :3]
+        idx += idx >= np.arange(k)[:, None]  # skip the target itself
+        F = self.opts["F"]
+        if isinstance(F, list):
+            F = self.rng.uniform(F[0], F[1])
+        V = P[idx[:, 0]] + F * (P[idx[:, 1]] - P[idx[:, 2]])
+        mask = self.rng.random((k, d)) < self.opts["CR"]
+        mask[np.arange(k), self.rng.integers(d, size=k)] = True
+        target = P[:k]
+        U = np.where(mask, V, target)
+        U = np.where(U < 0.0, 0.5 * target, U)
+        U = np.where(U > 1.0, 0.5 * (target + 1.0), U)
+        return U
+
+    def _tell(self, X, f):
+        k = X.shape[0]
+        if self._iteration == 0:
+            self.population[:k] = X
+            self.fitness[:k] = f
+            return
+        better = np.flatnonzero(f <= self.fitness[:k])
+        self.population[better] = X[better]
+        self.fitness[better] = f[better]
+
+
+# --------------------------------------------------------------------------------------------
+# CMA-ES
+
+
+class _GeneratorRandn:
+    """Picklable ``randn(*shape)`` for cma's ``randn`` option, drawing from its own Generator."""
+
+    def __init__(self, seed):
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, *shape):
+        return self.rng.standard_normal(shape)
+
+
+class CMAES(Optimizer):
+    """CMA-ES (N. Hansen), wrapping ``cma.CMAEvolutionStrategy`` with ``x0 = 0.5``, ``sigma0 = 0.3``,
+    bounds ``[0, 1]`` (cma's default BoundTransform) and ``popsize`` per generation.
+
+    Seeding: cma's ``seed`` option re-seeds the *global* ``np.random`` state and samples from it, so
+    it is not used (``seed=nan``). Instead cma's ``randn`` option is a callable drawing from a
+    ``Generator`` seeded from this optimizer's ``default_rng(seed)``, and every call into cma runs
+    with the global numpy random state swapped for a private one (kept in the state) and restored
+    afterwards, so the caller's global state is never read or changed, even should cma draw from it.
+
+    Costs: +inf (and nan) are replaced before cma sees them by a finite penalty worse than every
+    finite cost of the generation (cma ranks, so only the order matters). A truncated last
+    generation is evaluated but not told to cma (the budget is then used up).
+
+    In one dimension cma's std cap (``maxstd_boundrange``, 1/3 of the box) is lifted, because
+    cma 4.6 crashes applying it when N = 1.
+
+    Restarts (option ``restarts=True``): when cma's own termination criteria fire (tolfun, tolx,
+    flat fitness, ...) a new strategy is started from a uniform random ``x0`` with ``sigma0``.
+
+    State: ``get_state()["algo"]["es_blob"]`` is ``pickle.dumps`` of the cma object (a ``bytes``
+    blob, which ``state_to_json`` base64-encodes); unpickling it needs a compatible ``cma``.
+    """
+
+    name = "cmaes"
+    min_popsize = 2
+    popsize_reason = "CMA-ES needs at least 2 samples to rank"
+    defaults = {"x0": 0.5, "sigma0": 0.3, "restarts": True}
+    _state_attrs = ("es_blob", "global_rng_state", "n_restarts")
+
+    def _validate_opts(self, o):
+        o["x0"] = _check_real("x0", o["x0"], 0.0, 1.0)
+        o["sigma0"] = _check_real("sigma0", o["sigma0"], 0.0, np.inf, lo_open=True)
+        if not isinstance(o["restarts"], bool):
+            raise ConfigError(f"option restarts must be true or false, got {o['restarts']!r}")
+        return o
+
+    @contextlib.contextmanager
+    def _isolated(self):
+        outside = np.random.get_state()
+        np.random.set_state(self._global_state)
+        try:
+            yield
+        finally:
+            self._global_state = np.random.get_state()
+            np.random.set_state(outside)
+
+    def _new_es(self, x0):
+        import cma
+
+        opts = {"bounds": [0.0, 1.0], "popsize": self.popsize, "seed": np.nan,
+                "randn": _GeneratorRandn(int(self.rng.integers(2**63))),
+                "verbose": -9, "verb_disp": 0, "verb_log": 0, "verb_filenameprefix": "", "verb_append": 0}
+        if self.dim == 1:  # cma 4.6 raises in _stds_into_limits for N = 1; lift the std cap there
+            opts["maxstd_boundrange"] = np.inf
+        with self._isolated():
+            return cma.CMAEvolutionStrategy(list(map(float, x0)), self.opts["sigma0"], opts)
+
+    def _setup(self):
+        legacy = np.random.RandomState(int(self.rng.integers(2**32)))
+        self._global_state = legacy.get_state()
+        self.n_restarts = 0
+        self._es = self._new_es(np.full(self.dim, self.opts["x0"]))
+        self._es_pending = None
+
+    @property
+    def es(self):
+        """The wrapped ``cma.CMAEvolutionStrategy``."""
+        return self._es
+
+    # state: the cma object travels as pickle bytes, the private global state as a tuple
+    @property
+    def es_blob(self):
+        return pickle.dumps((self._es, self._es_pending), protocol=pickle.HIGHEST_PROTOCOL)
+
+    @es_blob.setter
+    def es_blob(self, blob):
+        self._es, self._es_pending = pickle.loads(blob)
+
+    @property
+    def global_rng_state(self):
+        s = self._global_state
+        return [s[0], s[1].copy(), int(s[2]), int(s[3]), float(s[4])]
+
+    @global_rng_state.setter
+    def global_rng_state(self, s):
+        self._global_state = (str(s[0]), np.asarray(s[1], dtype=np.uint32).copy(), int(s[2]), int(s[3]), float(s[4]))
+
+    def _ask(self, k):
+        with self._isolated():
+            sols = self._es.ask()
+        self._es_pending = sols
+        return np.array(sols[:k], dtype=float)
+
+    def _tell(self, X, f):
+        sols, self._es_pending = self._es_pending, None
+        if X.shape[0] < self.popsize:  # truncated last generation: the budget is used up
+            return
+        finite = f[np.isfinite(f)]
+        worst = finite.max() if finite.size else 0.0
+        with np.errstate(over="ignore"):
+            penalty = worst + 1.0 + abs(worst)
+        if not np.isfinite(penalty):
+            penalty = np.finfo(float).max
+        fc = np.where(f == np.inf, penalty, np.where(f == -np.inf, -np.finfo(float).max, f))
+        with self._isolated():
+            self._es.tell(sols, [float(v) for v in fc])
+            stop = self._es.stop()
+        if stop and self.opts["restarts"] and self._n_evals + X.shape[0] < self.budget:
+            self.n_restarts += 1
+            self._es = self._new_es(self.rng.random(self.dim))
+
+
+# --------------------------------------------------------------------------------------------
+# registry, factory, driver
+
+
+OPTIMIZERS = {
+    "bat": BatAlgorithm,
+    "gwo": GreyWolf,
+    "de": DifferentialEvolution,
+    "cmaes": CMAES,
+    "random": RandomSearch,
+}
+
+
+def make_optimizer(name, dim, popsize, budget, seed, **opts):
+    """Build the optimizer registered as ``name`` (see ``OPTIMIZERS``); bad input raises ``ConfigError``."""
+    if not isinstance(name, str) or name not in OPTIMIZERS:
+        raise ConfigError(f"unknown optimizer {name!r}; choose one of: {', '.join(sorted(OPTIMIZERS))}")
+    return OPTIMIZERS[name](dim, popsize, budget, seed, **opts)
+
+
+def optimizer_from_state(state):
+    """A new optimizer resumed from a ``get_state()`` snapshot."""
+    name = state.get("optimizer") if isinstance(state, dict) else None
+    if name not in OPTIMIZERS:
+        raise ConfigError(f"state names unknown optimizer {name!r}; choose one of: {', '.join(sorted(OPTIMIZERS))}")
+    opt = OPTIMIZERS[name](state["dim"], state["popsize"], state["budget"], state["seed"], **state["opts"])
+    opt.set_state(state)
+    return opt
+
+
+def minimize(fun, dim, name, popsize, budget, seed, **opts):
+    """Minimize a vectorized ``fun(X) -> (k,)`` over ``[0, 1]^dim`` with optimizer ``name``.
+
+    Returns ``(best_x, best_f, history)``, ``history[i]`` the best cost after ``i + 1`` evaluations
+    (length ``budget``; nan counts as inf).
+    """
+    opt = make_optimizer(name, dim, popsize, budget, seed, **opts)
+    history = np.empty(opt.budget)
+    best, i = np.inf, 0
+    while not opt.done:
+        X = opt.ask()
+        f = np.asarray(fun(X), dtype=float)
+        opt.tell(X, f)
+        fc = np.where(np.isnan(f), np.inf, f)
+        k = fc.shape[0]
+        history[i:i + k] = np.minimum(best, np.minimum.accumulate(fc))
+        best, i = history[i + k - 1], i + k
+    return opt.best_x, opt.best_f, history
+
+
+# --------------------------------------------------------------------------------------------
+# JSON encoding of states
+
+
+def _encode(v):
+    if isinstance(v, np.ndarray):
+        return {"__ndarray__": base64.b64encode(np.ascontiguousarray(v).tobytes()).decode("ascii"),
+                "dtype": v.dtype.str, "shape": list(v.shape)}
+    if isinstance(v, bytes):
+        return {"__bytes__": base64.b64encode(v).decode("ascii")}
+    if isinstance(v, dict):
+        return {str(k): _encode(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_encode(x) for x in v]
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def _decode(v):
+    if isinstance(v, dict):
+        if "__ndarray__" in v:
+            return np.frombuffer(base64.b64decode(v["__ndarray__"]), dtype=np.dtype(v["dtype"])).reshape(v["shape"]).copy()
+        if "__bytes__" in v:
+            return base64.b64decode(v["__bytes__"])
+        return {k: _decode(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_decode(x) for x in v]
+    return v
+
+
+def state_to_json(state):
+    """A JSON string of a ``get_state()`` dict (arrays and bytes base64-encoded, bit-exact)."""
+    return json.dumps(_encode(state))
+
+
+def state_from_json(text):
+    """The ``get_state()`` dict back from ``state_to_json``."""
+    return _decode(json.loads(text))

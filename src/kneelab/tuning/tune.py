@@ -1,0 +1,261 @@
+"""``tune()``: run optimizers on a tuning problem at equal budgets and seeds, log every evaluation,
+resume after an interruption, and write the best gains, the evaluations, the convergence curves
+and a report.
+
+Every generation of every (optimizer, seed) is asked first, and all of their candidates are
+evaluated in *one* batch call (all cores, or the dask cluster), then told back.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+from .problem import COST_PARTS, Problem, fingerprint_diff, load_problem
+from .store import STORE_NAME, Store
+
+ALL = "all"
+MAX_SEEDS = 1000
+MAX_BUDGET = 10_000_000
+
+
+def optimizer_names(spec) -> list[str]:
+    """``"bat"``, ``"bat,gwo"`` or ``"all"`` -> the list of optimizer names (validated)."""
+    from .optimizers import OPTIMIZERS
+
+    if isinstance(spec, str):
+        names = [s.strip() for s in spec.split(",") if s.strip()]
+    else:
+        names = list(spec)
+    if names == [ALL]:
+        return list(OPTIMIZERS)
+    if not names:
+        raise ConfigError(f"--optimizer is empty; use one of {', '.join(OPTIMIZERS)} or all")
+    for n in names:
+        if n not in OPTIMIZERS:
+            raise ConfigError(f"--optimizer {str(n)[:80]!r} is unknown; use one of {', '.join(OPTIMIZERS)}, a comma-separated list, or all")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"--optimizer {','.join(names)} names one twice; give each once")
+    return names
+
+
+def _check_counts(problem: Problem, budget, seeds):
+    for flag, v, lo, hi in (("--budget", budget, 1, MAX_BUDGET), ("--seeds", seeds, 1, MAX_SEEDS)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
+            raise ConfigError(f"{flag} {v!r} must be a whole number from {lo} to {hi}")
+    if budget < problem.popsize:
+        raise ConfigError(
+            f"--budget {budget} is below one population of {problem.popsize} (tuning.popsize); "
+            f"raise --budget to at least {problem.popsize} or lower tuning.popsize"
+        )
+
+
+def _make(name, problem, budget, seed):
+    from .optimizers import make_optimizer
+
+    return make_optimizer(name, dim=problem.space.dim, popsize=problem.popsize, budget=budget, seed=seed)
+
+
+def prepare(path, out_dir, optimizers="bat", budget=3000, seeds=5, resume=False):
+    """Validate everything (nothing is written): (problem, names, fingerprint, store path, resuming)."""
+    from .._io import check_out_dir
+
+    out = check_out_dir(out_dir)
+    problem = load_problem(path)
+    names = optimizer_names(optimizers)
+    _check_counts(problem, budget, seeds)
+    for n in names:  # the optimizers' own checks (e.g. DE's smallest population), before anything is written
+        _make(n, problem, budget, 0)
+    fp = {**problem.fingerprint(), "optimizers": names, "budget": int(budget), "seeds": int(seeds)}
+    store = out / STORE_NAME
+    resuming = False
+    if store.exists():
+        if not resume:
+            raise ConfigError(
+                f"{str(out)!r} already holds a tuning log ({STORE_NAME}); add --resume to continue it, or choose another --out"
+            )
+        try:
+            with Store(store, create=False) as s:
+                old = s.fingerprint()
+        except Exception as exc:  # noqa: BLE001 - any unreadable log is refused the same way
+            raise ConfigError(f"{str(store)!r} is not a readable tuning log ({exc}); remove it or choose another --out") from None
+        if old is None:
+            raise ConfigError(f"{str(store)!r} has no problem fingerprint; remove it or choose another --out")
+        diff = fingerprint_diff(old, fp)
+        if diff:
+            detail = "; ".join(f"{k}: log {_short(old.get(k))} vs now {_short(fp.get(k))}" for k in diff)
+            raise ConfigError(f"--resume: the log in {str(out)!r} is of a different problem ({', '.join(diff)} differ: {detail}); "
+                              "rerun with the same file and options, or choose another --out")
+        resuming = True
+    return problem, names, fp, store, resuming
+
+
+def _short(v, n=100) -> str:
+    t = json.dumps(v)
+    return t if len(t) <= n else t[: n - 1] + "…"
+
+
+def tune(path, out_dir, optimizers="bat", budget: int = 3000, seeds: int = 5, backend: str = "local", scheduler=None,
+         resume: bool = False, progress: bool = False, workers: int = 2) -> dict:
+    """Tune the controller of the scenario/suite file ``path``; write the outputs into ``out_dir``.
+
+    Returns the summary (also ``summary.json``). Interrupt it at any time: ``resume=True`` continues
+    from ``out_dir/tuning.sqlite`` to the same result, bit for bit.
+    """
+    from ..backends import Backend
+
+    problem, names, fp, store_path, resuming = prepare(path, out_dir, optimizers, budget, seeds, resume)
+    with Backend(backend, scheduler, workers=workers) as be:
+        store_path.parent.mkdir(parents=True, exist_ok=True)
+        with Store(store_path, create=True) as store:
+            if not resuming:
+                store.set_meta(fp)
+            run_optimizers(problem, names, budget, seeds, be, store, progress)
+            evals = list(store.evals())
+        summary, files = finish(problem, names, budget, seeds, evals, be)
+    from .._io import Staged
+
+    with Staged(out_dir) as st:
+        for k, v in files.items():
+            st.write(k, v)
+        st.commit()
+    return summary
+
+
+def run_optimizers(problem: Problem, names, budget, seeds, backend, store, progress=False):
+    """Ask every unfinished (optimizer, seed), evaluate all their candidates in one batch, tell,
+    and log the generation in one transaction; until every optimizer has spent its budget."""
+    opts = {(n, s): _make(n, problem, budget, s) for n in names for s in range(seeds)}
+    gens = {k: 0 for k in opts}
+    for key, (gen, state) in store.states().items():
+        if key in opts:
+            opts[key].set_state(state)
+            gens[key] = gen
+    total = len(opts) * budget
+    done0 = sum(o.n_evals for o in opts.values())
+    bar = None
+    if progress:
+        import sys
+
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, initial=done0, unit="eval", desc="tune", leave=False, disable=not sys.stderr.isatty())
+    best = min((o.best_f for o in opts.values() if o.n_evals), default=math.inf)
+    try:
+        while True:
+            live = [k for k, o in opts.items() if not o.done]
+            if not live:
+                break
+            asks = [(k, opts[k].ask()) for k in live]
+            U = np.concatenate([u for _, u in asks])
+            V = problem.space.values(U)
+            res = problem.evaluate(V, backend)
+            rows, states, a = [], {}, 0
+            for k, u in asks:
+                b = a + len(u)
+                o = opts[k]
+                first = o.n_evals
+                o.tell(u, res["cost"][a:b])
+                gens[k] += 1
+                for j in range(len(u)):
+                    rows.append((k[0], k[1], first + j, gens[k], V[a + j], {p: res[p][a + j] for p in ("cost", *COST_PARTS, "diverged")}))
+                states[k] = (gens[k], o.get_state())
+                a = b
+            store.save_generation(rows, states)
+            best = min(best, float(np.min(res["cost"])))
+            if bar is not None:
+                bar.update(len(U))
+                bar.set_postfix_str(f"best {best:.4g}")
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+# --------------------------------------------------------------------- results
+def _curves(evals, names, seeds, budget):
+    """{optimizer: (seeds, budget) best-so-far cost after each evaluation}."""
+    out = {n: np.full((seeds, budget), np.nan) for n in names}
+    for o, s, i, _g, _x, cost, *_ in evals:
+        if o in out and s < seeds and i < budget:
+            out[o][s, i] = cost
+    return {n: np.fmin.accumulate(np.where(np.isnan(c), np.inf, c), axis=1) for n, c in out.items()}
+
+
+def _csv(rows, header) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for r in rows:
+        w.writerow(["" if isinstance(v, float) and not math.isfinite(v) else (repr(v) if isinstance(v, float) else v) for v in r])
+    return buf.getvalue()
+
+
+def finish(problem: Problem, names, budget, seeds, evals, backend):
+    """The summary and the output files from the complete log."""
+    from ..config import scenario_to_toml
+
+    space = problem.space
+    header = ["optimizer", "seed", "index", "generation", *space.names, "cost", *COST_PARTS, "diverged"]
+    rows = [[o, s, i, g, *map(float, x), float(c), *map(float, parts), int(dv)] for o, s, i, g, x, c, *parts, dv in evals]
+    files = {"evaluations.csv": _csv(rows, header)}
+    curves = _curves(evals, names, seeds, budget)
+    conv = []
+    for n, c in curves.items():
+        for i in range(budget):
+            col = c[:, i]
+            conv.append([n, i + 1, float(np.median(col)), float(np.min(col)), float(np.max(col))])
+    files["convergence.csv"] = _csv(conv, ["optimizer", "evaluations", "best_cost_median", "best_cost_min", "best_cost_max"])
+
+    finals = {n: c[:, -1] for n, c in curves.items()}
+    per_run_best = {}
+    for o, s, _i, _g, x, c, *_ in evals:
+        if (o, s) not in per_run_best or c < per_run_best[(o, s)][0]:
+            per_run_best[(o, s)] = (c, x)
+    (bo, bs), (bc, bx) = min(per_run_best.items(), key=lambda kv: (kv[1][0], kv[0]))
+    start = space.start()
+    V = np.vstack([bx, start])
+    train = problem.evaluate(V, backend, "training")
+    hold = problem.evaluate(V, backend, "holdout") if problem.n_runs("holdout") else None
+    sc0 = problem.training[0][1]
+    best_sc = sc0.replace(controller=space.controller(bx), name=f"{sc0.name}-tuned")
+    files["best.toml"] = (
+        f"# kneelab tune: the best gains of {names if len(names) > 1 else names[0]} over {seeds} seed(s), "
+        f"budget {budget}; cost {bc:.6g} (start: {train['cost'][1]:.6g})\n" + scenario_to_toml(best_sc)
+    )
+    summary = {
+        "problem": problem.path, "controller": problem.controller.type_name, "optimizers": names, "budget": budget,
+        "seeds": seeds, "popsize": problem.popsize, "runs_per_evaluation": problem.n_runs("training"),
+        "bounds": space.describe(), "cost_weights": problem.weights,
+        "best": {"optimizer": bo, "seed": int(bs), "cost": float(bc), "gains": dict(zip(space.names, map(float, bx))),
+                 "on_bound": space.on_bound(bx)},
+        "start": {"gains": dict(zip(space.names, map(float, start))), "cost": float(train["cost"][1])},
+        "training": {k: [float(v) for v in train[k]] for k in ("cost", *COST_PARTS, "diverged")},
+        "holdout": None if hold is None else {k: [float(v) for v in hold[k]] for k in ("cost", *COST_PARTS, "diverged")},
+        "final_best_cost": {n: [float(v) for v in f] for n, f in finals.items()},
+    }
+    from .report import convergence_figure, report_md
+
+    files["report.md"] = report_md(summary, problem)
+    files["convergence.png"] = convergence_figure(curves)
+    files["summary.json"] = json.dumps(_clean(summary), indent=2, allow_nan=False) + "\n"
+    return summary, files
+
+
+def _clean(v):
+    """JSON-safe: NaN and infinities become null."""
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+__all__ = ["tune", "prepare", "optimizer_names", "run_optimizers", "finish"]

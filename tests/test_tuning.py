@@ -1,0 +1,415 @@
+"""Tuning: the search space, the cost against independent metrics, the log, resume after SIGKILL,
+the problem's fingerprint, the dask backend, and the CLI's refusals."""
+
+from __future__ import annotations
+
+import re
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import kneelab
+from kneelab.errors import ConfigError
+from kneelab.tuning.problem import load_problem
+from kneelab.tuning.space import SearchSpace
+from kneelab.tuning.tune import tune
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER_BC = (ROOT / "examples" / "tuning" / "paper-bc.toml").read_text()
+
+
+def _deterministic(text):
+    """The paper-bc tuning example without its sensor noise and plant draws (one run per evaluation)."""
+    out, skip = [], False
+    for line in text.splitlines():
+        if line.startswith("["):
+            skip = line.split("#")[0].strip() in ("[sensors]", "[uncertainty]")
+        if skip or line.startswith(("draws =", "holdout_draws =")):
+            continue
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
+def short_bc(tmp_path, duration=1.0, tuning_extra="", name="bc.toml", bounds=None, cost=None):
+    """The paper-bc tuning example, deterministic and shortened to ``duration`` (tests run fast)."""
+    text = _deterministic(PAPER_BC).replace("duration = 10.0", f"duration = {duration}")
+    if bounds is not None:
+        text = text.replace("bounds = { c1 = [1.0, 50.0], c2 = [1.0, 50.0], c3 = [1.0, 50.0], c4 = [1.0, 50.0] }", f"bounds = {bounds}")
+    if cost is not None:
+        text = text.split("[tuning.cost]")[0] + "[tuning.cost]\n" + cost + "\n"
+    text = text.replace("popsize = 30", "popsize = 10" + tuning_extra)
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+# ----------------------------------------------------------------------------- the search space
+def test_space_names_map_to_fields_and_back():
+    ctrl = kneelab.controllers.AdaptiveBackstepping()
+    sp = SearchSpace(ctrl, {"c2": [1.0, 50.0], "gamma2": [0.0, 400.0]})
+    assert sp.names == ("c2", "gamma2")
+    assert [c.log for c in sp.coords] == [True, False]  # a decade or more from > 0: log; from 0: linear
+    V = sp.values(np.array([[0.0, 0.0], [1.0, 1.0], [0.5, 0.25]]))
+    assert np.allclose(V, [[1.0, 0.0], [50.0, 400.0], [np.sqrt(50.0), 100.0]])
+    p = sp.params(V)
+    assert p["gains"].shape == (3, 4) and p["gamma"].shape == (3, 2)
+    assert np.array_equal(p["gains"][:, 1], V[:, 0]) and np.all(p["gains"][:, [0, 2, 3]] == [11.0, 15.0, 20.0])
+    assert np.array_equal(p["gamma"][:, 1], V[:, 1]) and np.all(p["gamma"][:, 0] == 50.0)
+    assert np.allclose(sp.unit(V), [[0, 0], [1, 1], [0.5, 0.25]])
+    c = sp.controller(V[2])
+    assert c.gains[1] == V[2, 0] and c.gamma[1] == V[2, 1] and c.gains[0] == 11.0
+
+
+def test_space_per_joint_bounds_of_other_controllers():
+    sp = SearchSpace(kneelab.controllers.PID(), {"kp": [[10, 500], [5, 200]], "kd": [1.0, 2.0]})
+    assert sp.names == ("kp1", "kp2", "kd1", "kd2")
+    assert [(c.low, c.high, c.log) for c in sp.coords] == [(10, 500, True), (5, 200, True), (1, 2, False), (1, 2, False)]
+    sp = SearchSpace(kneelab.controllers.Backstepping(), {"gains": [2.0, 40.0]})
+    assert sp.names == ("c1", "c2", "c3", "c4")
+
+
+@pytest.mark.parametrize("bounds, match", [
+    ({"c1": [5.0, 5.0]}, "low must be below high"),
+    ({"c1": [50.0, 1.0]}, "low must be below high"),
+    ({"c9": [1.0, 2.0]}, "no gain 'c9'.*did you mean"),
+    ({"kp": [1.0, 2.0]}, "no gain 'kp'"),
+    ({"c1": [1.0, 2.0], "gains": [1.0, 2.0]}, "again"),
+    ({"c1": [0.0, 2.0]}, "must be > 0"),
+    ({"c1": [1.0]}, r"\[low, high\]"),
+    ({"c1": [1.0, float("inf")]}, "finite"),
+    ({}, "bounds must be a table"),
+])
+def test_space_refuses_bad_bounds(bounds, match):
+    with pytest.raises(ConfigError, match=match):
+        SearchSpace(kneelab.controllers.Backstepping(), bounds)
+
+
+# ----------------------------------------------------------------------------- the cost
+def _rms(a):
+    return np.sqrt(np.mean(np.asarray(a) ** 2, axis=0))
+
+
+def test_cost_matches_metrics_from_the_logged_run(tmp_path):
+    """The cost of a gain vector, recomputed from simulate()'s logged arrays by numpy."""
+    prob = load_problem(short_bc(tmp_path, cost="tracking = 1.0\ntorque = 0.01\ntorque_rate = 1e-3\nsaturation = 2.0"))
+    V = np.array([[20.0, 3.0, 12.0, 40.0], [9.0, 9.0, 9.0, 9.0]])
+    from kneelab.backends import Backend
+
+    with Backend("local") as be:
+        got = prob.evaluate(V, be)
+    sc = prob.training[0][1]
+    for i, v in enumerate(V):
+        r = kneelab.simulate(sc.replace(controller=prob.space.controller(v)))
+        e = r.q - r.q_ref
+        tracking = float(np.sum(_rms(e)))
+        torque = float(np.sum(_rms(r.tau)))
+        rate = np.diff(r.tau, axis=0) / sc.control_period
+        torque_rate = float(np.sum(_rms(rate)))
+        sat = float(np.max(np.mean(np.abs(r.tau) >= sc.torque_limit, axis=0)))
+        assert got["tracking"][i] == pytest.approx(tracking, rel=1e-9)
+        assert got["torque"][i] == pytest.approx(torque, rel=1e-9)
+        assert got["torque_rate"][i] == pytest.approx(torque_rate, rel=1e-6)
+        assert got["saturation"][i] == pytest.approx(sat, abs=1e-12)
+        assert got["cost"][i] == pytest.approx(tracking + 0.01 * torque + 1e-3 * torque_rate + 2.0 * sat, rel=1e-9)
+
+
+def test_a_diverged_run_costs_the_documented_penalty(tmp_path):
+    """Gains far past the sampled loop's limit diverge: a finite penalty above diverged_cost, no crash."""
+    text = _deterministic(PAPER_BC).replace("duration = 10.0", "duration = 1.0").replace("control_period = 0.001", "control_period = 0.02")
+    text = text.replace("torque_limit = 100.0", "torque_limit = 1e5")  # no saturation to keep it bounded
+    text = text.replace("c4 = [1.0, 50.0] }", "c4 = [1.0, 5000.0] }").replace("popsize = 30", "popsize = 4\ndiverged_cost = 500.0")
+    p = tmp_path / "div.toml"
+    p.write_text(text)
+    prob = load_problem(p)
+    from kneelab.backends import Backend
+
+    with Backend("local") as be:
+        got = prob.evaluate(np.array([[9.0, 9.0, 9.0, 5000.0], [9.0, 9.0, 9.0, 9.0]]), be)
+    b = kneelab.simulate_batch(prob.training[0][1], params={"gains": np.array([[9.0, 9.0, 9.0, 5000.0]])})
+    assert not b.success[0]
+    ft = b.failure_time[0]
+    assert got["diverged"].tolist() == [1, 0]
+    assert got["cost"][0] == pytest.approx(500.0 * (2.0 - ft / 1.0))
+    assert 500.0 < got["cost"][0] < 1000.0 and got["cost"][1] < 1.0
+    assert np.isnan(got["tracking"][0])
+
+
+def test_monte_carlo_draws_are_common_to_every_candidate(tmp_path):
+    """A suite with plant draws and sensor noise: each candidate sees the same runs, so the cost is
+    the mean over exactly those runs (checked against simulate_batch directly)."""
+    suite = tmp_path / "suite.toml"
+    suite.write_text(
+        f'[suite]\nscenarios = ["{ROOT / "examples/scenarios/walk-knee-free.toml"}"]\nseeds = 3\n'
+        '[[controller]]\ntype = "backstepping"\n'
+        '[uncertainty]\nm2 = 0.2\nseed = 4\n'
+        '[tuning]\nbounds = { c3 = [2.0, 60.0], c4 = [2.0, 60.0] }\npopsize = 4\nholdout_draws = 2\n'
+    )
+    prob = load_problem(suite)
+    assert prob.draws == 3 and prob.n_runs() == 3 and prob.n_runs("holdout") == 2
+    sc = prob.training[0][1].replace(duration=1.0)
+    prob.training = [("walk", sc)]
+    prob._runs.clear()
+    V = np.array([[15.0, 20.0], [30.0, 5.0]])
+    from kneelab.backends import Backend
+
+    with Backend("local") as be:
+        got = prob.evaluate(V, be)
+    plants = sc.uncertainty.draw(sc.model, 3)
+    seeds = np.random.SeedSequence(sc.seed).generate_state(3, np.uint32).astype(np.int64)
+    for i, v in enumerate(V):
+        g = np.array([[9.0, 9.0, v[0], v[1]]] * 3)
+        b = kneelab.simulate_batch(sc, params={"gains": g}, plant=plants, seeds=seeds)
+        assert got["tracking"][i] == pytest.approx(float(np.mean(np.sum(b.rms_error, axis=1))), rel=1e-12)
+    # the held-out draws are other plants and other noise
+    hold = prob._set("holdout")[0]
+    assert not np.array_equal(hold[3], seeds[:2]) and hold[2]["m2"][0] != plants["m2"][0]
+
+
+# ----------------------------------------------------------------------------- tune(), the log, resume
+def test_tune_is_deterministic_and_logs_every_evaluation(tmp_path):
+    f = short_bc(tmp_path, duration=0.5)
+    a = tune(f, tmp_path / "a", optimizers="gwo,random", budget=25, seeds=2)
+    b = tune(f, tmp_path / "b", optimizers="gwo,random", budget=25, seeds=2)
+    ea, eb = (tmp_path / "a" / "evaluations.csv").read_bytes(), (tmp_path / "b" / "evaluations.csv").read_bytes()
+    assert ea == eb and a["best"] == b["best"]
+    lines = ea.decode().splitlines()
+    assert lines[0] == "optimizer,seed,index,generation,c1,c2,c3,c4,cost,tracking,torque,torque_rate,saturation,diverged"
+    assert len(lines) == 1 + 2 * 2 * 25  # budget exact: 25 = 2 generations of 10 and one of 5
+    for name in ("best.toml", "report.md", "convergence.png", "convergence.csv", "summary.json", "tuning.sqlite"):
+        assert (tmp_path / "a" / name).stat().st_size > 0
+    # the best gains as a scenario: it simulates to the logged cost's tracking part
+    best = kneelab.load_scenario(tmp_path / "a" / "best.toml")
+    r = kneelab.simulate(best)
+    assert float(np.sum(_rms(r.q - r.q_ref))) == pytest.approx(a["training"]["tracking"][0], rel=1e-9)
+    assert a["training"]["cost"][0] == pytest.approx(a["best"]["cost"], rel=1e-12)
+    # the convergence curve is the running minimum of the log, median and range over the seeds
+    def costs(seed):
+        return [float(x.split(",")[8]) for x in lines[1:] if x.startswith(f"gwo,{seed},")]
+
+    conv = [x.split(",") for x in (tmp_path / "a" / "convergence.csv").read_text().splitlines()[1:] if x.startswith("gwo,")]
+    assert len(conv) == 25 and conv[4][1] == "5"
+    firsts = [min(costs(0)[:5]), min(costs(1)[:5])]
+    assert float(conv[4][2]) == pytest.approx(np.median(firsts), rel=1e-15)
+    assert float(conv[4][3]) == min(firsts) and float(conv[4][4]) == max(firsts)
+    assert float(conv[-1][3]) == min(min(costs(0)), min(costs(1)))
+
+
+def test_resume_refuses_another_problem_and_names_what_differs(tmp_path):
+    f = short_bc(tmp_path, duration=0.3)
+    tune(f, tmp_path / "o", optimizers="random", budget=10, seeds=1)
+    before = (tmp_path / "o" / "evaluations.csv").read_bytes()
+    with pytest.raises(ConfigError, match="already holds a tuning log"):
+        tune(f, tmp_path / "o", optimizers="random", budget=10, seeds=1)
+    g = short_bc(tmp_path, duration=0.3, name="g.toml", bounds="{ c1 = [1.0, 40.0], c2 = [1.0, 50.0] }")
+    with pytest.raises(ConfigError, match=r"different problem \(bounds differ"):
+        tune(g, tmp_path / "o", optimizers="random", budget=10, seeds=1, resume=True)
+    with pytest.raises(ConfigError, match=r"optimizers differ"):
+        tune(f, tmp_path / "o", optimizers="bat", budget=10, seeds=1, resume=True)
+    with pytest.raises(ConfigError, match=r"seeds differ"):
+        tune(f, tmp_path / "o", optimizers="random", budget=10, seeds=2, resume=True)
+    assert (tmp_path / "o" / "evaluations.csv").read_bytes() == before
+    # a resume of a finished run changes nothing
+    tune(f, tmp_path / "o", optimizers="random", budget=10, seeds=1, resume=True)
+    assert (tmp_path / "o" / "evaluations.csv").read_bytes() == before
+
+
+RUNNER = """
+import sys
+from kneelab.tuning.tune import tune
+tune(sys.argv[1], sys.argv[2], optimizers=sys.argv[3], budget=int(sys.argv[4]), seeds=2, resume=sys.argv[5] == "1")
+"""
+
+
+def _evals_in(db):
+    if not db.exists():
+        return 0
+    try:
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=1) as c:
+            return c.execute("SELECT COUNT(*) FROM evals").fetchone()[0]
+    except sqlite3.Error:
+        return 0
+
+
+@pytest.mark.parametrize("opt", ["bat", "cmaes"])
+def test_sigkill_midway_then_resume_gives_the_same_bits(tmp_path, opt):
+    f = short_bc(tmp_path, duration=0.5)
+    budget = 200
+    ref = tmp_path / "ref"
+    tune(f, ref, optimizers=opt, budget=budget, seeds=2)
+    out = tmp_path / "killed"
+    script = tmp_path / "run.py"
+    script.write_text(RUNNER)
+    p = subprocess.Popen([sys.executable, str(script), str(f), str(out), opt, str(budget), "0"])
+    db = out / "tuning.sqlite"
+    t0 = time.monotonic()
+    while _evals_in(db) < 40 and p.poll() is None and time.monotonic() - t0 < 120:
+        time.sleep(0.02)
+    if p.poll() is not None:
+        pytest.fail("the run finished before it could be killed; raise the budget")
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    n_killed = _evals_in(db)
+    assert 0 < n_killed < 2 * budget and n_killed % 10 == 0  # whole generations only (popsize 10)
+    assert not (out / "evaluations.csv").exists()
+    r = subprocess.run([sys.executable, str(script), str(f), str(out), opt, str(budget), "1"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert (out / "evaluations.csv").read_bytes() == (ref / "evaluations.csv").read_bytes()
+    assert (out / "summary.json").read_bytes() == (ref / "summary.json").read_bytes()
+    assert (out / "best.toml").read_bytes() == (ref / "best.toml").read_bytes()
+
+
+def test_dask_backend_gives_the_local_result(tmp_path):
+    pytest.importorskip("dask.distributed")
+    f = short_bc(tmp_path, duration=0.3)
+    a = tune(f, tmp_path / "local", optimizers="de", budget=20, seeds=2)
+    b = tune(f, tmp_path / "dask", optimizers="de", budget=20, seeds=2, backend="dask")
+    assert (tmp_path / "local" / "evaluations.csv").read_bytes() == (tmp_path / "dask" / "evaluations.csv").read_bytes()
+    assert a["best"] == b["best"]
+
+
+def test_a_narrow_box_flags_the_bound_in_the_report(tmp_path):
+    """Tracking only, exact model: the best gains sit on the upper bounds, and the report says so."""
+    f = short_bc(tmp_path, duration=0.5, bounds="{ c1 = [1.0, 3.0], c2 = [1.0, 3.0], c3 = [1.0, 3.0], c4 = [1.0, 3.0] }",
+                 cost="tracking = 1.0")
+    s = tune(f, tmp_path / "o", optimizers="cmaes", budget=60, seeds=1)
+    g = s["best"]["gains"]
+    expect = [f"{k} (high 3)" for k in ("c1", "c2", "c3", "c4") if g[k] >= 3.0 - 0.01 * 2.0]
+    assert expect and s["best"]["on_bound"] == expect  # the stiffest gains win: at least one sits on its bound
+    assert "**On a bound:**" in (tmp_path / "o" / "report.md").read_text()
+
+
+# ----------------------------------------------------------------------------- the command line
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "kneelab", *map(str, args)], capture_output=True, text=True, cwd=cwd)
+
+
+def test_cli_tune_all_optimizers_then_simulate_the_best(tmp_path):
+    f = short_bc(tmp_path, duration=0.3)
+    r = _cli("tune", f, "--optimizer", "all", "--budget", "20", "--seeds", "2", "--out", tmp_path / "o", "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert "best:" in r.stdout
+    report = (tmp_path / "o" / "report.md").read_text()
+    for n in ("bat", "gwo", "de", "cmaes", "random"):
+        assert f"| {n} |" in report
+    assert "vs random search" in report
+    r = _cli("simulate", tmp_path / "o" / "best.toml", "--out", tmp_path / "sim", "--quiet")
+    assert r.returncode == 0, r.stderr
+
+
+@pytest.mark.parametrize("edit, args, match", [
+    (None, ["--budget", "5"], "below one population of 10"),
+    (None, ["--optimizer", "pso"], "--optimizer 'pso' is unknown"),
+    (None, ["--seeds", "0"], "--seeds 0 must be"),
+    (None, ["--budget", "x"], "not a whole number"),
+    (("c1 = [1.0, 50.0]", "c1 = [50.0, 1.0]"), [], "low must be below high"),
+    (("c1 = [1.0, 50.0]", "kp = [1.0, 50.0]"), [], "no gain 'kp'"),
+    (("[tuning.cost]", "[tuning.cost]\nspeed = 1.0"), [], "unknown cost part"),
+    (("popsize = 10", "popsize = 10\nbudget = 4"), [], "unknown key tuning.budget"),
+    (("[tuning]", "[tuningx]"), [], "unknown key"),
+])
+def test_cli_bad_input_exit_2_and_nothing_written(tmp_path, edit, args, match):
+    f = short_bc(tmp_path, duration=0.3)
+    if edit:
+        f.write_text(f.read_text().replace(*edit))
+    out = tmp_path / "o"
+    r = _cli("tune", f, "--out", out, "--quiet", *args)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert re.search(match, r.stderr), r.stderr
+    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_cli_tune_without_tuning_table_says_what_to_add(tmp_path):
+    r = _cli("tune", ROOT / "examples" / "scenarios" / "paper-bc.toml", "--out", tmp_path / "o")
+    assert r.returncode == 2 and "no [tuning] table" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_interrupt_keeps_the_log_and_says_resume(tmp_path):
+    f = short_bc(tmp_path, duration=0.5)
+    out = tmp_path / "o"
+    p = subprocess.Popen([sys.executable, "-m", "kneelab", "tune", str(f), "--optimizer", "gwo", "--budget", "400", "--seeds", "2",
+                          "--out", str(out), "--quiet"], stderr=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    while _evals_in(out / "tuning.sqlite") < 20 and p.poll() is None and time.monotonic() - t0 < 120:
+        time.sleep(0.02)
+    p.send_signal(signal.SIGINT)
+    err = p.communicate(timeout=120)[1]
+    assert p.returncode == 130, err
+    assert "--resume" in err and "Traceback" not in err
+    n = _evals_in(out / "tuning.sqlite")
+    assert n >= 20
+    r = _cli("tune", f, "--optimizer", "gwo", "--budget", "400", "--seeds", "2", "--out", out, "--quiet", "--resume")
+    assert r.returncode == 0, r.stderr
+    assert len((out / "evaluations.csv").read_text().splitlines()) == 1 + 800
+
+
+def test_examples_of_tuning_load_and_evaluate(tmp_path):
+    """Every tuning example loads, and one generation of it runs (the full runs are in docs/tuning.md)."""
+    for f in sorted((ROOT / "examples" / "tuning").glob("*.toml")):
+        text = f.read_text()
+        if "[tuning]" not in text:
+            continue
+        prob = load_problem(f)
+        from kneelab.backends import Backend
+
+        with Backend("local") as be:
+            got = prob.evaluate(prob.space.start()[None, :], be)
+        assert np.all(np.isfinite(got["cost"])) and got["diverged"][0] == 0, f.name
+
+
+def test_docs_list_every_controllers_bound_names():
+    from kneelab.tuning.space import bound_names_table
+
+    text = (ROOT / "docs" / "tuning.md").read_text()
+    block = text.split("<!-- bound-names -->\n")[1].split("<!-- /bound-names -->")[0]
+    assert block == bound_names_table()
+
+
+@pytest.mark.parametrize("name", [n for n in kneelab.schema.REGISTRY["controller"] if n != "none"])
+def test_every_bound_name_of_every_controller_reaches_the_batch(name):
+    """Each element name moves exactly its own element of simulate_batch's params."""
+    from kneelab.tuning.space import element_names
+
+    cls = kneelab.schema.REGISTRY["controller"][name]
+    ctrl = cls()
+    for key, (field, i) in element_names(cls).items():
+        base = np.asarray(getattr(ctrl, field), dtype=float)
+        lo = float(abs(base[i])) + 1.0
+        sp = SearchSpace(ctrl, {key: [lo, lo + 1.0]})
+        p = sp.params(sp.values(np.array([[0.5]])))
+        got = p[field][0]
+        others = np.arange(len(base)) != i
+        assert list(p) == [field] and np.array_equal(got[others], base[others]), key
+        assert got[i] == pytest.approx(lo + 0.5, rel=1e-14), key
+
+
+def test_the_readme_tune_command_runs_as_written(tmp_path):
+    """The README's `kneelab tune` line, run as written (in a scratch folder)."""
+    text = (ROOT / "README.md").read_text()
+    line = next(x for x in text.splitlines() if x.startswith("kneelab tune "))
+    args = line.split("#")[0].split()[1:]
+    args = [str(ROOT / a) if a.startswith("examples/") else a for a in args]
+    r = subprocess.run([sys.executable, "-m", "kneelab", *args, "--quiet"], capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / args[args.index("--out") + 1]
+    report = (out / "report.md").read_text()
+    assert "| bat |" in report and "| gwo |" in report and "Table II" in report
+    assert len((out / "evaluations.csv").read_text().splitlines()) == 1 + 5 * 3 * 300
+
+
+def test_versus_random_is_a_real_test():
+    from kneelab.tuning.report import versus_random
+
+    v = versus_random({"gwo": [1.0, 1.1, 1.2, 1.3, 1.4], "bat": [5.0, 1.0, 6.0, 2.0, 7.0], "random": [3.0, 3.5, 4.0, 4.5, 5.0]})
+    assert v["gwo"][1] == "beats random search" and v["gwo"][0] < 0.05
+    assert v["bat"][1] == "does NOT beat random search"
+    few = versus_random({"de": [1.0, 1.1, 1.2], "random": [2.0, 2.1, 2.2]})
+    assert "cannot reach" in few["de"][1] and few["de"][0] == pytest.approx(0.05)
+    assert versus_random({"de": [1.0]})["de"][1].startswith("random search not run")
