@@ -322,3 +322,36 @@ def test_a_run_in_chunks_gives_the_same_bits(monkeypatch):
     for name in ("x", "tau", "controller_state", "measured", "disturbance"):
         assert getattr(whole, name).tobytes() == getattr(chunked, name).tobytes(), name
     assert whole.stats["rms_error"].tobytes() == chunked.stats["rms_error"].tobytes()
+
+
+def test_a_reused_log_block_never_aliases_a_live_result():
+    """simulate() writes into the scenario's previous log block only when nothing holds it."""
+    import threading
+
+    sc = kneelab.scenarios.paper("abc").replace(duration=0.3)
+    a = kneelab.simulate(sc)
+    qa = a.q.copy()
+    b = kneelab.simulate(sc)  # a is alive: another block
+    assert a.q.base is not b.q.base and np.array_equal(a.q, qa)
+    q = b.q
+    del b
+    c = kneelab.simulate(sc)  # a view of b is alive: another block
+    assert c.q.base is not q.base and np.array_equal(q, qa)
+    del c, q
+    d = kneelab.simulate(sc)
+    blk = id(d.q.base)
+    del d
+    assert id(kneelab.simulate(sc).q.base) == blk  # nothing held it: reused, same numbers
+    out = []
+
+    def go():
+        for _ in range(10):
+            out.append(kneelab.simulate(sc))
+
+    threads = [threading.Thread(target=go) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len({id(r.q.base) for r in out}) == len(out)
+    assert all(r.x.tobytes() == a.x.tobytes() for r in out)

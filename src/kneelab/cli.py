@@ -87,10 +87,11 @@ def _cmd_simulate(args) -> int:
 
 
 def estimate_bytes(scenario) -> int:
-    """Peak memory of ``kneelab simulate`` for ``scenario``: the logs plus the CSV text (about 24
-    bytes per number)."""
-    cols = 17 + len(scenario.controller.state_names)
-    return int(scenario.memory_bytes() + scenario.n_log_rows * cols * 24)
+    """Peak memory of ``kneelab simulate`` for ``scenario``: the logs, the table's copy and the CSV
+    text (:func:`kneelab.engine.memory_estimate`, checked against a measured peak)."""
+    from .engine import memory_estimate
+
+    return int(memory_estimate(scenario, csv=True))
 
 
 def _bytes(text: str, flag: str) -> int:

@@ -14,7 +14,12 @@ CSV_COLUMNS = ("t", "q1", "q2", "qd1", "qd2", "q1_ref", "q2_ref", "tau1", "tau2"
 MEASURED_COLUMNS = ("y_q1", "y_q2", "y_qd1", "y_qd2")
 
 
-@dataclass(frozen=True, eq=False)
+#: Result's arrays, in its constructor's order
+LOG_FIELDS = ("t", "q", "qd", "q_ref", "qd_ref", "tau", "disturbance", "controller_state", "measured")
+_FIELDS = LOG_FIELDS + ("success", "message", "engine", "state_names", "stats", "failure_time", "failure_state",
+                        "scenario")
+
+
 class Result:
     """Arrays are time-first: ``t`` (N,), the others (N, 2) unless said; with
     ``[simulation] log_every = k`` they hold every k-th sample.
@@ -28,25 +33,64 @@ class Result:
     metrics of :mod:`kneelab.metrics` use them, so they do not depend on ``log_every``). A run that
     diverged has ``success = False``; its arrays end at the last finite state and
     ``failure_time``/``failure_state`` say where it stopped.
+
+    Frozen (its attributes cannot be assigned). A result of :func:`kneelab.simulate` makes its
+    array views of the engine's log block, and its ``stats``, when they are first read (the same
+    values; a run's Python overhead is then a few microseconds).
     """
 
-    t: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    q_ref: np.ndarray
-    qd_ref: np.ndarray
-    tau: np.ndarray
-    disturbance: np.ndarray
-    controller_state: np.ndarray
-    measured: np.ndarray
-    success: bool
-    message: str
-    engine: str
-    state_names: tuple = ()
-    stats: dict = field(default_factory=dict, repr=False)
-    failure_time: float | None = None
-    failure_state: np.ndarray | None = None
-    scenario: object = field(default=None, repr=False)
+    def __init__(self, t, q, qd, q_ref, qd_ref, tau, disturbance, controller_state, measured, success, message,
+                 engine, state_names=(), stats=None, failure_time=None, failure_state=None, scenario=None):
+        self.__dict__.update(
+            t=t, q=q, qd=qd, q_ref=q_ref, qd_ref=qd_ref, tau=tau, disturbance=disturbance,
+            controller_state=controller_state, measured=measured, success=success, message=message, engine=engine,
+            state_names=state_names, stats={} if stats is None else stats, failure_time=failure_time,
+            failure_state=failure_state, scenario=scenario)
+
+    @classmethod
+    def _from_log(cls, block, layout, rows, acc, **fields):
+        """The engine's result: the arrays are views of ``block`` cut by ``layout``
+        (``kneelab.engine._log_layout``) to the first ``rows`` rows, ``stats`` computed from the
+        accumulator ``acc``; both when first read."""
+        self = cls.__new__(cls)
+        d = self.__dict__
+        d.update(fields)
+        d["_log"] = (block, layout, rows)
+        d["_acc"] = acc
+        return self
+
+    def __getattr__(self, name):  # only called for an attribute not (yet) in __dict__
+        d = self.__dict__
+        if name in LOG_FIELDS and "_log" in d:
+            block, (_, cuts), rows = d["_log"]
+            t, x, r, u, f, y, c = (block[a:b] if shape is None else block[a:b].reshape(shape) for a, b, shape in cuts)
+            if t.shape[0] != rows:
+                t, x, r, u, f, y, c = t[:rows], x[:rows], r[:rows], u[:rows], f[:rows], y[:rows], c[:rows]
+            d.update(t=t, q=x[:, :2], qd=x[:, 2:], q_ref=r[:, :2], qd_ref=r[:, 2:], tau=u, disturbance=f,
+                     controller_state=c, measured=y)
+            return d[name]
+        if name == "stats" and "_acc" in d:
+            from .engine import _stats1
+
+            d["stats"] = _stats1(d["_acc"])
+            return d["stats"]
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def __setattr__(self, name, value):
+        raise AttributeError(f"Result is frozen: cannot assign to {name!r}")
+
+    def __delattr__(self, name):
+        raise AttributeError(f"Result is frozen: cannot delete {name!r}")
+
+    def __repr__(self):
+        shown = ", ".join(f"{k}={getattr(self, k)!r}" for k in _FIELDS if k not in ("stats", "scenario"))
+        return f"Result({shown})"
+
+    def __getstate__(self):
+        return {k: getattr(self, k) for k in _FIELDS}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
 
     @property
     def x(self) -> np.ndarray:

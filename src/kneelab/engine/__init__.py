@@ -11,22 +11,31 @@ component kernels (:mod:`.codegen`).
 
 from __future__ import annotations
 
+import math
+import sys
 import time
 
 import numpy as np
 
 from ..errors import ConfigError, SimulationError
 from ..result import BatchResult, Result
-from ..schema import spec_fields
+from ..schema import _short, spec_fields
 from . import codegen
 from .template import NACC
 
 ENGINES = ("compiled", "python", "auto")
 
 
+_SCENARIO_CLASS = []  #: kneelab.scenario.Scenario, imported at the first call (a circular import otherwise)
+
+
 def _check_scenario(scenario):
+    if _SCENARIO_CLASS and type(scenario) is _SCENARIO_CLASS[0]:
+        return
     from ..scenario import Scenario
 
+    if not _SCENARIO_CLASS:
+        _SCENARIO_CLASS.append(Scenario)
     if not isinstance(scenario, Scenario):
         raise ConfigError(
             f"expected a Scenario, got {type(scenario).__name__}; build one with kneelab.Scenario(...), "
@@ -64,10 +73,9 @@ def _run_signature(sc, p):
     """numba types of run()'s arguments as simulate() passes them (simulate_batch's are the same)."""
     from numba import typeof
 
-    nc = p.cs0.size
     e = np.empty
     args = (p.pp, p.pc, p.cs0, p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0, *p.args, p.seed32, sc.log_every, 0, 1, e(10), 0,
-            e(0), e((0, 4)), e((0, 4)), e((0, 2)), e((0, 2)), e((0, nc)), e((0, 4)), e(NACC), e(4))
+            e(0), p.rows, e(NACC), e(4))
     return tuple(typeof(a) for a in args)
 
 
@@ -77,8 +85,12 @@ def _engine(sc, compiled: bool = True):
     cache) too."""
     p = sc.__dict__.get("_packed")
     e = None if p is None else p.engine
-    if e is not None and (e[1] or not compiled) and all(type(c).kernel is k for c, k in zip(_components(sc), e[2])):
-        return p, e[0]
+    if e is not None and (e[1] or not compiled):
+        for c, k in zip(p.components, e[2]):
+            if type(c).kernel is not k:
+                break
+        else:
+            return p, e[0]
     class_kernels = tuple(type(c).kernel for c in _components(sc))
     kernels = _kernels(sc)  # a missing or non-numba kernel is reported before anything else
     p = _packed(sc)
@@ -109,7 +121,8 @@ class _Packed:
                 f"state_names has {len(sc.controller.state_names)}"
             )
         self.pr = sc.reference.pack()
-        self.ps = sc.sensors.pack()
+        engine_pack = getattr(sc.sensors, "engine_pack", None)  # the sensors' per-run constants too
+        self.ps = sc.sensors.pack() if engine_pack is None else engine_pack(sc.control_period)
         self.x0 = sc.x0()
         self.ss0 = sc.sensors.initial_state(self.x0)
         self.pds = tuple(d.pack() for d in sc.disturbances)
@@ -119,6 +132,18 @@ class _Packed:
         self.seed32 = np.uint32(seed32_of(sc))
         self.rows = sc.n_log_rows
         self.state_names = tuple(sc.controller.state_names)
+        # what every simulate() of this scenario reuses (the scenario is frozen)
+        self.components = _components(sc)
+        self.n_steps = sc.n_steps
+        self.every = sc.log_every
+        self.completed = f"completed {sc.duration:g} s"
+        self.log_layout = _log_layout(self.rows, self.cs0.size)
+
+
+    def __getstate__(self):  # a pickled scenario carries its packing, not its engine module
+        d = dict(self.__dict__)
+        d.pop("engine", None)
+        return d
 
 
 def _packed(sc) -> _Packed:
@@ -135,6 +160,14 @@ def _divergence_message(sc, ft, fx):
         return f"simulation diverged at t = {ft:.6g} s ({why}): x = {fx} [q1, q2, qd1, qd2]"
 
 
+#: simulate() keeps its last log blocks (at most SPARE_BLOCKS of them, each of at most SPARE_BYTES,
+#: by size) and writes the next run of that size into one if no Result (nor any view of its
+#: arrays) holds it anymore: as a C program reuses its buffers, instead of faulting fresh pages in
+#: when malloc has returned the memory to the system (up to 0.3 ms of a 10 s run at 1 kHz, whose
+#: block is 1.4 MB). Bounded, so that holding many scenarios never holds many blocks.
+SPARE_BYTES = 16 * 2**20
+SPARE_BLOCKS = 4
+_SPARE: dict = {}
 CHUNK_STEPS = 1_000_000  #: a long run is taken in chunks of this many steps (same bits as one call)
 PROGRESS_STEPS = 5_000_000  #: runs of at least this many steps show a progress bar (on a terminal)
 
@@ -152,19 +185,24 @@ def _progress(total, show):
 _LOG_WIDTHS = (1, 4, 4, 2, 2, 4)  #: t, x, r, u, f, y (scenario.LOG_ROW_DOUBLES is their sum)
 
 
-def _log_arrays(M, nc):
+def _log_layout(M, nc):
+    """``(size, [(start, stop, shape or None), ...])``: where :func:`_log_arrays` cuts its block."""
+    cuts = []
+    i = 0
+    for width in (*_LOG_WIDTHS, nc):
+        cuts.append((i, i + width * M, None if width == 1 and i == 0 else (M, width)))
+        i += width * M
+    return i, cuts
+
+
+def _log_arrays(M, nc, layout=None):
     """The logs, (M,) t and (M, 4) x, r, (M, 2) u, f, (M, 4) y, (M, nc) controller state: views of
     one block. One block instead of seven: glibc's malloc then keeps the memory of the previous
     run's block for the next instead of returning it to the system and faulting fresh pages in
-    (about 0.25 ms, 20 %, of a 10 s run at 1 kHz)."""
-    block = np.empty(M * (sum(_LOG_WIDTHS) + nc))
-    out = []
-    i = 0
-    for width in _LOG_WIDTHS:
-        out.append(block[i:i + M] if width == 1 else block[i:i + width * M].reshape(M, width))
-        i += width * M
-    out.append(block[i:].reshape(M, nc))
-    return out
+    (about 0.25 ms, 20 %, of a 10 s run at 1 kHz). ``layout``: :func:`_log_layout` ``(M, nc)``."""
+    size, cuts = _log_layout(M, nc) if layout is None else layout
+    block = np.empty(size)
+    return [block[a:b] if shape is None else block[a:b].reshape(shape) for a, b, shape in cuts]
 
 
 def simulate(scenario, *, engine: str = "compiled", throw: bool = True, progress: bool = False) -> Result:
@@ -175,51 +213,61 @@ def simulate(scenario, *, engine: str = "compiled", throw: bool = True, progress
     what was computed); with ``throw=False`` it is recorded in ``result.success``/``message``.
     ``progress=True`` shows a progress bar on a terminal for long runs.
     """
+    if engine == "compiled" or engine == "auto":
+        compiled = True
+    elif engine == "python":
+        compiled = False
+    else:
+        raise ConfigError(f"engine = {_short(engine)} is not allowed; use one of {', '.join(map(repr, ENGINES))}")
+    engine = "compiled" if compiled else "python"
     _check_scenario(scenario)
-    if engine not in ENGINES:
-        raise ConfigError(f"engine = {engine!r} is not allowed; use one of {', '.join(map(repr, ENGINES))}")
-    if engine == "auto":
-        engine = "compiled"
     sc = scenario
-    p, mod = _engine(sc, compiled=engine == "compiled")
+    p, mod = _engine(sc, compiled=compiled)
     M = p.rows
-    nc = p.cs0.size
-    t_log, x_log, r_log, u_log, f_log, y_log, c_log = _log_arrays(M, nc)
+    size = p.log_layout[0]
+    logs = _SPARE.pop(size, None)  # atomic: no other thread gets the same block
+    if logs is None or sys.getrefcount(logs) > 2:  # a Result (or a view of it) still uses it: a new one
+        logs = np.empty(size)
     acc = np.empty(NACC)
-    out_x = np.full(4, np.nan)
+    out_x = np.empty(4)
     cs = p.cs0.copy()
     cu = p.cs0.copy()
     ss = p.ss0.copy()
     carry = np.empty(10)
-    fn = mod.run if engine == "compiled" else mod.run_python
-    N = sc.n_steps
-    chunk = CHUNK_STEPS if engine == "compiled" else 2_000
-    bar = _progress(N, progress and N >= PROGRESS_STEPS)
-    rows, fail, k0 = 0, -1, 0
+    fn = mod.run if compiled else mod.run_python
+    N = p.n_steps
+    every = p.every
     seed = p.seed32
-    try:
-        while k0 <= N and fail < 0:
-            k1 = min(k0 + chunk, N + 1)
-            rows, fail = fn(p.pp, p.pc, cs, cu, p.pr, p.ps, ss, *p.pds, p.x0, *p.args, seed, sc.log_every,
-                            k0, k1, carry, rows, t_log, x_log, r_log, u_log, f_log, c_log, y_log, acc, out_x)
+    if compiled and N < CHUNK_STEPS and not (progress and N >= PROGRESS_STEPS):  # one call, no progress bar
+        rows, fail = fn(p.pp, p.pc, cs, cu, p.pr, p.ps, ss, *p.pds, p.x0, *p.args, seed, every,
+                        0, N + 1, carry, 0, logs, M, acc, out_x)
+    else:
+        chunk = CHUNK_STEPS if compiled else 2_000
+        bar = _progress(N, progress and N >= PROGRESS_STEPS)
+        rows, fail, k0 = 0, -1, 0
+        try:
+            while k0 <= N and fail < 0:
+                k1 = min(k0 + chunk, N + 1)
+                rows, fail = fn(p.pp, p.pc, cs, cu, p.pr, p.ps, ss, *p.pds, p.x0, *p.args, seed, every,
+                                k0, k1, carry, rows, logs, M, acc, out_x)
+                if bar is not None:
+                    bar.update(k1 - k0)
+                k0 = k1
+        finally:
             if bar is not None:
-                bar.update(k1 - k0)
-            k0 = k1
-    finally:
-        if bar is not None:
-            bar.close()
+                bar.close()
     if fail < 0:
-        success, message, ft, fx = True, f"completed {sc.duration:g} s", None, None
+        success, message, ft, fx = True, p.completed, None, None
     else:
         success, ft, fx = False, float(acc[12]), out_x.copy()
         message = _divergence_message(sc, ft, fx)
-    x = x_log[:rows]
-    result = Result(
-        t=t_log[:rows], q=x[:, :2], qd=x[:, 2:], q_ref=r_log[:rows, :2], qd_ref=r_log[:rows, 2:],
-        tau=u_log[:rows], disturbance=f_log[:rows], controller_state=c_log[:rows], measured=y_log[:rows],
-        success=success, message=message, engine=engine, state_names=p.state_names,
-        stats=_stats(acc[None, :], sc)[0], failure_time=ft, failure_state=fx, scenario=sc,
-    )
+    # the arrays are views of `logs`, made when first read; the metrics too (from acc)
+    result = Result._from_log(logs, p.log_layout, rows, acc, success=success, message=message, engine=engine,
+                              state_names=p.state_names, failure_time=ft, failure_state=fx, scenario=sc)
+    if logs.nbytes <= SPARE_BYTES:  # the next simulate() of this size writes into it if this result is gone by then
+        if len(_SPARE) >= SPARE_BLOCKS:
+            _SPARE.clear()
+        _SPARE[size] = logs
     if throw and not success:
         raise SimulationError(f"{sc.name}: {message}", result)
     return result
@@ -231,42 +279,133 @@ def seed32_of(sc) -> int:
     return seed32(sc.seed)
 
 
-def _stats(acc: np.ndarray, sc) -> list[dict]:
-    out = []
-    for a in acc:
-        n = max(a[11], 1.0)
-        out.append({
-            "rms_error": np.sqrt(a[0:2] / n), "max_abs_error": a[2:4].copy(), "rms_torque": np.sqrt(a[4:6] / n),
-            "rms_torque_rate": np.sqrt(a[6:8] / max(a[8], 1.0)), "saturated_fraction": a[9:11] / n,
-            "rms_knee_error": float(np.sqrt(a[13] / n)), "samples": int(a[11]),
-        })
-    return out
+def _stats1(acc) -> dict:
+    """One run's metrics from its accumulator (the formulas of :func:`_stats`, on Python floats:
+    IEEE division and square root are correctly rounded, so the bits are numpy's)."""
+    a = acc.tolist()
+    n = max(a[11], 1.0)
+    nr = max(a[8], 1.0)
+    sqrt = math.sqrt
+    arr = np.array
+    return {
+        "rms_error": arr((sqrt(a[0] / n), sqrt(a[1] / n))), "max_abs_error": arr((a[2], a[3])),
+        "rms_torque": arr((sqrt(a[4] / n), sqrt(a[5] / n))),
+        "rms_torque_rate": arr((sqrt(a[6] / nr), sqrt(a[7] / nr))), "saturated_fraction": arr((a[9] / n, a[10] / n)),
+        "rms_knee_error": sqrt(a[13] / n), "samples": int(a[11]),
+    }
 
 
-def _per_run(arr, n, size, key):
-    a = np.asarray(arr, dtype=float)
+def _stats(acc: np.ndarray, sc=None) -> list[dict]:
+    """Per-run metrics from an (n, NACC) accumulator."""
+    return [_stats1(a) for a in acc]
+
+
+def _batch_stats(out: np.ndarray) -> dict:
+    """The (n, 2) / (n,) metric arrays of a batch from its (n, NACC) accumulator, vectorised (the
+    same operations as :func:`_stats1`, element by element)."""
+    n = np.maximum(out[:, 11], 1.0)[:, None]
+    nr = np.maximum(out[:, 8], 1.0)[:, None]
+    return {
+        "rms_error": np.sqrt(out[:, 0:2] / n), "max_abs_error": out[:, 2:4].copy(), "rms_torque": np.sqrt(out[:, 4:6] / n),
+        "rms_torque_rate": np.sqrt(out[:, 6:8] / nr), "saturated_fraction": out[:, 9:11] / n,
+        "rms_knee_error": np.sqrt(out[:, 13] / n[:, 0]),
+    }
+
+
+def _show(v) -> str:
+    """A bad value for a one-line message: its repr, cut to about 80 characters."""
+    return _short(v, 80)
+
+
+def _numbers(val, what: str, fix: str) -> np.ndarray:
+    """``val`` as a float64 array, or a one-line ConfigError naming ``what``: not numbers, ragged
+    lists, booleans."""
+    if val is None or isinstance(val, (str, bytes, dict, set)):
+        raise ConfigError(f"simulate_batch: {what} = {_show(val)} is not an array of numbers; {fix}")
+    try:
+        a = np.asarray(val)
+    except (ValueError, TypeError):
+        a = None
+    if a is None or (a.dtype == object and a.ndim >= 1 and len({np.ndim(v) for v in a.ravel()}) > 1) or (
+            a.dtype == object and any(isinstance(v, (list, tuple, np.ndarray)) for v in a.ravel())):
+        raise ConfigError(f"simulate_batch: {what} = {_show(val)} is ragged (its rows differ in length); {fix}")
+    if a.dtype.kind == "b" or (a.dtype == object and any(isinstance(v, (bool, np.bool_)) for v in a.ravel())):
+        raise ConfigError(f"simulate_batch: {what} = {_show(val)} holds booleans, not numbers; {fix}")
+    if a.dtype.kind not in "iufO":
+        raise ConfigError(f"simulate_batch: {what} = {_show(val)} is not an array of numbers; {fix}")
+    if a.dtype.kind == "O":
+        try:
+            a = a.astype(np.float64)
+        except (ValueError, TypeError, OverflowError):
+            raise ConfigError(f"simulate_batch: {what} = {_show(val)} is not an array of numbers; {fix}") from None
+    return a.astype(np.float64, copy=False)
+
+
+def _per_run(a, n, size, key):
     if a.ndim == 1 and size > 1:
         a = np.repeat(a[:, None], size, axis=1) if a.shape[0] == n else a
     if a.ndim == 1 and size == 1:
         a = a[:, None]
     if a.shape != (n, size):
-        raise ConfigError(f"{key} has shape {a.shape}; give an array of shape ({n}, {size})" + (f" or ({n},)" if size <= 2 else ""))
+        alt = f" or ({n},)" if size > 1 and size <= 2 else ""
+        raise ConfigError(f"simulate_batch: {key} has shape {a.shape}; give an array of shape ({n}, {size}){alt}, one row per run")
     return a
 
 
-def _batch_size(params, plant, seeds):
-    ns = set()
-    for d in (params, plant):
-        for v in d.values():
-            a = np.asarray(v)
-            ns.add(a.shape[0] if a.ndim >= 1 else -1)
-    if seeds is not None:
-        ns.add(np.asarray(seeds).shape[0] if np.ndim(seeds) == 1 else -1)
-    if -1 in ns or len(ns) > 1:
-        raise ConfigError(f"simulate_batch: every array in params, plant and seeds needs the same first dimension (runs); got {sorted(ns)}")
-    if not ns:
-        raise ConfigError("simulate_batch needs at least one of params, plant or seeds to say how many runs")
-    return ns.pop()
+def _check_seeds(seeds) -> np.ndarray:
+    """``seeds`` as int64, each a whole number from 0 to 2^63 - 1 (what ``Scenario.seed`` takes)."""
+    fix = "give one whole number from 0 to 2^63 - 1 per run, e.g. seeds=numpy.arange(n)"
+    if isinstance(seeds, (str, bytes, dict, set)) or np.ndim(seeds) != 1:
+        raise ConfigError(f"simulate_batch: seeds = {_show(seeds)} is not a 1-D list of seeds; {fix}")
+    if not isinstance(seeds, np.ndarray):  # a list: look at each item (numpy would turn True into 1, 2**64 into an object)
+        for i, v in enumerate(seeds):
+            if isinstance(v, (bool, np.bool_)):
+                raise ConfigError(f"simulate_batch: seeds[{i}] = {_show(v)} is a boolean, not a seed; {fix}")
+            if not isinstance(v, (int, np.integer)):
+                raise ConfigError(f"simulate_batch: seeds[{i}] = {_show(v)} is not a whole number; {fix}")
+            if not 0 <= int(v) < 2**63:
+                raise ConfigError(f"simulate_batch: seeds[{i}] = {_show(int(v))} is out of range; {fix}")
+        return np.array([int(v) for v in seeds], dtype=np.int64)
+    a = seeds
+    if a.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    if a.dtype.kind == "b":
+        raise ConfigError(f"simulate_batch: seeds = {_show(seeds)} are booleans, not seeds; {fix}")
+    if a.dtype.kind in "iu":
+        bad = np.flatnonzero((a < 0) | (a >= 2**63)) if a.dtype.kind == "i" else np.flatnonzero(a >= np.uint64(2**63))
+        if bad.size:
+            i = int(bad[0])
+            raise ConfigError(f"simulate_batch: seeds[{i}] = {_show(int(a[i]))} is out of range; {fix}")
+        return a.astype(np.int64)
+    if a.dtype == object:
+        return _check_seeds(list(a))
+    raise ConfigError(f"simulate_batch: seeds = {_show(seeds)} ({a.dtype} values) are not whole numbers; {fix}")
+
+
+_SEED32: dict = {}  #: seed -> seed32(seed) (a SeedSequence costs ~6 us; tuning and benchmarks reuse seeds)
+
+
+def _seed32_cached(seed: int, seed32) -> int:
+    v = _SEED32.get(seed)
+    if v is None:
+        if len(_SEED32) >= 1 << 16:
+            _SEED32.clear()
+        v = _SEED32[seed] = seed32(seed)
+    return v
+
+
+def _plant_bounds():
+    """``(low, high)`` per plant key: LegParams' accepted ranges (kneelab.model.params)."""
+    from ..model import params as mp
+
+    low = dict(getattr(mp, "MIN_VALUE", {}))
+    high = dict(getattr(mp, "MAX_VALUE", {}))
+    for k in ("m1", "m2", "I1", "I2", "L1", "L2", "r1", "r2"):  # if model/params.py has none: the documented ones
+        low.setdefault(k, 0.0)
+        high.setdefault(k, 1e4 if k[0] in "mI" else 10.0)
+    low.setdefault("g", 0.0)
+    high.setdefault("g", 100.0)
+    return low, high
 
 
 def simulate_batch(scenario, params: dict | None = None, plant: dict | None = None, seeds=None) -> BatchResult:
@@ -275,83 +414,148 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
     * ``params``: controller fields by name, e.g. ``{"gains": (n, 4), "gamma": (n, 2)}``; a
       per-joint field also takes (n,) for both joints. Only numeric fields can vary.
     * ``plant``: plant parameters by name (``m1 ... g``), each (n,): the simulated leg of run i
-      (the controller keeps its nominal model).
-    * ``seeds``: (n,) whole numbers; run i is then exactly ``simulate(scenario.replace(seed=seeds[i]))``.
+      (the controller keeps its nominal model). Each value must be in the range
+      :class:`~kneelab.model.LegParams` accepts (masses up to 1e4 kg, lengths up to 10 m, ...).
+    * ``seeds``: (n,) whole numbers from 0 to 2^63 - 1; run i is then exactly
+      ``simulate(scenario.replace(seed=seeds[i]))``.
       Without it, run i uses seed ``scenario.seed`` when nothing random is on, and otherwise the
       documented child seeds ``numpy.random.SeedSequence(scenario.seed).generate_state(n)``.
 
-    Returns a :class:`~kneelab.result.BatchResult`; a diverged run is recorded, never raised.
+    Bad input raises :class:`~kneelab.errors.ConfigError` with a one-line message naming the
+    argument. Returns a :class:`~kneelab.result.BatchResult`; a diverged run is recorded, never raised.
     """
     from ..model._kernels import PLANT_KEYS
     from ..model.params import _FIELDS_DOC
     from ..scenario import seed32
 
     _check_scenario(scenario)
-    params = {} if params is None else dict(params)
-    plant = {} if plant is None else dict(plant)
-    for name, d in (("params", params), ("plant", plant)):
-        if not isinstance(d, dict):
-            raise ConfigError(f"simulate_batch: {name} must be a dict of arrays by name")
-    n = _batch_size(params, plant, seeds)
-    if n < 1:
-        raise ConfigError("simulate_batch needs at least one run")
     sc = scenario
-    p = _packed(sc)
     ctrl = sc.controller
-    lay = type(ctrl).layout()
     specs = {f.name: f.metadata["spec"] for f in spec_fields(ctrl)}
-    pc = np.tile(p.pc, (n, 1))
-    for key, val in params.items():
+    numeric = [k for k, sp in specs.items() if sp.numeric]
+    given = {}
+    for name, d in (("params", params), ("plant", plant)):
+        if d is None:
+            d = {}
+        if not hasattr(d, "items") or not hasattr(d, "keys"):
+            eg = "params={'gains': numpy.full((n, 4), 9.0)}" if name == "params" else "plant={'m2': numpy.linspace(2, 3, n)}"
+            raise ConfigError(f"simulate_batch: {name} = {_show(d)} is not a dict; give a dict of per-run arrays by name, e.g. {eg}")
+        given[name] = dict(d)
+    params, plant = given["params"], given["plant"]
+    for key in params:
         if key not in specs:
-            raise ConfigError(f"controller {ctrl.type_name!r} has no key {key!r}; its keys: {', '.join(specs)}")
+            raise ConfigError(f"simulate_batch: params[{_show(key)}]: controller {ctrl.type_name!r} has no key {_show(key)}; "
+                              f"use one of its numeric keys: {', '.join(numeric) or 'none'}")
+        if not specs[key].numeric:
+            raise ConfigError(f"simulate_batch: params[{key!r}]: controller.{key} is not numeric and cannot vary per run; "
+                              "make one scenario per value")
+    for key in plant:
+        if key not in PLANT_KEYS:
+            raise ConfigError(f"simulate_batch: plant[{_show(key)}]: the plant has no parameter {_show(key)}; "
+                              f"use one of {', '.join(PLANT_KEYS)}")
+    arrays = {}
+    for name, d in (("params", params), ("plant", plant)):
+        for key, val in d.items():
+            what = f"{name}[{key!r}]"
+            fix = f"give one value per run (an array of shape (n,){' or (n, ' + str(specs[key].size) + ')' if name == 'params' and specs[key].size > 1 else ''})"
+            a = _numbers(val, what, fix)
+            if a.ndim == 0:
+                raise ConfigError(f"simulate_batch: {what} = {_show(val)} is a single number; {fix}")
+            arrays[what] = a
+    seeds_given = None if seeds is None else _check_seeds(seeds)
+    sizes = {what: a.shape[0] for what, a in arrays.items()}
+    if seeds_given is not None:
+        sizes["seeds"] = seeds_given.shape[0]
+    if not sizes:
+        raise ConfigError("simulate_batch: nothing says how many runs; give params, plant or seeds (e.g. seeds=numpy.arange(n))")
+    if len(set(sizes.values())) > 1:
+        shown = ", ".join(f"{w} {v}" for w, v in sizes.items())
+        raise ConfigError(f"simulate_batch: the per-run arrays disagree on the number of runs ({shown if len(shown) <= 160 else shown[:160] + '…'}); "
+                          "give every array in params, plant and seeds the same first dimension")
+    n = next(iter(sizes.values()))
+    if n < 1:
+        raise ConfigError("simulate_batch: zero runs; give at least one value per array (e.g. seeds=[0])")
+    p = _packed(sc)
+    lay = type(ctrl).layout()
+    pc = np.tile(p.pc, (n, 1))
+    for key in params:
         spec = specs[key]
-        if not spec.numeric:
-            raise ConfigError(f"controller.{key} is not numeric and cannot vary per run; make one scenario per value")
-        a = _per_run(val, n, spec.size, f"params[{key!r}]")
-        spec.check_array(a, f"params[{key!r}]")
+        what = f"params[{key!r}]"
+        a = _per_run(arrays[what], n, spec.size, what)
+        try:
+            spec.check_array(a, what)
+        except ConfigError as e:
+            m = str(e).replace("\n", " ")
+            raise ConfigError(f"simulate_batch: {m if len(m) <= 200 else m[:200] + '…'}; give values in the key's range "
+                              "(docs/scenario-files.md)") from None
         pc[:, lay[key]] = a
     pp = np.tile(p.pp, (n, 1))
-    for key, val in plant.items():
-        if key not in PLANT_KEYS:
-            raise ConfigError(f"plant has no parameter {key!r}; use one of {', '.join(PLANT_KEYS)}")
-        a = _per_run(val, n, 1, f"plant[{key!r}]")[:, 0]
-        if not np.all(np.isfinite(a)) or (np.any(a <= 0) if key != "g" else np.any(a < 0)):
-            raise ConfigError(f"plant[{key!r}] must be finite and {'>= 0' if key == 'g' else '> 0'} ({_FIELDS_DOC[key]})")
+    low, high = _plant_bounds()
+    for key in plant:
+        what = f"plant[{key!r}]"
+        a = _per_run(arrays[what], n, 1, what)[:, 0]
+        bad = ~np.isfinite(a) | (a > high[key]) | ((a < 0) if key == "g" else ((a <= 0) | (a < low[key])))
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            rng = f"from {low[key]:g} to {high[key]:g}" if key == "g" else f"above 0 (at least {low[key]:g}) and at most {high[key]:g}"
+            raise ConfigError(f"simulate_batch: {what}[{i}] = {_show(float(a[i]))} is not a physical value; give the "
+                              f"{_FIELDS_DOC[key].split(' [')[0]}, {rng}")
         pp[:, PLANT_KEYS.index(key)] = a
     for r, L in ((6, 4), (7, 5)):
-        if np.any(pp[:, r] > pp[:, L]):
-            raise ConfigError(f"plant: {PLANT_KEYS[r]} exceeds {PLANT_KEYS[L]} in some runs; the centre of mass must lie on the link")
-    if seeds is None:
+        over = np.flatnonzero(pp[:, r] > pp[:, L])
+        if over.size:
+            i = int(over[0])
+            raise ConfigError(f"simulate_batch: plant: {PLANT_KEYS[r]} exceeds {PLANT_KEYS[L]} in run {i} ({PLANT_KEYS[r]} = "
+                              f"{pp[i, r]:g} m, {PLANT_KEYS[L]} = {pp[i, L]:g} m); give {PLANT_KEYS[r]} <= {PLANT_KEYS[L]}: the centre "
+                              "of mass must lie on the link")
+    if seeds_given is None:
         if sc.sensors.random:
             seeds_int = np.random.SeedSequence(sc.seed).generate_state(n, np.uint32).astype(np.int64)
         else:
             seeds_int = np.full(n, sc.seed, dtype=np.int64)
     else:
-        s = np.asarray(seeds)
-        if s.ndim != 1 or not np.issubdtype(s.dtype, np.integer) or np.any(s < 0):
-            raise ConfigError("seeds must be a 1-D array of whole numbers >= 0, one per run")
-        seeds_int = s.astype(np.int64)
-    seeds32 = np.array([seed32(int(s)) for s in seeds_int], dtype=np.uint32)
+        seeds_int = seeds_given
+    if seeds_given is None and not sc.sensors.random:
+        seeds32 = np.full(n, p.seed32, dtype=np.uint32)
+    else:
+        seeds32 = np.array([_seed32_cached(int(s), seed32) for s in seeds_int.tolist()], dtype=np.uint32)
     out = np.empty((n, NACC))
     mod = _engine(sc)[1]
     mod.batch(np.ascontiguousarray(pp), np.ascontiguousarray(pc), p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0, *p.args, seeds32, out)
-    st = _stats(out, sc)
+    st = _batch_stats(out)
     ft = out[:, 12].copy()
     ok = np.isnan(ft)
-
-    def col(key):
-        a = np.array([s[key] for s in st], dtype=float)
-        a[~ok] = np.nan
-        return a
-
-    knee = np.array([s["rms_knee_error"] for s in st], dtype=float)
-    knee[~ok] = np.nan
+    for v in st.values():
+        v[~ok] = np.nan
     return BatchResult(
-        success=ok, failure_time=ft, rms_error=col("rms_error"), max_error=col("max_abs_error"), rms_knee_error=knee,
-        rms_torque=col("rms_torque"), rms_torque_rate=col("rms_torque_rate"),
-        saturated_fraction=col("saturated_fraction"), seeds=seeds_int,
+        success=ok, failure_time=ft, rms_error=st["rms_error"], max_error=st["max_abs_error"],
+        rms_knee_error=st["rms_knee_error"], rms_torque=st["rms_torque"], rms_torque_rate=st["rms_torque_rate"],
+        saturated_fraction=st["saturated_fraction"], seeds=seeds_int,
         params={k: np.asarray(v) for k, v in params.items()}, plant={k: np.asarray(v) for k, v in plant.items()},
     )
+
+
+CSV_CHARS = 25  #: the most characters a number takes in result.csv: "%.17g" (e.g. -1.2345678901234567e-05) and a separator
+
+
+def memory_estimate(scenario, csv: bool = False) -> int:
+    """An upper bound of the peak memory [bytes] of ``simulate(scenario)``: its log block (one double
+    per logged number, :func:`_log_layout`) and its small arrays. With ``csv``, of writing the
+    result's CSV text too (``kneelab simulate``): ``Result.table()``'s copy of every column
+    (8 bytes a number) and the text twice, at up to :data:`CSV_CHARS` characters a number
+    (``np.savetxt``'s ``StringIO`` buffer and ``getvalue()``'s copy, or that text and its UTF-8
+    bytes), plus a gait reference's ``percent`` column and its temporaries."""
+    _check_scenario(scenario)
+    from ..result import CSV_COLUMNS, MEASURED_COLUMNS
+
+    rows = scenario.n_log_rows
+    nc = len(scenario.controller.state_names)
+    logs = rows * (sum(_LOG_WIDTHS) + nc) * 8 + 64 * 1024
+    if not csv:
+        return int(logs)
+    gait = getattr(scenario.reference, "cycle_period", None) is not None
+    cols = len(CSV_COLUMNS) + nc + len(MEASURED_COLUMNS) + gait
+    return int(logs + rows * cols * (8 + 2 * CSV_CHARS) + rows * 24 * gait)
 
 
 def warmup() -> float:
@@ -366,4 +570,4 @@ def warmup() -> float:
     return time.perf_counter() - t0
 
 
-__all__ = ["ENGINES", "engine_module", "simulate", "simulate_batch", "warmup"]
+__all__ = ["ENGINES", "engine_module", "memory_estimate", "simulate", "simulate_batch", "warmup"]

@@ -35,6 +35,7 @@ import hashlib
 import importlib.util
 import inspect
 import os
+import re
 import sys
 import tempfile
 import types
@@ -197,13 +198,36 @@ def render(ctrl_key: str, ref_key: str, sens_key: str, dist_keys: list[str], key
 
     dargs = "".join(f"pd{i}, " for i in range(n))
     dist_globals = "\n".join(f"D{i} = {slot(3 + i, k)}" for i, k in enumerate(dist_keys))
-    body = "\n".join(
-        f"    a, b = D{i}(pd{i}, t, (x1, x2, v1, v2))\n    f1 += a\n    f2 += b" for i in range(n)
-    ) or "    pass"
     pq = "(" + ", ".join(f"pp[{i}]" for i in range(NPACK)) + ")"
-    return template.SOURCE.format(key=key, ctrl=slot(0, ctrl_key), ref=slot(1, ref_key), sens=slot(2, sens_key),
-                                  dist_globals=dist_globals, dargs=dargs, dist_body=body, nacc=template.NACC,
-                                  knee=bool(knee), nsub1=bool(nsub1), pq=pq, run_options=run_options)
+    src = template.SOURCE.format(key=key, ctrl=slot(0, ctrl_key), ref=slot(1, ref_key), sens=slot(2, sens_key),
+                                 dist_globals=dist_globals, dargs=dargs, nacc=template.NACC,
+                                 knee=bool(knee), nsub1=bool(nsub1), pq=pq, run_options=run_options,
+                                 accel=template.ACCEL, rk4=template.RK4)
+    return "\n".join(_expand_dist(line, n) for line in src.split("\n"))
+
+
+_DIST_LINE = re.compile(r"^(\s*)(\w+), (\w+) = DIST\((.*)\)$")
+
+
+def _expand_dist(line: str, n: int) -> str:
+    """A template line ``f1, f2 = DIST(t, q1, q2, v1, v2)`` as one call per disturbance term, summed
+    in order from 0.0 (the arguments evaluated once, before the first term); other lines as they are."""
+    m = _DIST_LINE.match(line)
+    if m is None:
+        return line
+    ind, o1, o2, args = m.groups()
+    parts = [a.strip() for a in args.split(",")]
+    if len(parts) != 5:
+        raise ValueError(f"template: DIST takes (t, q1, q2, v1, v2): {line.strip()!r}")
+    out = [f"{ind}{o1} = 0.0", f"{ind}{o2} = 0.0"]
+    if n:
+        out.append(f"{ind}dist_t = {parts[0]}")
+        out.append(f"{ind}dist_x = ({', '.join(parts[1:])})")
+    for i in range(n):
+        out.append(f"{ind}dist_a, dist_b = D{i}(pd{i}, dist_t, dist_x)")
+        out.append(f"{ind}{o1} += dist_a")
+        out.append(f"{ind}{o2} += dist_b")
+    return "\n".join(out)
 
 
 def _python_run(module, kernels):

@@ -7,7 +7,8 @@ The sensor model (``[sensors]`` in a scenario file) gives, per joint and at ever
 * velocity: ``"true"`` (the plant's), ``"measured"`` (``qd + sigma_v n``), or
   ``"differentiated"``: the backward difference of the measured position over the control period,
   through a first-order low-pass filter with cut-off ``velocity_cutoff_hz``, discretised exactly
-  (``a = 1 - exp(-2 pi f_c T)``, ``v <- v + a (raw - v)``). At the first sample the filter holds
+  (``a = 1 - exp(-2 pi f_c T)``, ``v <- v + a (raw - v)``; ``a`` is computed once per run by
+  :meth:`Sensors.engine_pack`). At the first sample the filter holds
   the true initial velocity; the first difference is the one between the first two samples.
 
 Randomness: the kernel draws standard normals from numba's MT19937 stream, which the engine
@@ -32,7 +33,8 @@ VELOCITY_MODES = ("true", "measured", "differentiated")
 
 @njit(cache=True, error_model="numpy")
 def sensor_kernel(p, s, t, x, Tc):
-    # p = position_noise(2), encoder_counts, velocity mode, velocity_noise(2), velocity_cutoff_hz(2)
+    # p = position_noise(2), encoder_counts, velocity mode, velocity_noise(2), velocity_cutoff_hz(2),
+    #     then the filter's a1, a2 (Sensors.engine_pack(Tc)): the engine's sensor vector
     # s = previous measured position (2), filtered velocity (2), started flag
     y1 = x[0]
     y2 = x[1]
@@ -55,8 +57,11 @@ def sensor_kernel(p, s, t, x, Tc):
             v2 += p[5] * np.random.standard_normal()
     else:
         if s[4] != 0.0:
-            a1 = 1.0 - math.exp(-2.0 * math.pi * p[6] * Tc)
-            a2 = 1.0 - math.exp(-2.0 * math.pi * p[7] * Tc)
+            # the filter's a = 1 - exp(-2 pi f_c T) per joint: the last two floats of p
+            # (Sensors.engine_pack computes them once, exactly as written here)
+            n = p.shape[0]
+            a1 = p[n - 2]
+            a2 = p[n - 1]
             s[2] += a1 * ((y1 - s[0]) / Tc - s[2])
             s[3] += a2 * ((y2 - s[1]) / Tc - s[3])
         v1 = s[2]
@@ -99,6 +104,15 @@ class Sensors(Component):
         p = self.pack()
         return bool(p[0] == 0.0 and p[1] == 0.0 and not p[2] > 0.0 and p[3] == 0.0)
 
+    def engine_pack(self, period: float) -> np.ndarray:
+        """The vector the engine hands sensor_kernel: :meth:`pack`, then the velocity filter's
+        ``a_j = 1 - exp(-2 pi f_c,j T)`` for the control period ``T``, computed once here (in
+        float64, in the order the kernel used to compute it every sample: the same bits)."""
+        p = self.pack()
+        T = float(period)
+        extra = [1.0 - math.exp(-2.0 * math.pi * float(p[6 + j]) * T) for j in range(2)]
+        return np.concatenate([p, np.array(extra, dtype=np.float64)])
+
     def engine_kernel(self):
         """The kernel the engine runs: the class's, or perfect_kernel when that is sensor_kernel and
         the model is perfect (the same numbers, a faster loop)."""
@@ -117,7 +131,7 @@ class Sensors(Component):
     def measure(self, t, x, state, period):
         """One sample from Python: ``(y (4,), next_state)``; the same kernel the engine runs."""
         s = np.array(state, dtype=float)
-        y = type(self).kernel(self.pack(), s, float(t), tuple(float(v) for v in x), float(period))
+        y = type(self).kernel(self.engine_pack(period), s, float(t), tuple(float(v) for v in x), float(period))
         return np.array(y), s
 
 

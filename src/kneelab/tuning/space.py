@@ -181,6 +181,8 @@ def bound_names_table() -> str:
 
     rows = ["| controller | bound names |", "|---|---|"]
     for name, cls in REGISTRY["controller"].items():
+        if not cls.__module__.startswith("kneelab."):  # a user's (or a test's) controller: not kneelab's docs
+            continue
         elems = element_names(cls)
         fields = {}
         for k, (f, _i) in elems.items():
