@@ -231,3 +231,14 @@ def test_under_the_stance_load_adaptation_pays_off():
     assert rms["adaptive-backstepping"] < 0.2 * rms["backstepping"]
     assert rms["backstepping-sliding-mode"] < 0.3 * rms["backstepping"]
     assert base.replace(disturbances=(kneelab.disturbances.GaitMoment(period=1.0),)).warnings()
+
+
+def test_a_csv_path_to_another_file_does_not_echo_its_content(tmp_path, capsys):
+    secret = tmp_path / "secret.txt"
+    secret.write_text("name,password\nroot,hunter2-very-secret\n")
+    sc = tmp_path / "s.toml"
+    sc.write_text(f"[reference]\ntype = 'csv'\npath = '{secret}'\n[controller]\ntype = 'backstepping'\n")
+    assert main(["simulate", str(sc), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "secret.txt" in err and "row 2, column 1" in err
+    assert "hunter2" not in err and "password" not in err

@@ -138,17 +138,23 @@ def _read_columns(text: str, where: str) -> dict:
     if not rows:
         raise ConfigError(f"{where}: the file is empty; give a header row and one row per sample")
     head = [h.strip() for h in rows[0]]
+    gait_header = "percent" in head
     cols = {h: [] for h in head}
     for i, row in enumerate(rows[1:], start=2):
         if len(row) != len(head):
             raise ConfigError(f"{where}: row {i} has {len(row)} values but the header has {len(head)} columns")
-        for h, v in zip(head, row):
+        for j, (h, v) in enumerate(zip(head, row)):
+            # a file whose header is not a gait CSV's (no 'percent' column) is not echoed: a mistyped
+            # path must not print another file's content
+            name = repr(h) if gait_header else str(j + 1)
+            shown = f"{v.strip()[:20]!r} " if gait_header else ""
             try:
                 x = float(v)
             except ValueError:
-                raise ConfigError(f"{where}: row {i}, column {h!r}: {v.strip()!r} is not a number") from None
+                raise ConfigError(f"{where}: row {i}, column {name}: {shown}is not a number; below its header a gait CSV "
+                                  "holds numbers only (docs/gait.md)") from None
             if not math.isfinite(x):
-                raise ConfigError(f"{where}: row {i}, column {h!r}: {v.strip()!r} is not finite; give a number")
+                raise ConfigError(f"{where}: row {i}, column {name}: {shown}is not finite; give a number")
             cols[h].append(x)
     return {h: np.array(v) for h, v in cols.items()}
 
@@ -200,7 +206,8 @@ def read_cycle_csv(path) -> Cycle:
     c = _read_columns(text, where)
     for col in ("percent", "hip_deg", "knee_deg"):
         if col not in c:
-            raise ConfigError(f"{where}: column {col!r} is missing; the header must have percent, hip_deg, knee_deg (has {', '.join(c)})")
+            raise ConfigError(f"{where}: column {col!r} is missing; the header must have percent, hip_deg, knee_deg "
+                              f"(it has {len(c)} other columns)")
     pct = c["percent"]
     if len(pct) < 8:
         raise ConfigError(f"{where}: {len(pct)} rows is too few for a gait cycle; give at least 8 (e.g. every 2 %)")
