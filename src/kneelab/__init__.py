@@ -4,7 +4,7 @@ Conventions (docs/conventions.md): q = [theta1, theta2] absolute link angles fro
 (the paper's eq. 1), x = [q, qd], arrays time-first (N, 2), SI units throughout.
 """
 
-from . import controllers, disturbances, metrics, references, scenarios, schema
+from . import controllers, disturbances, metrics, references, runtime, scenarios, schema
 from .check import check_controller
 from .config import load_scenario, scenario_from_dict, scenario_to_toml
 from .controllers import (
@@ -56,6 +56,7 @@ __all__ = [
     "metrics",
     "references",
     "register",
+    "runtime",
     "scenario_from_dict",
     "scenario_to_toml",
     "scenarios",

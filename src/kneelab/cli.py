@@ -69,13 +69,29 @@ def _cmd_simulate(args) -> int:
     for w in warnings:
         print(f"kneelab: warning: {_shorten(_line(w))}", file=sys.stderr)
     resolved = scenario_to_toml(scenario)
-    result = simulate(scenario, engine=args.engine, throw=False, progress=not args.quiet)
+    extra = {}
+    if scenario.supervisor is not None or scenario.faults:
+        # behind a supervisor, with faults: tick by tick (kneelab.runtime.sil), on simulated time
+        from .runtime.sil import simulate_sil
+
+        if args.engine != "compiled":
+            raise ConfigError("--engine python does not apply to a scenario with [supervisor] or [[fault]] (it runs tick by tick)")
+        run = simulate_sil(scenario, progress=not args.quiet)
+        result = run.result
+        extra["events.csv"] = run.events_csv()
+    else:
+        result = simulate(scenario, engine=args.engine, throw=False, progress=not args.quiet)
     summary = metrics.summary(result)
+    if extra:
+        summary.update(run.fault_metrics)
+        summary["events"] = len(run.events)
     summary["warnings"] = warnings
     with Staged(args.out) as st:
         st.write("result.csv", result.to_csv())
         st.write("metrics.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
         st.write("scenario.toml", resolved)
+        for name, text in extra.items():
+            st.write(name, text)
         rms = ", ".join("non-finite" if v is None else f"{v:.4g}" for v in summary["rms_error"])
         _say(f"{_line(scenario.name)}: {_line(result.message)}; RMS error [{rms}] rad")  # stdout works
         st.commit()
@@ -145,6 +161,46 @@ def _cmd_tune(args) -> int:
         return 128 + int(signum)
 
 
+def _cmd_run(args) -> int:
+    import json
+
+    from . import metrics
+    from ._io import Staged, check_out_dir
+    from .config import load_scenario, scenario_to_toml
+    from .runtime.sil import check_rate, preflight, simulate_sil
+
+    check_out_dir(args.out)
+    scenario = load_scenario(args.scenario)
+    if args.rate is not None:
+        check_rate(args.rate, scenario)
+    sc = scenario.replace(**({"control_period": 1.0 / args.rate} if args.rate is not None else {}),
+                          **({"duration": args.duration} if args.duration is not None else {}))
+    if args.realtime:
+        preflight(sc)  # refuses a rate this machine cannot hold, before the run
+    run = simulate_sil(sc, realtime=args.realtime, progress=not args.quiet)
+    summary = metrics.summary(run.result)
+    summary.update(run.fault_metrics)
+    summary["events"] = len(run.events)
+    timing = run.timing()
+    summary["timing"] = timing
+    with Staged(args.out) as st:
+        st.write("result.csv", run.result.to_csv())
+        st.write("metrics.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        st.write("scenario.toml", scenario_to_toml(sc))
+        st.write("events.csv", run.events_csv())
+        st.write("timing.csv", run.timing_csv())
+        _say(f"{_line(sc.name)}: {timing['ticks']} ticks at {1 / timing['period_s']:g} Hz "
+             f"({'real time' if args.realtime else 'simulated clock'}); jitter p50 {timing['jitter_p50_s'] * 1e6:.0f} us, "
+             f"p99 {timing['jitter_p99_s'] * 1e6:.0f} us, max {timing['jitter_max_s'] * 1e6:.0f} us; missed deadlines "
+             f"{timing['missed_deadlines']}; loop CPU share {100 * timing['cpu_share']:.1f} %; supervisor events {len(run.events)}")
+        st.commit()
+    _say(f"wrote {_line(args.out)}/")
+    if not run.result.success:
+        print(f"kneelab: {_shorten(_line(run.result.message))}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _cmd_stability_map(args) -> int:
     from . import stability
     from ._io import check_out_dir, write_all
@@ -192,6 +248,16 @@ def _cmd_scenario(args) -> int:
     return 0
 
 
+def _float(flag):
+    def conv(text):
+        try:
+            return float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{flag} {text[:80]!r} is not a number") from None
+
+    return conv
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2
         self.exit(2, f"kneelab: error: {message} (see 'kneelab --help')\n")
@@ -222,6 +288,15 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--scheduler", default=None, help="address of a dask scheduler (default: a LocalCluster)")
     m.add_argument("--quiet", action="store_true", help="no progress bar")
     m.set_defaults(func=_cmd_compare)
+    rn = sub.add_parser("run", help="run a scenario's controller tick by tick behind the supervisor, on the simulated "
+                                    "leg (software in the loop); --realtime paces it by the wall clock (docs/hardware.md)")
+    rn.add_argument("scenario", help="path of the scenario .toml file")
+    rn.add_argument("--out", required=True, help="output directory (result.csv, metrics.json, events.csv, timing.csv)")
+    rn.add_argument("--realtime", action="store_true", help="run at wall-clock pace (default: a simulated clock, as fast as possible)")
+    rn.add_argument("--rate", type=_float("--rate"), default=None, help="control rate [Hz] (default: the scenario's)")
+    rn.add_argument("--duration", type=_float("--duration"), default=None, help="seconds (default: the scenario's)")
+    rn.add_argument("--quiet", action="store_true", help="no progress bar")
+    rn.set_defaults(func=_cmd_run)
     from .tuning.cli import add_parser as add_tune
 
     add_tune(sub, _cmd_tune)

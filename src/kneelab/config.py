@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import math
 import tomllib
 from pathlib import Path
 
@@ -19,7 +20,7 @@ from .schema import _kind_of, _safe, _short, from_table, spec_fields, to_table
 from .sensors import Sensors
 
 TOP_KEYS = ("name", "description", "model", "plant", "controller", "reference", "disturbance", "sensors", "simulation",
-            "uncertainty")
+            "uncertainty", "supervisor", "fault", "tuning")  #: [tuning] is kneelab tune's (docs/tuning.md); a scenario ignores it
 PARAM_KEYS = tuple(LegParams.__dataclass_fields__)
 MODEL_KEYS = ("preset", "gravity", "actuated", *PARAM_KEYS)
 PLANT_TABLE_KEYS = (*PARAM_KEYS, "scale")
@@ -125,8 +126,20 @@ def scenario_from_dict(d: dict, name: str = "scenario", base_dir=None) -> Scenar
         from .uncertainty import Uncertainty
 
         unc = Uncertainty.from_table(d["uncertainty"])
+    sup = None
+    if "supervisor" in d:
+        from .runtime.supervisor import Supervisor
+
+        sup_t = _table(d["supervisor"], "supervisor")
+        _check_keys(sup_t, [f.name for f in spec_fields(Supervisor)], "supervisor")
+        sup = Supervisor(**sup_t)
+    faults = ()
+    if "fault" in d:
+        from .runtime.faults import faults_from_tables
+
+        faults = faults_from_tables(d["fault"], math.inf)
     return Scenario(model=model, plant=plant, controller=ctrl, reference=ref, disturbances=dists, sensors=sensors,
-                    name=nm, description=desc, uncertainty=unc, **sim_t)
+                    name=nm, description=desc, uncertainty=unc, supervisor=sup, faults=faults, **sim_t)
 
 
 def _show_path(path) -> str:
@@ -246,6 +259,12 @@ def scenario_to_dict(sc: Scenario) -> dict:
     }
     if sc.uncertainty is not None:
         d["uncertainty"] = sc.uncertainty.to_table()
+    if sc.supervisor is not None:
+        sup = to_table(sc.supervisor)
+        sup.pop("type")
+        d["supervisor"] = sup
+    if sc.faults:
+        d["fault"] = [f.to_table() for f in sc.faults]
     return d
 
 

@@ -82,6 +82,8 @@ class Scenario(metaclass=CheckedCall):
     seed: int = 0  #: seeds the sensor noise (see seed32)
     log_every: int = 1  #: keep every k-th sample in the logs
     uncertainty: object = None  #: kneelab.uncertainty.Uncertainty: the plant spread of Monte Carlo runs (compare, tuning)
+    supervisor: object = None  #: kneelab.runtime.Supervisor: run tick by tick behind it (kneelab.runtime.sil)
+    faults: tuple = ()  #: kneelab.runtime.faults.Fault s injected in that run
     name: str = "scenario"
     description: str = ""
 
@@ -133,6 +135,21 @@ class Scenario(metaclass=CheckedCall):
 
         if self.uncertainty is not None and not isinstance(self.uncertainty, Uncertainty):
             raise ConfigError(f"uncertainty must be a kneelab.uncertainty.Uncertainty or None, got {type(self.uncertainty).__name__}")
+        from .runtime.faults import Fault
+        from .runtime.supervisor import Supervisor
+
+        if self.supervisor is not None and not isinstance(self.supervisor, Supervisor):
+            raise ConfigError(f"supervisor must be a kneelab.runtime.Supervisor or None, got {type(self.supervisor).__name__}")
+        if isinstance(self.faults, Fault):
+            raise ConfigError("faults must be a tuple of faults: write faults=(f,)")
+        try:
+            faults = tuple(self.faults)
+        except TypeError:
+            raise ConfigError(f"faults must be a tuple of kneelab.runtime.faults.Fault, got {type(self.faults).__name__}") from None
+        for f in faults:
+            if not isinstance(f, Fault):
+                raise ConfigError(f"fault {str(f)[:80]!r} is not a kneelab.runtime.faults.Fault")
+        object.__setattr__(self, "faults", faults)
         if not isinstance(self.sensors, Sensors):
             raise ConfigError(f"sensors must be a kneelab.Sensors, got {type(self.sensors).__name__}")
         object.__setattr__(self, "duration", scalar(self.duration, "simulation.duration", positive=True, high=1e9))
@@ -178,6 +195,10 @@ class Scenario(metaclass=CheckedCall):
             self.dt,
             f"simulation.duration = {self.duration:g} s is not an integer multiple of dt = {self.dt:g} s",
         )
+        for i, f in enumerate(self.faults):
+            if f.time >= self.duration:
+                raise ConfigError(f"fault[{i}].time = {f.time:g} s is outside the run (duration = {self.duration:g} s); "
+                                  "give a time before the end")
         rows = self.n_steps // self.log_every + 1
         if rows > MAX_LOG_ROWS:
             raise ConfigError(

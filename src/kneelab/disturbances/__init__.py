@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..schema import Component, REGISTRY, Vector, from_table, param, register
+from ..schema import REGISTRY, Component, Real, Vector, from_table, param, register
 
 TWO_PI = 2.0 * math.pi
 
@@ -95,6 +95,41 @@ class Step(Disturbance):
 DISTURBANCES = REGISTRY["disturbance"]
 
 
+@njit(cache=True, error_model="numpy")
+def knee_stops_kernel(p, t, x):
+    # p = low, high [rad] (knee flexion q1 - q2), stiffness [N m/rad], damping [N m s/rad]
+    phi = x[0] - x[1]
+    rate = x[2] - x[3]
+    k = 0.0
+    if phi < p[0]:
+        k = p[2] * (phi - p[0]) + p[3] * min(rate, 0.0)
+    elif phi > p[1]:
+        k = p[2] * (phi - p[1]) + p[3] * max(rate, 0.0)
+    # the stop's torque k acts on the knee: on the shank (theta2) as -(-k) and on the thigh as -k; F
+    # enters as M qdd + C qd + G + F = tau, so F = (k, -k)
+    return k, -k
+
+
+@register("disturbance", "knee-stops")
+@dataclass(frozen=True, eq=False)
+class KneeStops(Disturbance):
+    """The prosthesis's mechanical hard stops: a stiff spring-damper that pushes the knee's flexion
+    ``q1 - q2`` back inside ``[low, high]`` (the damping only while it moves further out)."""
+
+    limits: np.ndarray = param((-0.0873, 2.0944), Vector(broadcast=False, unit="rad", names="low, high"),
+                               "the stops' knee flexion angles (default -5 and 120 deg)")
+    stiffness: float = param(10000.0, Real(positive=True, unit="N m/rad"), "the stops' stiffness")
+    damping: float = param(50.0, Real(nonnegative=True, unit="N m s/rad"), "the stops' damping while pressed further")
+
+    kernel = knee_stops_kernel
+
+    def validate(self):
+        from ..errors import ConfigError
+
+        if not self.limits[0] < self.limits[1]:
+            raise ConfigError(f"disturbance knee-stops limits = {self.limits.tolist()} must be [low, high] with low < high")
+
+
 def make_disturbance(kind: str, **kwargs):
     return from_table("disturbance", {"type": kind, **kwargs})
 
@@ -109,4 +144,4 @@ def total(disturbances, t, x) -> np.ndarray:
 
 from .gait_moment import GaitMoment  # noqa: E402  (registers "gait-moment")
 
-__all__ = ["GaitMoment", "DISTURBANCES", "Constant", "Disturbance", "Sine", "Step", "make_disturbance", "total"]
+__all__ = ["GaitMoment", "DISTURBANCES", "Constant", "Disturbance", "KneeStops", "Sine", "Step", "make_disturbance", "total"]

@@ -1,0 +1,341 @@
+"""Software in the loop: the runtime controller and its supervisor drive a simulated leg through an
+actuator interface, tick by tick, on an injected clock.
+
+* :class:`SimulatedLeg` is the actuator: ``read()`` gives what the sensors measure now (the
+  scenario's sensor model, its noise stream), ``command(tau)`` holds a torque, ``advance()``
+  integrates the leg over one control period (the engine's RK4, its disturbances, its knee-only
+  mode). It also reads a redundant angle per joint (a motor-side encoder: the true angle).
+* :func:`run_loop` is the loop a device runs: read, (inject faults), ``ctl.step``, command, wait
+  for the next tick. With :class:`SimClock` it runs as fast as the machine allows; with
+  :class:`WallClock` at wall-clock pace (``kneelab run --realtime``), recording when each tick
+  started and how long its work took.
+
+With no faults and a supervisor that lets the torque through, a SIL run is the engine's run of
+the same scenario, bit for bit (tested): what the simulator predicts is what the loop does.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ConfigError
+
+
+class SimClock:
+    """Simulated time: ``sleep_until`` jumps to the deadline at once."""
+
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+    def sleep_until(self, t: float) -> None:
+        if t > self.now:
+            self.now = t
+
+
+
+class WallClock:
+    """``time.monotonic`` from the start, sleeping to each deadline (the last 0.5 ms spun)."""
+
+    SPIN = 5e-4
+
+    def __init__(self):
+        self.t0 = time.monotonic()
+
+    def __call__(self) -> float:
+        return time.monotonic() - self.t0
+
+    def sleep_until(self, t: float) -> None:
+        while True:
+            d = t - self()
+            if d <= 0:
+                return
+            if d > self.SPIN:
+                time.sleep(d - self.SPIN)
+
+
+class SimulatedLeg:
+    """The scenario's plant behind an actuator interface (see the module docstring)."""
+
+    def __init__(self, scenario):
+        from ..engine import _engine, _packed
+        from ..scenario import seed32
+
+        self.scenario = sc = scenario
+        p = _packed(sc)
+        self._mod = _engine(sc)[1]
+        self._pp = np.ascontiguousarray(p.pp)
+        self._pr = p.pr
+        self._ps = p.ps
+        self._pds = p.pds
+        self._ss0 = p.ss0
+        self._x0 = np.asarray(p.x0, dtype=float)
+        self.dt, self.nsub, self.period = sc.dt, sc.steps_per_control, sc.control_period
+        self.vmax = sc.max_velocity
+        self._seed = seed32(sc.seed)
+        self.knee = sc.model.actuated == "knee"
+        self.reset()
+
+    def reset(self):
+        self.x = self._x0.copy()
+        self.k = 0
+        self.u = np.zeros(2)
+        self.f = np.zeros(2)
+        self.ss = self._ss0.copy()
+        self._y = np.zeros(4)
+        self.failed = None
+        self._mod.seed(self._seed)
+
+    @property
+    def t(self) -> float:
+        return self.k * self.dt
+
+    def read(self):
+        """(t, q (2,), qd (2,), q_redundant (2,)) measured now."""
+        self._mod.measure(self._pr, self._ps, self.ss, self.t, self.x, self.period, self._y)
+        return self.t, self._y[:2].copy(), self._y[2:].copy(), self.x[:2].copy()
+
+    def command(self, tau) -> None:
+        self.u[0] = 0.0 if self.knee else float(tau[0])
+        self.u[1] = float(tau[1])
+
+    def advance(self) -> bool:
+        """One control period with the held torque; False (and ``failed`` = (t, state)) if the
+        leg's state diverged."""
+        bad = self._mod.advance(self._pp, self._pr, *self._pds, self.x, self.u[0], self.u[1], self.k, self.dt, self.nsub,
+                                self.vmax, self.f)
+        if bad >= 0:
+            self.failed = (bad * self.dt, self.x.copy())
+            self.k = bad
+            return False
+        self.k += self.nsub
+        return True
+
+
+@dataclass
+class LoopLog:
+    t: list = field(default_factory=list)  #: the tick's nominal time [s]
+    x: list = field(default_factory=list)  #: the leg's true state at the tick
+    y: list = field(default_factory=list)  #: what the controller was given (q, qd)
+    tau: list = field(default_factory=list)  #: the supervised command
+    ctrl: list = field(default_factory=list)  #: the controller's own torque (NaN: not run)
+    cs: list = field(default_factory=list)  #: the controller's state in force at the tick
+    f: list = field(default_factory=list)  #: the disturbance at the tick
+    start: list = field(default_factory=list)  #: clock time the tick began
+    work: list = field(default_factory=list)  #: clock time its work took (read to command)
+
+
+def run_loop(ctl, leg, duration: float, clock=None, faults=(), progress=None) -> LoopLog:
+    """Run ``ctl`` on ``leg`` for ``duration`` seconds of ticks (see the module docstring)."""
+    from .faults import Injector
+
+    clock = clock if clock is not None else SimClock()
+    ctl.clock = clock
+    period = leg.period
+    n = int(round(duration / period))
+    inj = Injector(faults, period, getattr(leg.scenario.sensors, "velocity", "measured") == "differentiated")
+    log = LoopLog()
+    t0 = clock()
+    for i in range(n + 1):
+        deadline = t0 + i * period
+        clock.sleep_until(deadline)
+        start = clock()
+        log.cs.append(ctl.controller_state)
+        t, q, qd, qa = leg.read()
+        ts, qm, qdm, qam, late, error = inj.apply(t, q, qd, qa)
+        if error:
+            tau = ctl.step_error(ts, qm, qdm, late=bool(late))
+        else:
+            tau = ctl.step(ts, qm, qdm, qam, late=True if late else None, event_time=t)
+        log.t.append(t)
+        log.x.append(leg.x.copy())
+        log.y.append((*qm, *qdm))
+        log.tau.append(tau)
+        log.ctrl.append(ctl.last_controller_torque)
+        leg.command(tau)
+        log.work.append(clock() - start)
+        log.start.append(start - deadline)
+        if i == n:
+            break
+        ok = leg.advance()
+        log.f.append(leg.f.copy())
+        if not ok:
+            break
+        if progress is not None:
+            progress(1)
+    log.f.append(leg.f.copy())
+    return log
+
+
+def check_rate(rate: float, scenario) -> float:
+    """The control period of ``--rate`` Hz, refused when it is not a multiple of the scenario's dt
+    or when this machine cannot hold it (a tick's work measured here, before the run)."""
+    if not (isinstance(rate, (int, float)) and math.isfinite(rate) and 0 < rate <= 20_000):
+        raise ConfigError(f"--rate {rate!r} must be a number of Hz from 1 to 20000")
+    period = 1.0 / rate
+    steps = period / scenario.dt
+    if abs(steps - round(steps)) > 1e-9 * max(1.0, steps) or round(steps) < 1:
+        raise ConfigError(
+            f"--rate {rate:g} Hz: the control period {period:g} s is not a whole multiple of the scenario's "
+            f"dt = {scenario.dt:g} s; choose a rate such as {1.0 / scenario.dt / max(1, round(steps)):g} Hz"
+        )
+    return period
+
+
+def _stats(t, q, ref, tau, period, lim, knee):
+    """The metrics' sums over the ticks (the engine's are over every integration step)."""
+    e = q - ref[:, :2]
+    n = len(t)
+    rate = np.diff(tau, axis=0) / period if n > 1 else np.zeros((0, 2))
+    sat = np.abs(tau) >= lim * (1.0 - 1e-12)
+    if knee:
+        sat[:, 0] = False
+    return {
+        "rms_error": np.sqrt(np.mean(e * e, axis=0)), "max_abs_error": np.max(np.abs(e), axis=0),
+        "rms_torque": np.sqrt(np.mean(tau * tau, axis=0)),
+        "rms_torque_rate": np.sqrt(np.mean(rate * rate, axis=0)) if len(rate) else np.zeros(2),
+        "saturated_fraction": np.mean(sat, axis=0), "rms_knee_error": float(np.sqrt(np.mean((e[:, 0] - e[:, 1]) ** 2))),
+        "samples": n,
+    }
+
+
+def result_of(scenario, log: LoopLog, ctl, leg, faults=()):
+    """A :class:`kneelab.Result` of the loop's ticks (one row per tick), with ``events`` and the
+    fault metrics in ``extra``."""
+    from ..result import Result
+    from .faults import score
+
+    t = np.array(log.t)
+    x = np.array(log.x).reshape(-1, 4)
+    kern, pr = type(scenario.reference).kernel, scenario.reference.pack()
+    ref = np.array([kern(pr, float(tk))[:4] for tk in t]).reshape(-1, 4)
+    tau = np.array(log.tau).reshape(-1, 2)
+    if leg.knee:
+        tau = tau.copy()
+        tau[:, 0] = np.nan  # the wearer's hip torque is not computed tick by tick
+    f = np.array(log.f[: len(t)]).reshape(-1, 2)
+    ok = leg.failed is None
+    msg = f"completed {scenario.duration:g} s (tick by tick, {1 / leg.period:g} Hz)" if ok else (
+        f"diverged at t = {leg.failed[0]:.6g} s, state {leg.failed[1].tolist()}")
+    stats = _stats(t, x[:, :2], ref, np.nan_to_num(tau), leg.period, ctl.limit, leg.knee)
+    cs = np.array(log.cs[: len(t)]).reshape(len(t), -1)
+    r = Result(t, x[:, :2], x[:, 2:], ref[:, :2], ref[:, 2:], tau, f, cs, np.array(log.y).reshape(-1, 4),
+               ok, msg, "sil", tuple(ctl.state_names), stats, None if ok else leg.failed[0], None if ok else leg.failed[1], scenario)
+    return r, score(faults, ctl.events, leg.period)
+
+
+@dataclass
+class SilRun:
+    """A software-in-the-loop run: the Result (one row per tick), the supervisor's events, the
+    fault metrics, and the loop's timing."""
+
+    result: object
+    events: list
+    fault_metrics: dict
+    log: LoopLog
+    period: float
+    realtime: bool
+
+    def events_csv(self) -> str:
+        lines = ["t,kind,joint,value,action"]
+        for e in self.events:
+            lines.append(f"{e.t!r},{e.kind},{e.joint},{e.value!r},{e.action}")
+        return "\n".join(lines) + "\n"
+
+    def timing(self) -> dict:
+        """Loop-period jitter (how late each tick started) p50/p99/max [s], missed deadlines, and
+        the loop's CPU share (its work over the wall time)."""
+        late = np.asarray(self.log.start)
+        work = np.asarray(self.log.work)
+        missed = int(np.sum(late + work > self.period))
+        total = len(late) * self.period
+        return {
+            "ticks": len(late), "period_s": self.period, "realtime": self.realtime,
+            "jitter_p50_s": float(np.percentile(late, 50)) if len(late) else 0.0,
+            "jitter_p99_s": float(np.percentile(late, 99)) if len(late) else 0.0,
+            "jitter_max_s": float(np.max(late)) if len(late) else 0.0,
+            "work_p50_s": float(np.percentile(work, 50)) if len(work) else 0.0,
+            "work_max_s": float(np.max(work)) if len(work) else 0.0,
+            "missed_deadlines": missed, "cpu_share": float(np.sum(work) / total) if total else 0.0,
+        }
+
+    def timing_csv(self) -> str:
+        lines = ["tick,t,start_late_s,work_s"]
+        for i, (t, a, w) in enumerate(zip(self.log.t, self.log.start, self.log.work)):
+            lines.append(f"{i},{t!r},{a!r},{w!r}")
+        return "\n".join(lines) + "\n"
+
+
+def simulate_sil(scenario, *, realtime: bool = False, rate: float | None = None, duration: float | None = None,
+                 clock=None, progress: bool = False) -> SilRun:
+    """Run ``scenario`` tick by tick: its controller in a :class:`RuntimeController` behind its
+    supervisor (the default one if it has none), its faults injected, on the simulated leg;
+    ``rate`` [Hz] overrides its control rate, ``duration`` [s] its length; ``realtime`` paces the
+    loop by the wall clock."""
+    from .core import RuntimeController
+
+    sc = scenario
+    changes = {}
+    if rate is not None:
+        changes["control_period"] = check_rate(rate, sc)
+    if duration is not None:
+        if not (isinstance(duration, (int, float)) and math.isfinite(duration) and 0 < duration <= 86400):
+            raise ConfigError(f"--duration {duration!r} must be a number of seconds from 0 to 86400")
+        changes["duration"] = float(duration)
+    if changes:
+        sc = sc.replace(**changes)
+    ctl = RuntimeController(sc, clock=clock or time.monotonic)
+    leg = SimulatedLeg(sc)
+    if clock is None:
+        clock = WallClock() if realtime else SimClock()
+    bar = None
+    if progress:
+        import sys
+
+        from tqdm import tqdm
+
+        bar = tqdm(total=int(round(sc.duration / leg.period)), unit="tick", desc="run", leave=False,
+                   disable=not sys.stderr.isatty())
+    try:
+        log = run_loop(ctl, leg, sc.duration, clock=clock, faults=sc.faults, progress=bar.update if bar else None)
+    finally:
+        if bar is not None:
+            bar.close()
+    result, fm = result_of(sc, log, ctl, leg, sc.faults)
+    return SilRun(result, list(ctl.events), fm, log, leg.period, realtime)
+
+
+PREFLIGHT_TICKS = 200
+PREFLIGHT_SHARE = 0.8  #: a tick's work (p99) may take at most this share of the period
+
+
+def preflight(scenario) -> dict:
+    """Time ``PREFLIGHT_TICKS`` ticks of the loop's work on a simulated clock; refuse (ConfigError)
+    a control rate whose period this machine cannot hold: p99 work above 80 % of the period."""
+    from .core import RuntimeController
+
+    sc = scenario.replace(faults=())
+    ctl = RuntimeController(sc, clock=WallClock())
+    leg = SimulatedLeg(sc)
+    real = []
+    n = min(PREFLIGHT_TICKS, int(round(sc.duration / sc.control_period)))
+    for _ in range(max(n, 10)):
+        a = time.perf_counter()
+        t, q, qd, qa = leg.read()
+        leg.command(ctl.step(t, q, qd, qa, late=False))
+        leg.advance()
+        real.append(time.perf_counter() - a)
+    p99 = float(np.percentile(real, 99))
+    period = scenario.control_period
+    if p99 > PREFLIGHT_SHARE * period:
+        raise ConfigError(
+            f"this machine cannot hold {1 / period:g} Hz: one tick (read, control, command, integrate) takes "
+            f"{p99 * 1e6:.0f} us (p99 of {len(real)}) here and the period is {period * 1e6:.0f} us; lower --rate"
+        )
+    return {"tick_p99_s": p99, "tick_p50_s": float(np.median(real))}

@@ -1,0 +1,205 @@
+"""Software in the loop: the loop on the simulated leg is the engine's run, bit for bit; every fault
+type is detected within its bound, with no false alarm; the real-time loop keeps its pace; bad
+input is refused before anything runs."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import kneelab
+from kneelab.runtime import Supervisor
+from kneelab.runtime.faults import Fault
+from kneelab.runtime.sil import SimClock, simulate_sil
+
+ROOT = Path(__file__).resolve().parents[1]
+SCEN = ROOT / "examples" / "scenarios"
+FAULTS = ROOT / "examples" / "faults"
+
+TRANSPARENT = Supervisor(knee_limits_rad=[-100, 100], thigh_limits_rad=[-100, 100], max_velocity_rad_s=1e9,
+                         max_torque_slew_Nm_s=1e15, spike_margin_rad=1e9, stuck_ticks=100_000, max_torque_Nm=100.0)
+
+#: detection bound per fault type, in ticks after the fault's start (the supervisor's settings:
+#: stale_ticks = 2, deadline_misses = 3; a stuck encoder needs stuck_ticks = 10 and enough motion)
+BOUND_TICKS = {"nan": 0, "spike": 0, "dropout": 1, "deadline-miss": 2, "controller-error": 0, "drift": 25, "stuck": 30}
+
+
+@pytest.mark.parametrize("name", ["walk-knee-free", "paper-abc-vector", "walk-free"])
+def test_the_loop_on_the_simulated_leg_is_the_engines_run_bit_for_bit(name):
+    sc = kneelab.load_scenario(SCEN / f"{name}.toml").replace(duration=2.0, supervisor=TRANSPARENT)
+    r = kneelab.simulate(sc.replace(supervisor=None))
+    run = simulate_sil(sc, clock=SimClock())
+    ks = np.arange(0, len(r.t), sc.steps_per_control)
+    s = run.result
+    assert np.array_equal(s.t, r.t[ks])
+    assert np.array_equal(s.q, r.q[ks]) and np.array_equal(s.qd, r.qd[ks])
+    j = [1] if sc.model.actuated == "knee" else [0, 1]
+    assert np.array_equal(s.tau[:, j], r.tau[ks][:, j])
+    assert np.array_equal(s.measured, r.measured[ks])
+    assert np.array_equal(s.controller_state, r.controller_state[ks]) and s.state_names == r.state_names
+    assert run.events == [] and s.success
+
+
+def test_the_simulated_leg_sees_a_flipped_torque():
+    """Not vacuous: the same loop with the knee torque's sign flipped gives another motion."""
+    sc = kneelab.load_scenario(SCEN / "walk-knee-free.toml").replace(duration=1.0)
+    from kneelab.runtime.sil import SimulatedLeg
+
+    a, b = SimulatedLeg(sc), SimulatedLeg(sc)
+    for _ in range(50):
+        a.command([0.0, 5.0])
+        b.command([0.0, -5.0])
+        a.advance()
+        b.advance()
+    assert abs(a.x[1] - b.x[1]) > 1e-3
+
+
+@pytest.mark.parametrize("path", sorted(FAULTS.glob("*.toml")), ids=lambda p: p.stem)
+def test_every_example_fault_is_detected_within_its_bound_without_false_alarms(path):
+    sc = kneelab.load_scenario(path)
+    run = simulate_sil(sc)
+    fm = run.fault_metrics
+    f = sc.faults[0]
+    assert fm["faults_injected"] == 1 and fm["faults_detected"] == 1, run.events
+    assert fm["false_alarms"] == 0, run.events
+    assert fm["detection_latency_s"][0] <= BOUND_TICKS[f.type] * sc.control_period + 1e-12
+    first = next(e for e in run.events if e.kind == f.type)
+    assert first.t >= f.time - 1e-12
+    if f.type != "dropout":  # a dropout's first stale sample is held; the second is the fault
+        assert run.events[0].kind == f.type
+    assert any(e.action == "safe-mode" for e in run.events)
+    # after the fault: passive damping within the limit, finite throughout
+    s = run.result
+    after = s.t >= first.t
+    assert np.all(np.isfinite(s.tau[:, 1])) and np.all(np.abs(s.tau[after, 1]) <= 100.0)
+
+
+def test_clean_walking_at_every_speed_raises_no_false_alarm(tmp_path):
+    """No fault check fires on clean walking; a limit event only where the knee really went beyond
+    its range (ABC with gamma 10 hyperextends the knee at the fast speeds: a true alarm)."""
+    for speed in ("very-slow", "slow", "free", "fast", "very-fast"):
+        text = (SCEN / "walk-knee-free.toml").read_text().replace('speed = "free"', f'speed = "{speed}"')
+        p = tmp_path / f"walk-{speed}.toml"
+        p.write_text(text + "\n[[disturbance]]\ntype = \"knee-stops\"\n\n[supervisor]\n")
+        sc = kneelab.load_scenario(p)
+        for seed in (1, 2):
+            run = simulate_sil(sc.replace(seed=seed, duration=4.0))
+            assert run.fault_metrics["false_alarms"] == 0, (speed, seed, run.events[:3])
+            lo, hi = sc.supervisor.knee_limits_rad
+            knee = run.result.q[:, 0] - run.result.q[:, 1]
+            beyond = (knee < lo - 0.005) | (knee > hi + 0.005)
+            if run.events:
+                e = run.events[0]
+                assert e.kind == "joint-limit" and e.action == "safe-mode"
+                k = int(round(e.t / sc.control_period))
+                assert knee[k] < lo + 0.005 or knee[k] > hi - 0.005  # the true knee was at or beyond its limit
+            else:
+                assert not beyond.any(), (speed, seed)
+
+
+def test_kneelab_simulate_of_a_fault_scenario_writes_events_and_metrics(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "kneelab", "simulate", str(FAULTS / "spike.toml"), "--out", str(tmp_path / "o"),
+                        "--quiet"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    ev = (tmp_path / "o" / "events.csv").read_text().splitlines()
+    assert ev[0] == "t,kind,joint,value,action"
+    t, kind, joint, value, action = ev[1].split(",")
+    assert kind == "spike" and joint == "2" and action == "safe-mode" and abs(float(t) - 2.0) < 1e-9
+    assert float(value) == pytest.approx(0.2, abs=0.02)
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert m["faults_injected"] == 1 and m["faults_detected"] == 1 and m["false_alarms"] == 0
+    assert m["detection_latency_s"] == [0.0]
+    # the resolved scenario reads back with its supervisor and fault
+    back = kneelab.load_scenario(tmp_path / "o" / "scenario.toml")
+    assert back.faults == kneelab.load_scenario(FAULTS / "spike.toml").faults and back.supervisor is not None
+
+
+def test_realtime_loop_keeps_its_pace(tmp_path):
+    out = tmp_path / "rt"
+    import time
+
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-m", "kneelab", "run", str(SCEN / "walk-knee-free.toml"), "--realtime", "--rate", "500",
+                        "--duration", "2", "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=120)
+    wall = time.monotonic() - t0
+    assert r.returncode == 0, r.stderr
+    assert "jitter p50" in r.stdout
+    m = json.loads((out / "metrics.json").read_text())
+    tm = m["timing"]
+    assert tm["ticks"] == 1001 and tm["realtime"]
+    assert wall >= 2.0  # it waited for the wall clock
+    assert tm["missed_deadlines"] <= 0.5 * tm["ticks"]  # loose: CI machines are noisy (docs/hardware.md has the numbers)
+    rows = (out / "timing.csv").read_text().splitlines()
+    assert rows[0] == "tick,t,start_late_s,work_s" and len(rows) == 1 + 1001
+
+
+def test_the_simulated_clock_runs_faster_than_real_time(tmp_path):
+    import time
+
+    sc = kneelab.load_scenario(SCEN / "walk-knee-free.toml").replace(duration=5.0)
+    simulate_sil(sc.replace(duration=0.1))
+    t0 = time.monotonic()
+    run = simulate_sil(sc)
+    assert time.monotonic() - t0 < 5.0 and len(run.result.t) == 2501
+
+
+@pytest.mark.parametrize("fault, match", [
+    ('type = "melt"\ntime = 1.0', "fault.type = 'melt' is unknown"),
+    ('type = "nan"\njoint = 3\ntime = 1.0', "joint = 3 does not exist"),
+    ('type = "nan"\ntime = 99.0', "outside the run"),
+    ('type = "spike"\ntime = 1.0\nmagnitude = 0', "do nothing"),
+    ('type = "nan"\ntime = -1.0', "must be a finite number of seconds"),
+    ('type = "nan"\ntime = 1.0\nwhen = 2', "unknown key fault"),
+])
+def test_bad_faults_are_refused_exit_2_nothing_written(tmp_path, fault, match):
+    p = tmp_path / "f.toml"
+    p.write_text((SCEN / "walk-knee-free.toml").read_text() + f"\n[[fault]]\n{fault}\n")
+    r = subprocess.run([sys.executable, "-m", "kneelab", "simulate", str(p), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and match in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--rate", "300"], "not a whole multiple"),
+    (["--rate", "0"], "--rate 0"),
+    (["--rate", "x"], "is not a number"),
+    (["--duration", "-1"], "duration"),
+])
+def test_run_refuses_bad_rates_before_the_run(tmp_path, args, match):
+    r = subprocess.run([sys.executable, "-m", "kneelab", "run", str(SCEN / "walk-knee-free.toml"), "--out", str(tmp_path / "o"),
+                        *args], capture_output=True, text=True)
+    assert r.returncode == 2 and match in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_rate_the_machine_cannot_hold_is_refused(monkeypatch):
+    from kneelab.errors import ConfigError
+    from kneelab.runtime import sil
+
+    sc = kneelab.load_scenario(SCEN / "walk-knee-free.toml")
+    sil.preflight(sc)  # 500 Hz: held
+    monkeypatch.setattr(sil, "PREFLIGHT_SHARE", 1e-9)
+    with pytest.raises(ConfigError, match="cannot hold 500 Hz"):
+        sil.preflight(sc)
+
+
+def test_limits_with_low_above_high_are_refused(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text((SCEN / "walk-knee-free.toml").read_text() + "\n[supervisor]\nknee_limits_rad = [1.0, 0.5]\n")
+    r = subprocess.run([sys.executable, "-m", "kneelab", "run", str(p), "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert r.returncode == 2 and "low < high" in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_fault_object_round_trips_and_checks_its_fields():
+    f = Fault(type="drift", time=1.0, joint=2, magnitude=0.3)
+    assert Fault(**f.to_table()) == f
+    assert Fault(type="spike", time=0.5).magnitude == 0.2
+    assert math.isfinite(Fault(type="nan", time=0.0).magnitude)
