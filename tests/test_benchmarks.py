@@ -4,6 +4,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -19,3 +21,15 @@ def test_bench_compare_runs():
                        text=True, timeout=900)
     assert p.returncode == 0, p.stderr
     assert "runs                                   84" in p.stdout and "per run (batches) / C run" in p.stdout
+
+
+@pytest.mark.parametrize("script, args, expect", [
+    ("bench_tune.py", ["--rounds", "1", "--iterations", "3", "--agents", "8"], "tuning / C on"),
+    ("bench_runtime.py", ["--ticks", "300"], "adaptive-backstepping"),
+    ("bench_faults.py", ["--seeds", "1", "--fault-seeds", "1", "--duration", "5"], "controller-error"),
+    ("bench_realtime.py", ["--duration", "1"], "kneelab run --realtime"),
+])
+def test_the_other_benchmarks_run(script, args, expect):
+    p = subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), *args], capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr
+    assert expect in p.stdout

@@ -81,6 +81,10 @@ class SimulatedLeg:
         self._seed = seed32(sc.seed)
         self.knee = sc.model.actuated == "knee"
         self.reset()
+        # compile (or load from the cache) measure and advance now, not at a real-time loop's first tick
+        self.read()
+        self.advance()
+        self.reset()
 
     def reset(self):
         self.x = self._x0.copy()
@@ -141,6 +145,21 @@ def run_loop(ctl, leg, duration: float, clock=None, faults=(), progress=None) ->
     n = int(round(duration / period))
     inj = Injector(faults, period, getattr(leg.scenario.sensors, "velocity", "measured") == "differentiated")
     log = LoopLog()
+    import gc
+
+    paused = isinstance(clock, WallClock) and gc.isenabled()
+    if paused:  # a collection in the middle of a tick is a missed deadline: none during a real-time loop
+        gc.disable()
+    try:
+        _ticks(ctl, leg, n, period, clock, inj, log, progress)
+    finally:
+        if paused:
+            gc.enable()
+    log.f.append(leg.f.copy())
+    return log
+
+
+def _ticks(ctl, leg, n, period, clock, inj, log, progress):
     t0 = clock()
     for i in range(n + 1):
         deadline = t0 + i * period
@@ -169,8 +188,6 @@ def run_loop(ctl, leg, duration: float, clock=None, faults=(), progress=None) ->
             break
         if progress is not None:
             progress(1)
-    log.f.append(leg.f.copy())
-    return log
 
 
 def check_rate(rate: float, scenario) -> float:
