@@ -204,3 +204,38 @@ def test_the_key_tables_in_the_docs_are_generated_from_the_registry():
     text = (ROOT / "docs" / "scenario-files.md").read_text()
     section = text.split("<!-- keys -->\n", 1)[1].split("<!-- /keys -->", 1)[0]
     assert section == kneelab.schema.markdown_tables(), "regenerate with kneelab.schema.markdown_tables()"
+
+
+def test_ctrl_c_while_kneelab_is_still_importing_is_one_line_exit_130():
+    """The console script's entry point catches a Ctrl-C that lands inside `import kneelab`."""
+    import subprocess
+    import sys
+
+    code = (
+        "import builtins, sys\n"
+        "real = builtins.__import__\n"
+        "def imp(name, *a, **k):\n"
+        "    if name == 'kneelab.cli':\n"
+        "        raise KeyboardInterrupt\n"
+        "    return real(name, *a, **k)\n"
+        "builtins.__import__ = imp\n"
+        "import _kneelab_cli\n"
+        "sys.exit(_kneelab_cli.main())\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.returncode == 130 and p.stderr == "kneelab: interrupted; nothing was written\n", p.stderr
+
+
+def test_the_console_script_runs_through_the_entry_point():
+    import shutil
+    import subprocess
+
+    exe = shutil.which("kneelab")
+    if exe is None:
+        import pytest
+
+        pytest.skip("the kneelab console script is not on PATH")
+    text = open(exe).read()
+    assert "_kneelab_cli" in text
+    p = subprocess.run([exe, "--version"], capture_output=True, text=True)
+    assert p.returncode == 0 and p.stdout.startswith("kneelab ")
