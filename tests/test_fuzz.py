@@ -284,7 +284,10 @@ def valid_value(spec):
         return st.floats(lo, min(5.0, spec.high) if spec.high is not None else 5.0)
     if isinstance(spec, Vector):
         lo = 0.1 if spec.positive else (0.0 if spec.nonnegative else -1.0)
-        return st.lists(st.floats(lo, 5.0), min_size=spec.n, max_size=spec.n)
+        values = st.lists(st.floats(lo, 5.0), min_size=spec.n, max_size=spec.n)
+        if spec.increasing:  # a range: distinct values in order
+            values = values.filter(lambda v: len(set(v)) == len(v)).map(sorted)
+        return values
     if isinstance(spec, Choice):
         return st.sampled_from(spec.options)
     if isinstance(spec, Flag):

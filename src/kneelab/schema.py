@@ -226,6 +226,7 @@ class Vector(Spec):
     nonnegative: bool = False
     names: str = "link 1, link 2"
     high: float | None = None  #: bound on |value| (refuses values that overflow downstream)
+    increasing: bool = False  #: each value above the one before (a range: [low, high])
 
     @property
     def size(self):
@@ -235,7 +236,8 @@ class Vector(Spec):
         pre = "a number or " if self.broadcast else ""
         cond = " > 0" if self.positive else " >= 0" if self.nonnegative else ""
         bound = "" if self.high is None else f" and at most {self.high:.4g}" if cond else f", each within +-{self.high:.4g}"
-        return f"{pre}a list of {self.n} numbers{cond}{bound} [{self.names}]"
+        inc = ", increasing" if self.increasing else ""
+        return f"{pre}a list of {self.n} numbers{cond}{bound}{inc} [{self.names}]"
 
     def check(self, value, key):
         if self.broadcast and _is_number(value):
@@ -254,6 +256,8 @@ class Vector(Spec):
         if self.high is not None and np.any(np.abs(arr) > self.high):
             u = f" {self.unit}" if self.unit else ""
             raise ConfigError(f"{key} = {_show(arr)}{u} is beyond +-{self.high:g}{u}; give values within +-{self.high:g}{u}")
+        if self.increasing and not np.all(np.diff(arr) > 0):
+            raise ConfigError(f"{key} = {_show(arr)} must be increasing [{self.names}]: low < high")
         arr.setflags(write=False)
         return arr
 

@@ -116,18 +116,12 @@ class KneeStops(Disturbance):
     """The prosthesis's mechanical hard stops: a stiff spring-damper that pushes the knee's flexion
     ``q1 - q2`` back inside ``[low, high]`` (the damping only while it moves further out)."""
 
-    limits: np.ndarray = param((-0.0873, 2.0944), Vector(broadcast=False, unit="rad", names="low, high"),
+    limits: np.ndarray = param((-0.0873, 2.0944), Vector(broadcast=False, unit="rad", names="low, high", increasing=True),
                                "the stops' knee flexion angles (default -5 and 120 deg)")
     stiffness: float = param(10000.0, Real(positive=True, unit="N m/rad"), "the stops' stiffness")
     damping: float = param(50.0, Real(nonnegative=True, unit="N m s/rad"), "the stops' damping while pressed further")
 
     kernel = knee_stops_kernel
-
-    def validate(self):
-        from ..errors import ConfigError
-
-        if not self.limits[0] < self.limits[1]:
-            raise ConfigError(f"disturbance knee-stops limits = {self.limits.tolist()} must be [low, high] with low < high")
 
 
 def make_disturbance(kind: str, **kwargs):

@@ -234,22 +234,13 @@ def supervise(sp, st, t, q1, q2, v1, v2, qa1, qa2, tau1, tau2, ctrl_ok, late):
     return finish(sp, st, t, q1, q2, v1, v2, tau1, tau2, ctrl_ok, late, kind, joint, value, action)
 
 
-def _limits(value, key):
-    a = np.asarray(value, dtype=float)
-    if a.shape != (2,) or not a[0] < a[1]:
-        from ..errors import ConfigError
-
-        raise ConfigError(f"supervisor.{key} = {[float(x) for x in np.atleast_1d(a)]} must be [low, high] with low < high")
-    return a
-
-
 @dataclass(frozen=True, eq=False)
 class Supervisor(Component):
     """The supervisor's limits and thresholds, SI units in the key names (``[supervisor]``)."""
 
-    knee_limits_rad: np.ndarray = param((-0.0873, 2.0944), Vector(broadcast=False, names="low, high"),
+    knee_limits_rad: np.ndarray = param((-0.0873, 2.0944), Vector(broadcast=False, names="low, high", increasing=True),
                                         "the knee's flexion range q1 - q2 [rad] (default -5 to 120 deg)")
-    thigh_limits_rad: np.ndarray = param((-1.0, 2.0), Vector(broadcast=False, names="low, high"),
+    thigh_limits_rad: np.ndarray = param((-1.0, 2.0), Vector(broadcast=False, names="low, high", increasing=True),
                                          "the thigh's range q1 [rad], with both joints driven")
     max_velocity_rad_s: np.ndarray = param((15.0, 15.0), Vector(positive=True, names="thigh, knee"),
                                            "thigh velocity and knee flexion rate limits [rad/s]")
@@ -268,10 +259,6 @@ class Supervisor(Component):
 
     kind = "supervisor"
     type_name = "supervisor"
-
-    def validate(self):
-        for key in ("knee_limits_rad", "thigh_limits_rad"):
-            _limits(getattr(self, key), key)
 
     def pack(self, model_p: np.ndarray, control_period: float) -> np.ndarray:
         """The kernel's parameter vector: the nominal model, then the limits (layout above)."""
