@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import errno
 import hashlib
+import contextlib
 import os
 import re
 import secrets
@@ -172,11 +173,9 @@ def _clean_stale(out: Path):
             pid = _stale_owner(e.name, out, key, short)
             if pid is None or pid == os.getpid() or _pid_alive(pid):
                 continue
-            try:
+            with contextlib.suppress(OSError):  # best effort: a stale folder we cannot remove stays
                 if e.is_dir(follow_symlinks=False):
                     shutil.rmtree(e.path, ignore_errors=True)
-            except OSError:
-                pass
 
 
 # -- signals held during the commit ---------------------------------------------------------------
@@ -224,9 +223,8 @@ def _fsync_dir(path: Path) -> None:
     except OSError:
         return
     try:
-        os.fsync(fd)
-    except OSError:
-        pass
+        with contextlib.suppress(OSError):  # a filesystem without directory fsync
+            os.fsync(fd)
     finally:
         os.close(fd)
 
@@ -308,10 +306,8 @@ class Staged:
             os.rename(self.tmp, self.out)
         except OSError as exc:
             if exc.errno in (errno.EXDEV, errno.EEXIST, errno.ENOTEMPTY, errno.EBUSY, errno.EISDIR, errno.ENOTDIR):
-                try:
+                with contextlib.suppress(OSError):
                     os.chmod(self.tmp, 0o700)
-                except OSError:
-                    pass
                 return None
             raise _oserror("could not create the output folder", self.out, exc) from None
         self.tmp = None
@@ -387,13 +383,11 @@ class Staged:
     def _rollback(self, steps, backup: Path) -> None:
         for name, kept in reversed(steps):
             target = self.out / name
-            try:
+            with contextlib.suppress(OSError):  # roll back as much as the filesystem lets us
                 if kept:
                     os.replace(backup / name, target)
                 elif os.path.lexists(target) and not os.path.lexists(self.tmp / name):
                     os.unlink(target)  # a new file where there was none: remove it
-            except OSError:
-                pass
 
     def _remove_made(self) -> None:
         for p in self._made:  # deepest first; only if still empty

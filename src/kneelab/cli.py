@@ -11,6 +11,7 @@ Heavy imports are done inside ``main()``, so an interruption there is handled to
 from __future__ import annotations
 
 import argparse
+import contextlib
 import errno
 import re
 import signal
@@ -248,12 +249,15 @@ def _cmd_scenario(args) -> int:
     return 0
 
 
-def _float(flag):
+def number_flag(flag: str, kind=float):
+    """An argparse ``type=`` for a number flag (``kind`` int or float) whose error names the flag."""
+    what = "a whole number" if kind is int else "a number"
+
     def conv(text):
         try:
-            return float(text)
+            return kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{flag} {text[:80]!r} is not a number") from None
+            raise argparse.ArgumentTypeError(f"{flag} {text[:80]!r} is not {what}") from None
 
     return conv
 
@@ -293,8 +297,8 @@ def build_parser() -> argparse.ArgumentParser:
     rn.add_argument("scenario", help="path of the scenario .toml file")
     rn.add_argument("--out", required=True, help="output directory (result.csv, metrics.json, events.csv, timing.csv)")
     rn.add_argument("--realtime", action="store_true", help="run at wall-clock pace (default: a simulated clock, as fast as possible)")
-    rn.add_argument("--rate", type=_float("--rate"), default=None, help="control rate [Hz] (default: the scenario's)")
-    rn.add_argument("--duration", type=_float("--duration"), default=None, help="seconds (default: the scenario's)")
+    rn.add_argument("--rate", type=number_flag("--rate"), default=None, help="control rate [Hz] (default: the scenario's)")
+    rn.add_argument("--duration", type=number_flag("--duration"), default=None, help="seconds (default: the scenario's)")
     rn.add_argument("--quiet", action="store_true", help="no progress bar")
     rn.set_defaults(func=_cmd_run)
     from .tuning.cli import add_parser as add_tune
@@ -381,24 +385,20 @@ def _install_handlers() -> dict:
             old[s] = prev
             signal.signal(s, _stop)
     except ValueError:  # not the main thread: leave the signals alone
-        pass
+        return old
     return old
 
 
 def _restore_handlers(old: dict) -> None:
     for s, prev in old.items():
-        try:
+        with contextlib.suppress(ValueError, TypeError):
             signal.signal(s, prev)
-        except (ValueError, TypeError):
-            pass
 
 
 def _err(text: str) -> None:
-    try:
+    with contextlib.suppress(OSError, ValueError, AttributeError):  # the terminal is gone (SIGHUP)
         print(text, file=sys.stderr)
         sys.stderr.flush()
-    except (OSError, ValueError, AttributeError):  # the terminal is gone (SIGHUP)
-        pass
 
 
 def _interrupted(committed: list) -> int:

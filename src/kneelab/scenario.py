@@ -54,6 +54,20 @@ def seed32(seed: int) -> int:
     return int(np.random.SeedSequence(int(seed)).generate_state(1, np.uint32)[0])
 
 
+def _tuple_of(value, cls, key: str, example: str, not_one: str) -> tuple:
+    """``value`` as a tuple of ``cls`` instances (a Scenario field such as ``disturbances``)."""
+    if isinstance(value, cls):
+        raise ConfigError(f"{key} must be a tuple of {key}: write {example}")
+    try:
+        items = tuple(value)
+    except TypeError:
+        raise ConfigError(f"{key} must be a tuple of {key}, got {type(value).__name__}") from None
+    for x in items:
+        if isinstance(x, type) or not isinstance(x, cls):
+            raise ConfigError(f"{key[:-1]} {str(x)[:80]!r} {not_one}")
+    return items
+
+
 @dataclass(frozen=True, eq=False, kw_only=True)
 class Scenario(metaclass=CheckedCall):
     """A nominal model, a plant, a controller, a reference, disturbances, sensors and the
@@ -121,16 +135,9 @@ class Scenario(metaclass=CheckedCall):
         object.__setattr__(self, "controller", ctrl)
         if isinstance(self.reference, type) or not isinstance(self.reference, Reference):
             raise ConfigError(f"reference must be a kneelab Reference instance (e.g. kneelab.references.Sine()), got {self.reference!r}")
-        if isinstance(self.disturbances, Disturbance):
-            raise ConfigError("disturbances must be a tuple of disturbances: write disturbances=(d,)")
-        try:
-            dists = tuple(self.disturbances)
-        except TypeError:
-            raise ConfigError(f"disturbances must be a tuple of disturbances, got {type(self.disturbances).__name__}") from None
-        for d in dists:
-            if isinstance(d, type) or not isinstance(d, Disturbance):
-                raise ConfigError(f"disturbance {d!r} is not a kneelab Disturbance instance (e.g. kneelab.disturbances.Constant(1.0))")
-        object.__setattr__(self, "disturbances", dists)
+        object.__setattr__(self, "disturbances", _tuple_of(
+            self.disturbances, Disturbance, "disturbances", "disturbances=(d,)",
+            "is not a kneelab Disturbance instance (e.g. kneelab.disturbances.Constant(1.0))"))
         from .uncertainty import Uncertainty
 
         if self.uncertainty is not None and not isinstance(self.uncertainty, Uncertainty):
@@ -140,16 +147,8 @@ class Scenario(metaclass=CheckedCall):
 
         if self.supervisor is not None and not isinstance(self.supervisor, Supervisor):
             raise ConfigError(f"supervisor must be a kneelab.runtime.Supervisor or None, got {type(self.supervisor).__name__}")
-        if isinstance(self.faults, Fault):
-            raise ConfigError("faults must be a tuple of faults: write faults=(f,)")
-        try:
-            faults = tuple(self.faults)
-        except TypeError:
-            raise ConfigError(f"faults must be a tuple of kneelab.runtime.faults.Fault, got {type(self.faults).__name__}") from None
-        for f in faults:
-            if not isinstance(f, Fault):
-                raise ConfigError(f"fault {str(f)[:80]!r} is not a kneelab.runtime.faults.Fault")
-        object.__setattr__(self, "faults", faults)
+        object.__setattr__(self, "faults", _tuple_of(self.faults, Fault, "faults", "faults=(f,)",
+                                                      "is not a kneelab.runtime.faults.Fault"))
         if not isinstance(self.sensors, Sensors):
             raise ConfigError(f"sensors must be a kneelab.Sensors, got {type(self.sensors).__name__}")
         object.__setattr__(self, "duration", scalar(self.duration, "simulation.duration", positive=True, high=1e9))

@@ -269,21 +269,27 @@ def engine_for(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, *, knee: bool
     if digest in _MODULES:
         return _MODULES[digest]
     src = render(keys[0], keys[1], keys[2], keys[3:], ident, knee=knee, nsub1=nsub1, inline=inline, run_options=options)
+    module = import_generated(f"kneelab_engine_{digest}", src)
+    slots = ["CTRL", "REF", "SENS", *(f"D{i}" for i in range(len(keys) - 3))]
+    module.run_python = _python_run(module, dict(zip(slots, kernels)))
+    _MODULES[digest] = module
+    return module
+
+
+def import_generated(name: str, src: str):
+    """Write the generated source ``src`` as ``name.py`` into the cache folder (atomically, only when
+    it changed, so numba's cache of it stays valid) and import it as the module ``name``."""
     d = cache_dir()
-    path = d / f"kneelab_engine_{digest}.py"
+    path = d / f"{name}.py"
     if not path.exists() or path.read_text(encoding="utf-8") != src:
         fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=".py")
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(src)
         os.replace(tmp, path)
-    name = f"kneelab_engine_{digest}"
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     spec.loader.exec_module(module)
-    slots = ["CTRL", "REF", "SENS", *(f"D{i}" for i in range(len(keys) - 3))]
-    module.run_python = _python_run(module, dict(zip(slots, kernels)))
-    _MODULES[digest] = module
     return module
 
 

@@ -315,7 +315,7 @@ def _build_simulated_actuator():
     SUPPORTED = (CONTROL_MODES.IDLE, CONTROL_MODES.CURRENT, CONTROL_MODES.TORQUE)
 
     def _noop(act):
-        pass
+        """Entering or leaving this mode needs nothing of the simulated drive."""
 
     def _release(act):  # leaving a torque mode lets the motor go (as a real drive's stop_motor)
         act._hold(0.0)

@@ -15,10 +15,6 @@ simulation replayed through the runtime gives the same torques, bit for bit.
 from __future__ import annotations
 
 import hashlib
-import importlib.util
-import os
-import sys
-import tempfile
 
 VERSION = "1"
 
@@ -92,18 +88,7 @@ def module_for(ctrl_kernel, ref_kernel, knee: bool):
         return f"inline_copy({k!r})" if inline else f"KERNELS[{k!r}]"
 
     src = SOURCE.format(key=ident, ctrl=slot(keys[0], own[0]), ref=slot(keys[1], own[1]), knee=bool(knee))
-    d = codegen.cache_dir()
-    name = f"kneelab_tick_{digest}"
-    path = d / f"{name}.py"
-    if not path.exists() or path.read_text(encoding="utf-8") != src:
-        fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=".py")
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(src)
-        os.replace(tmp, path)
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
+    module = codegen.import_generated(f"kneelab_tick_{digest}", src)
     _MODULES[digest] = module
     return module
 

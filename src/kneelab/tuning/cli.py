@@ -5,29 +5,19 @@ from __future__ import annotations
 
 
 def add_parser(sub, func) -> None:
+    from ..cli import number_flag
+
     t = sub.add_parser("tune", help="tune a controller's gains (Bat, Grey Wolf, DE, CMA-ES, random search); docs/tuning.md")
     t.add_argument("file", help="a scenario or suite .toml file with a [tuning] table")
     t.add_argument("--optimizer", default="bat", help="bat, gwo, de, cmaes, random, a comma-separated list, or all (default bat)")
-    t.add_argument("--budget", type=_int("--budget"), default=3000, help="evaluations per optimizer and seed (default 3000)")
-    t.add_argument("--seeds", type=_int("--seeds"), default=5, help="independent seeds per optimizer: 0 .. K-1 (default 5)")
+    t.add_argument("--budget", type=number_flag("--budget", int), default=3000, help="evaluations per optimizer and seed (default 3000)")
+    t.add_argument("--seeds", type=number_flag("--seeds", int), default=5, help="independent seeds per optimizer: 0 .. K-1 (default 5)")
     t.add_argument("--out", required=True, help="output directory; it keeps the log tuning.sqlite that --resume continues")
     t.add_argument("--backend", default="local", choices=["local", "dask"], help="local (all cores) or a dask cluster")
     t.add_argument("--scheduler", default=None, help="address of a dask scheduler (default: a LocalCluster of 2 workers)")
     t.add_argument("--resume", action="store_true", help="continue the log in --out (the same file and options)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=func)
-
-
-def _int(flag):
-    def conv(text):
-        import argparse
-
-        try:
-            return int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{flag} {text[:80]!r} is not a whole number") from None
-
-    return conv
 
 
 def run(args, say) -> int:

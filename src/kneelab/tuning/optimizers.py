@@ -36,6 +36,7 @@ Optimizers: ``BatAlgorithm`` ("bat"), ``GreyWolf`` ("gwo"), ``DifferentialEvolut
 
 from __future__ import annotations
 
+import abc
 import base64
 import contextlib
 import copy
@@ -107,7 +108,7 @@ def _copy_value(v):
 # base class
 
 
-class Optimizer:
+class Optimizer(abc.ABC):
     """Base class of the ask/tell optimizers on ``[0, 1]^dim``.
 
     Parameters
@@ -166,13 +167,15 @@ class Optimizer:
 
     # ---- subclass hooks ----------------------------------------------------------------------
     def _setup(self):
-        pass
+        """Allocate the algorithm's own state (after the checks); none by default."""
 
+    @abc.abstractmethod
     def _ask(self, k):
-        raise NotImplementedError
+        """The next ``k`` points in the unit cube, (k, dim)."""
 
+    @abc.abstractmethod
     def _tell(self, X, f):
-        raise NotImplementedError
+        """Learn from the costs ``f`` (k,) of the points ``X`` (k, dim) it asked for."""
 
     # ---- protocol ----------------------------------------------------------------------------
     @property
@@ -280,7 +283,7 @@ class Optimizer:
         self._after_set_state()
 
     def _after_set_state(self):
-        pass
+        """Rebuild what the saved state does not hold (a library object); nothing by default."""
 
     def __repr__(self):
         return (f"{type(self).__name__}(dim={self.dim}, popsize={self.popsize}, budget={self.budget}, seed={self.seed}, "
@@ -300,7 +303,7 @@ class RandomSearch(Optimizer):
         return self.rng.random((k, self.dim))
 
     def _tell(self, X, f):
-        pass
+        """Random search learns nothing: the best point is kept by the protocol."""
 
 
 # --------------------------------------------------------------------------------------------
