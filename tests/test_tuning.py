@@ -97,7 +97,9 @@ def _rms(a):
 
 def test_cost_matches_metrics_from_the_logged_run(tmp_path):
     """The cost of a gain vector, recomputed from simulate()'s logged arrays by numpy."""
-    prob = load_problem(short_bc(tmp_path, cost="tracking = 1.0\ntorque = 0.01\ntorque_rate = 1e-3\nsaturation = 2.0"))
+    f = short_bc(tmp_path, cost="tracking = 1.0\ntorque = 0.01\ntorque_rate = 1e-3\nsaturation = 2.0")
+    f.write_text(f.read_text().replace("torque_limit = 100.0", "torque_limit = 5.0"))  # the thigh saturates, the knee not
+    prob = load_problem(f)
     V = np.array([[20.0, 3.0, 12.0, 40.0], [9.0, 9.0, 9.0, 9.0]])
     from kneelab.backends import Backend
 
@@ -111,7 +113,10 @@ def test_cost_matches_metrics_from_the_logged_run(tmp_path):
         torque = float(np.sum(_rms(r.tau)))
         rate = np.diff(r.tau, axis=0) / sc.control_period
         torque_rate = float(np.sum(_rms(rate)))
-        sat = float(np.max(np.mean(np.abs(r.tau) >= sc.torque_limit, axis=0)))
+        per_joint = np.mean(np.abs(r.tau) >= sc.torque_limit * (1 - 1e-12), axis=0)
+        sat = float(np.max(per_joint))
+        if i == 0:
+            assert per_joint.max() > per_joint.mean() > 0  # the part is the larger joint's, not the mean
         assert got["tracking"][i] == pytest.approx(tracking, rel=1e-9)
         assert got["torque"][i] == pytest.approx(torque, rel=1e-9)
         assert got["torque_rate"][i] == pytest.approx(torque_rate, rel=1e-6)
