@@ -123,6 +123,27 @@ def cache_dir() -> Path:
 FAST_RUN_OPTIONS = ", _nrt=False"
 
 
+from numba.core.compiler import Compiler as _Compiler
+
+
+class NoAliasCompiler(_Compiler):
+    """numba's compiler (through its public ``pipeline_class`` option) with the one flag numba
+    itself sets for its parallel loops: every pointer argument is ``noalias`` (C's ``restrict``).
+    Every build compiles ``run`` with it, and run's callers keep that promise: no two of its array
+    arguments share memory that the loop writes (:func:`kneelab.simulate` and ``batch`` hand it
+    fresh arrays). LLVM then keeps the packed parameters (``pc``, ``pr``, ``pd<i>``, ...) in
+    registers across the loop's stores to the logs and the components' state instead of loading
+    them again at every step: about 6 % of a run (benchmarks/bench_engine.py)."""
+
+    def define_pipelines(self):
+        self.state.flags.noalias = True
+        return super().define_pipelines()
+
+
+#: the numba option of ``run`` in every build (:class:`NoAliasCompiler`)
+RUN_PIPELINE = ", pipeline_class=NoAliasCompiler"
+
+
 def _fast_supported() -> bool:
     """Whether this numba knows the option of :data:`FAST_RUN_OPTIONS`."""
     try:
@@ -249,7 +270,7 @@ def _ident(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, knee, nsub1, buil
     keys += [kernel_key(k, "disturbance") for k in dist_kernels]
     kernels = [ctrl_kernel, ref_kernel, sens_kernel, *dist_kernels]
     inline = tuple(build != "safe" and inlinable(k) for k in kernels)
-    options = FAST_RUN_OPTIONS if build == "fast" else ""
+    options = RUN_PIPELINE + (FAST_RUN_OPTIONS if build == "fast" else "")
     how = {"fast": f"fast[{options.lstrip(', ')}]:", "inline": "inline:", "safe": "safe"}[build]
     if build != "safe":
         how += "".join("1" if i else "0" for i in inline)

@@ -3,8 +3,10 @@ kernels and compiles with numba (or runs uncompiled, for ``engine="python"``).
 
 Slots: ``CTRL`` (controller kernel), ``REF`` (reference), ``SENS`` (sensor model) and one
 ``D<i>`` per disturbance term, each the kernel itself or its copy for inlining
-(:func:`.codegen.inline_copy`); ``run_options``, extra numba options of ``run`` (the fast build
-turns reference counting off: :data:`.codegen.FAST_RUN_OPTIONS`); ``KNEE`` and ``NSUB1``,
+(:func:`.codegen.inline_copy`); ``run_options``, extra numba options of ``run`` (every build
+compiles it with its array arguments ``noalias``, :class:`.codegen.NoAliasCompiler`, so a caller
+never passes two arrays that share memory; the fast build also turns reference counting off:
+:data:`.codegen.FAST_RUN_OPTIONS`); ``KNEE`` and ``NSUB1``,
 constants of an engine (knee-only mode, a control sample at every step), so that the compiled
 loop does not test them; ``pq``, the packed plant as a tuple. A line ``f1, f2 = DIST(t, q1, q2, v1, v2)``
 is the summed load of every disturbance at that time and state: :func:`.codegen.render` writes it
@@ -32,7 +34,7 @@ run taken in chunks [k0, k1) gives the same bits as one call.
 """
 
 NACC = 14
-TEMPLATE_VERSION = "7"
+TEMPLATE_VERSION = "8"
 
 
 #: The plant's acceleration at a step and its RK4 step: one text, used by ``run`` and ``advance``
@@ -90,7 +92,7 @@ import numpy as np
 from numba import njit, prange
 
 from kneelab.engine._core import clip, resolve, seed_rng
-from kneelab.engine.codegen import KERNELS, inline_copy
+from kneelab.engine.codegen import KERNELS, NoAliasCompiler, inline_copy
 from kneelab.model._kernels import accel, accel_knee, hip_torque
 
 CTRL = {ctrl}
@@ -143,6 +145,7 @@ def run(pp, pc, cs, c_used, pr, ps, ss, {dargs}x0, dt, N, nsub, Tc, lim, vmax, s
     s13 = acc[13]
     h = 0.5 * dt
     lim_s = lim * (1.0 - 1e-12)
+    inv_tc = 1.0 / Tc
     row = row0
     # the logs: one block of M rows, (M,) t, then (M, 4) x, (M, 4) r, (M, 2) u, (M, 2) f, (M, 4) y and
     # (M, nc) controller state, each row-major (the engine's Result views them)
@@ -177,8 +180,10 @@ def run(pp, pc, cs, c_used, pr, ps, ss, {dargs}x0, dt, N, nsub, Tc, lim, vmax, s
             else:
                 n1, n2 = resolve(pp, x1, x2, v1, v2, f1, f2, t1, t2, b12, b21, lim)
             if k > 0:
-                s6 += ((n1 - u1) / Tc) ** 2
-                s7 += ((n2 - u2) / Tc) ** 2
+                d1 = (n1 - u1) * inv_tc
+                d2 = (n2 - u2) * inv_tc
+                s6 += d1 * d1
+                s7 += d2 * d2
                 s8 += 1.0
             u1 = n1
             u2 = n2

@@ -57,8 +57,8 @@ def accel(p, q1, q2, qd1, qd2, u1, u2):
     M11, M12, M22, n1, n2 = terms(p, q1, q2, qd1, qd2)
     b1 = u1 - n1
     b2 = u2 - n2
-    det = M11 * M22 - M12 * M12
-    return (M22 * b1 - M12 * b2) / det, (M11 * b2 - M12 * b1) / det
+    inv = 1.0 / (M11 * M22 - M12 * M12)  # one division: the loop calls this four times per step
+    return (M22 * b1 - M12 * b2) * inv, (M11 * b2 - M12 * b1) * inv
 
 
 @njit(cache=True, error_model="numpy", inline="always")
