@@ -12,10 +12,13 @@ The machine may be shared and noisy, so every ratio is measured once per round, 
 (a slow spell is spread over all of them), C and kneelab alternate within a round (ABBA order),
 and each ratio is the median over the rounds of the ratio within a round. Printed, one line each:
 
-* simulate() of that run / C, against the metrics-only C loop and the logging one;
+* simulate() of that run / C: against the C loop that logs every sample as simulate() does (the
+  target; the issue's original bc_loop.c logged too), and, for context, against the metrics-only
+  C loop (kneelab's metrics-only path is simulate_batch);
 * simulate_batch per run (--batch runs on all cores) / C's single run, for every registered
   controller, with perfect sensors and with noisy ones (position noise 1 mrad, differentiated
-  velocity); a batch in which runs diverged is flagged, since a run that stops early is cheap;
+  velocity; ABC with gamma = 10 there, NOISY_KEYS); a batch in which runs diverged is flagged,
+  since a run that stops early is cheap;
 * the Python-interpreted engine and scipy's solve_ivp (RK45, rtol 1e-8, continuous controller
   in the right-hand side) / C, for context, over a few rounds;
 * start-up: the first simulate() in a fresh process whose cache is warm.
@@ -40,6 +43,9 @@ C_SOURCE = HERE / "c" / "bc_loop.c"
 X0 = (0.1, -0.1, 0.0, 0.0)  #: an initial error, so that the controller has something to do
 LOAD = (1.212, 0.5843)  #: constant load [N m] (kneelab.scenarios.PAPER_DISTURBANCE)
 NOISY = dict(position_noise=1e-3, velocity="differentiated")
+#: controller keys for the noisy batches where a default is unstable with NOISY's differentiated
+#: velocity: ABC's gamma = 50 is above its sampled limit there (20-30 at 1 kHz, docs/simulation.md)
+NOISY_KEYS = {"adaptive-backstepping": dict(gamma=10.0)}
 TARGET_SINGLE = 1.1
 TARGET_BATCH = 1.0
 TARGET_STARTUP = 1.0  #: [s]
@@ -266,20 +272,23 @@ def main(argv=None):
         for name, cls in CONTROLLERS.items():
             if name == "none":
                 continue
-            base = sc.replace(controller=cls())
             for noisy in (False, True):
-                s = base.replace(sensors=kneelab.Sensors(**NOISY)) if noisy else base
+                keys = NOISY_KEYS.get(name, {}) if noisy else {}
+                s = sc.replace(controller=cls(**keys))
+                s = s.replace(sensors=kneelab.Sensors(**NOISY)) if noisy else s
                 b = kneelab.simulate_batch(s, seeds=seeds)
-                label = f"batch per run / C: {name}" + (" + sensor noise" if noisy else "")
+                shown = "".join(f" ({k} {v:g})" for k, v in keys.items())
+                label = f"batch per run / C: {name}{shown}" + (" + sensor noise" if noisy else "")
                 bad = int(np.sum(~b.success))
                 note = f"({bad}/{nbatch} runs diverged, by t = {np.nanmax(b.failure_time):.3g} s: not comparable)" if bad else ""
                 pair = Pair(lambda: c.run(n), lambda s=s: kneelab.simulate_batch(s, seeds=seeds), c_reps=5, per=nbatch)
                 batches.append((label, note, pair))
         run_rounds([single, single_log] + [p for _, _, p in batches], rounds)
-        line("simulate() / C", single.ratio,
-             f"{verdict(single.ratio, TARGET_SINGLE)}  (C {single.c_time * 1e3:.3f} ms, kneelab {single.k_time * 1e3:.3f} ms)")
         line("simulate() / C logging every sample", single_log.ratio,
-             f"{verdict(single_log.ratio, TARGET_SINGLE)}  (C {single_log.c_time * 1e3:.3f} ms)")
+             f"{verdict(single_log.ratio, TARGET_SINGLE)}  (C {single_log.c_time * 1e3:.3f} ms, kneelab "
+             f"{single_log.k_time * 1e3:.3f} ms)")
+        line("simulate() / C metrics only", single.ratio,
+             f"(context: simulate() logs, this C does not; C {single.c_time * 1e3:.3f} ms)")
         for label, note, pair in batches:
             line(label, pair.ratio, note.strip() if note else verdict(pair.ratio, TARGET_BATCH))
 

@@ -203,14 +203,22 @@ NOISY = kneelab.Sensors(position_noise=(1e-3, 2e-3), velocity="measured", veloci
 
 def test_sensor_noise_is_the_documented_stream():
     """Per control sample: position noise joint 1, 2, then velocity noise joint 1, 2, drawn from
-    MT19937 seeded with seed32(seed): the same numbers as numpy's RandomState."""
+    the run's stream seeded with seed32(seed): numpy's SFC64 from that state and its ziggurat
+    normals (Generator.standard_normal) give the same numbers (to the tables' round-off)."""
     sc = kneelab.scenarios.paper("bc").replace(sensors=NOISY, seed=7, duration=0.5)
     r = kneelab.simulate(sc)
+    from kneelab.engine.rng import stream
     from kneelab.scenario import seed32
 
-    z = np.random.RandomState(seed32(7)).standard_normal((len(r.t), 4))
+    bg = np.random.SFC64()
+    state = bg.state
+    state["state"]["state"] = stream(seed32(7))
+    bg.state = state
+    z = np.random.Generator(bg).standard_normal((len(r.t), 4))
     noise = (r.measured - r.x) / np.array([1e-3, 2e-3, 0.01, 0.02])
     np.testing.assert_allclose(noise, z, atol=1e-9)
+    # one sample late (or early) would not match
+    assert np.max(np.abs(noise[1:] - z[:-1])) > 1.0
 
 
 def test_same_seed_same_bits_other_seed_other_noise():

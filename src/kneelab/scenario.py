@@ -50,7 +50,8 @@ def _human_bytes(b: float) -> str:
 
 
 def seed32(seed: int) -> int:
-    """The 32-bit seed of the MT19937 stream the sensors draw from, for integer ``seed``."""
+    """The 32-bit seed of the random stream the sensors draw from (:mod:`kneelab.engine.rng`), for
+    integer ``seed``."""
     return int(np.random.SeedSequence(int(seed)).generate_state(1, np.uint32)[0])
 
 

@@ -21,6 +21,7 @@ from ..errors import ConfigError, SimulationError
 from ..result import BatchResult, Result
 from ..schema import _short, spec_fields
 from . import codegen
+from .rng import WORDS
 from .template import NACC
 
 ENGINES = ("compiled", "python", "auto")
@@ -74,7 +75,7 @@ def _run_signature(sc, p):
     from numba import typeof
 
     e = np.empty
-    args = (p.pp, p.pc, p.cs0, p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0, *p.args, p.seed32, sc.log_every, 0, 1, e(10), 0,
+    args = (p.pp, p.pc, p.cs0, p.cs0, p.pr, p.ps, p.ss0, np.empty(WORDS, dtype=np.uint64), *p.pds, p.x0, *p.args, p.seed32, sc.log_every, 0, 1, e(10), 0,
             e(0), p.rows, e(NACC), e(4))
     return tuple(typeof(a) for a in args)
 
@@ -233,13 +234,14 @@ def simulate(scenario, *, engine: str = "compiled", throw: bool = True, progress
     cs = p.cs0.copy()
     cu = p.cs0.copy()
     ss = p.ss0.copy()
+    rs = np.empty(WORDS, dtype=np.uint64)  # the run's random stream (run seeds it at k = 0)
     carry = np.empty(10)
     fn = mod.run if compiled else mod.run_python
     N = p.n_steps
     every = p.every
     seed = p.seed32
     if compiled and N < CHUNK_STEPS and not (progress and N >= PROGRESS_STEPS):  # one call, no progress bar
-        rows, fail = fn(p.pp, p.pc, cs, cu, p.pr, p.ps, ss, *p.pds, p.x0, *p.args, seed, every,
+        rows, fail = fn(p.pp, p.pc, cs, cu, p.pr, p.ps, ss, rs, *p.pds, p.x0, *p.args, seed, every,
                         0, N + 1, carry, 0, logs, M, acc, out_x)
     else:
         chunk = CHUNK_STEPS if compiled else 2_000
@@ -248,7 +250,7 @@ def simulate(scenario, *, engine: str = "compiled", throw: bool = True, progress
         try:
             while k0 <= N and fail < 0:
                 k1 = min(k0 + chunk, N + 1)
-                rows, fail = fn(p.pp, p.pc, cs, cu, p.pr, p.ps, ss, *p.pds, p.x0, *p.args, seed, every,
+                rows, fail = fn(p.pp, p.pc, cs, cu, p.pr, p.ps, ss, rs, *p.pds, p.x0, *p.args, seed, every,
                                 k0, k1, carry, rows, logs, M, acc, out_x)
                 if bar is not None:
                     bar.update(k1 - k0)

@@ -1,7 +1,6 @@
-"""Scalar numba helpers shared by every generated engine: saturation, the algebraic-loop solver
-and the random stream's seed. (The loop itself is in :mod:`.template`.)"""
+"""Scalar numba helpers shared by every generated engine: saturation and the algebraic-loop
+solver. (The loop itself is in :mod:`.template`, the random stream in :mod:`.rng`.)"""
 
-import numpy as np
 from numba import njit
 
 from ..model._kernels import terms
@@ -10,12 +9,6 @@ from ..model._kernels import terms
 @njit(cache=True, error_model="numpy", inline="always")
 def clip(v, lim):
     return min(max(v, -lim), lim)
-
-
-@njit(cache=True, error_model="numpy")
-def seed_rng(seed):
-    """Seed numba's MT19937 stream of this thread (the sensors draw from it)."""
-    np.random.seed(seed)
 
 
 # Which joints are clamped, tried in this order: none, one, both (+1/-1: at +limit/-limit).

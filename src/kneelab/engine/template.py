@@ -34,7 +34,7 @@ run taken in chunks [k0, k1) gives the same bits as one call.
 """
 
 NACC = 14
-TEMPLATE_VERSION = "8"
+TEMPLATE_VERSION = "9"
 
 
 #: The plant's acceleration at a step and its RK4 step: one text, used by ``run`` and ``advance``
@@ -91,7 +91,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from kneelab.engine._core import clip, resolve, seed_rng
+from kneelab.engine._core import clip, resolve
+from kneelab.engine.rng import WORDS, seed_stream
 from kneelab.engine.codegen import KERNELS, NoAliasCompiler, inline_copy
 from kneelab.model._kernels import accel, accel_knee, hip_torque
 
@@ -105,12 +106,12 @@ NSUB1 = {nsub1}
 
 
 @njit(cache=True, error_model="numpy"{run_options})
-def run(pp, pc, cs, c_used, pr, ps, ss, {dargs}x0, dt, N, nsub, Tc, lim, vmax, seed, every, k0, k1, carry, row0,
+def run(pp, pc, cs, c_used, pr, ps, ss, rs, {dargs}x0, dt, N, nsub, Tc, lim, vmax, seed, every, k0, k1, carry, row0,
         logs, M, acc, out_x):
     pq = {pq}
     nc = cs.shape[0]
     if k0 == 0:
-        seed_rng(seed)
+        seed_stream(rs, seed)
         for j in range(nc):
             c_used[j] = cs[j]
         for j in range(NACC):
@@ -169,7 +170,7 @@ def run(pp, pc, cs, c_used, pr, ps, ss, {dargs}x0, dt, N, nsub, Tc, lim, vmax, s
         if NSUB1 or k % nsub == 0:
             for j in range(nc):
                 c_used[j] = cs[j]
-            y1, y2, y3, y4 = SENS(ps, ss, t, (x1, x2, v1, v2), Tc)
+            y1, y2, y3, y4 = SENS(ps, ss, rs, t, (x1, x2, v1, v2), Tc)
             t1, t2, b12, b21 = CTRL(pc, cs, t, (y1, y2, y3, y4), r, Tc, lim)
             if KNEE:
                 n1 = 0.0
@@ -276,20 +277,20 @@ def run(pp, pc, cs, c_used, pr, ps, ss, {dargs}x0, dt, N, nsub, Tc, lim, vmax, s
 
 
 @njit(cache=True, error_model="numpy")
-def seed(s):
-    """Seed this thread's stream as run does at k = 0 (the sensors draw from it)."""
-    seed_rng(s)
+def seed(rs, s):
+    """Seed the random stream rs as run does at k = 0 (the sensors draw from it)."""
+    seed_stream(rs, s)
 
 
 @njit(cache=True, error_model="numpy")
-def measure(pr, ps, ss, t, x, Tc, y):
+def measure(pr, ps, ss, rs, t, x, Tc, y):
     """What the sensors give at time t from the state x (4,), into y (4,), as run measures at a
     control sample (knee-only: the thigh's state is first set to the reference's, in x too)."""
     if KNEE:
         r = REF(pr, t)
         x[0] = r[0]
         x[2] = r[2]
-    y1, y2, y3, y4 = SENS(ps, ss, t, (x[0], x[1], x[2], x[3]), Tc)
+    y1, y2, y3, y4 = SENS(ps, ss, rs, t, (x[0], x[1], x[2], x[3]), Tc)
     y[0] = y1
     y[1] = y2
     y[2] = y3
@@ -344,11 +345,12 @@ def batch(pp_set, pc_set, cs0, pr, ps, ss0, {dargs}x0, dt, N, nsub, Tc, lim, vma
         cs = cs0.copy()
         cu = cs0.copy()
         ss = ss0.copy()
+        rs = np.empty(WORDS, dtype=np.uint64)
         acc = np.empty(NACC)
         ox = np.empty(4)
         carry = np.empty(10)
         e1 = np.empty(0)
-        run(pp_set[i], pc_set[i], cs, cu, pr, ps, ss, {dargs}x0, dt, N, nsub, Tc, lim, vmax, seeds[i], 0, 0, N + 1,
+        run(pp_set[i], pc_set[i], cs, cu, pr, ps, ss, rs, {dargs}x0, dt, N, nsub, Tc, lim, vmax, seeds[i], 0, 0, N + 1,
             carry, 0, e1, 0, acc, ox)
         for j in range(NACC):
             out[i, j] = acc[j]

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..engine.rng import WORDS
 from ..errors import ConfigError
 
 
@@ -92,9 +93,10 @@ class SimulatedLeg:
         self.u = np.zeros(2)
         self.f = np.zeros(2)
         self.ss = self._ss0.copy()
+        self.rng = np.empty(WORDS, dtype=np.uint64)  # the sensors' random stream, seeded as a run's
         self._y = np.zeros(4)
         self.failed = None
-        self._mod.seed(self._seed)
+        self._mod.seed(self.rng, self._seed)
 
     @property
     def t(self) -> float:
@@ -102,7 +104,7 @@ class SimulatedLeg:
 
     def read(self):
         """(t, q (2,), qd (2,), q_redundant (2,)) measured now."""
-        self._mod.measure(self._pr, self._ps, self.ss, self.t, self.x, self.period, self._y)
+        self._mod.measure(self._pr, self._ps, self.ss, self.rng, self.t, self.x, self.period, self._y)
         return self.t, self._y[:2].copy(), self._y[2:].copy(), self.x[:2].copy()
 
     def command(self, tau) -> None:

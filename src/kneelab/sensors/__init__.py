@@ -11,11 +11,11 @@ The sensor model (``[sensors]`` in a scenario file) gives, per joint and at ever
   :meth:`Sensors.engine_pack`). At the first sample the filter holds
   the true initial velocity; the first difference is the one between the first two samples.
 
-Randomness: the kernel draws standard normals from numba's MT19937 stream, which the engine
-seeds once per run (``docs/architecture.md``, "Seeds"). Per control sample it draws, in this
+Randomness: the kernel draws standard normals from the run's random stream ``rng``
+(:mod:`kneelab.engine.rng`: SFC64 and the ziggurat method), which the engine seeds once per run
+from ``seed32(seed)`` (``docs/architecture.md``, "Seeds"). Per control sample it draws, in this
 order, position noise for joints 1 and 2 (only if ``position_noise`` is not zero) and velocity
 noise for joints 1 and 2 (only with ``velocity = "measured"`` and a non-zero ``velocity_noise``).
-The stream is the same as ``numpy.random.RandomState(seed32).standard_normal()``.
 """
 
 from __future__ import annotations
@@ -26,21 +26,23 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from ..engine.rng import standard_normal, stream
 from ..schema import Choice, Component, Integer, Vector, param
 
 VELOCITY_MODES = ("true", "measured", "differentiated")
 
 
 @njit(cache=True, error_model="numpy")
-def sensor_kernel(p, s, t, x, Tc):
+def sensor_kernel(p, s, rng, t, x, Tc):
     # p = position_noise(2), encoder_counts, velocity mode, velocity_noise(2), velocity_cutoff_hz(2),
     #     then the filter's a1, a2 (Sensors.engine_pack(Tc)): the engine's sensor vector
     # s = previous measured position (2), filtered velocity (2), started flag
+    # rng = the run's random stream (kneelab.engine.rng), advanced by each draw
     y1 = x[0]
     y2 = x[1]
     if p[0] != 0.0 or p[1] != 0.0:
-        y1 += p[0] * np.random.standard_normal()
-        y2 += p[1] * np.random.standard_normal()
+        y1 += p[0] * standard_normal(rng)
+        y2 += p[1] * standard_normal(rng)
     if p[2] > 0.0:
         dq = 2.0 * math.pi / p[2]
         y1 = dq * math.floor(y1 / dq + 0.5)
@@ -53,8 +55,8 @@ def sensor_kernel(p, s, t, x, Tc):
         v1 = x[2]
         v2 = x[3]
         if p[4] != 0.0 or p[5] != 0.0:
-            v1 += p[4] * np.random.standard_normal()
-            v2 += p[5] * np.random.standard_normal()
+            v1 += p[4] * standard_normal(rng)
+            v2 += p[5] * standard_normal(rng)
     else:
         if s[4] != 0.0:
             # the filter's a = 1 - exp(-2 pi f_c T) per joint: the last two floats of p
@@ -73,7 +75,7 @@ def sensor_kernel(p, s, t, x, Tc):
 
 
 @njit(cache=True, error_model="numpy")
-def perfect_kernel(p, s, t, x, Tc):
+def perfect_kernel(p, s, rng, t, x, Tc):
     """What sensor_kernel computes (y and the state it writes) when ``Sensors.perfect``: without
     the branches on p, so that the compiled loop sees y = x."""
     s[4] = 1.0
@@ -128,10 +130,14 @@ class Sensors(Component):
         x0 = np.zeros(4) if x0 is None else np.asarray(x0, dtype=float)
         return np.array([x0[0], x0[1], x0[2], x0[3], 0.0], dtype=float)
 
-    def measure(self, t, x, state, period):
-        """One sample from Python: ``(y (4,), next_state)``; the same kernel the engine runs."""
+    def measure(self, t, x, state, period, rng=None):
+        """One sample from Python: ``(y (4,), next_state)``; the same kernel the engine runs.
+        ``rng``: the random stream to draw from (``kneelab.engine.rng.stream(seed)``, advanced in
+        place); without it, a new stream seeded with 0."""
         s = np.array(state, dtype=float)
-        y = type(self).kernel(self.engine_pack(period), s, float(t), tuple(float(v) for v in x), float(period))
+        if rng is None:
+            rng = stream(0)
+        y = type(self).kernel(self.engine_pack(period), s, rng, float(t), tuple(float(v) for v in x), float(period))
         return np.array(y), s
 
 
