@@ -15,8 +15,10 @@ and each ratio is the median over the rounds of the ratio within a round. Printe
 * simulate() of that run / C: against the C loop that logs every sample as simulate() does (the
   target; the issue's original bc_loop.c logged too), and, for context, against the metrics-only
   C loop (kneelab's metrics-only path is simulate_batch);
-* simulate_batch per run (--batch runs on all cores) / C's single run, for every registered
-  controller, with perfect sensors and with noisy ones (position noise 1 mrad, differentiated
+* simulate_batch per run (--batch runs on all cores) / C's per-run time when it too runs --batch
+  runs on all cores (one thread per core), for every registered controller, against bc_run with
+  perfect sensors and against bc_run_noisy (the same sensors, the same random stream) with noisy
+  ones, with perfect sensors and with noisy ones (position noise 1 mrad, differentiated
   velocity; ABC with gamma = 10 there, NOISY_KEYS); a batch in which runs diverged is flagged,
   since a run that stops early is cheap;
 * the Python-interpreted engine and scipy's solve_ivp (RK45, rtol 1e-8, continuous controller
@@ -77,18 +79,65 @@ class CLoop:
         vp, d, lng = ctypes.c_void_p, ctypes.c_double, ctypes.c_long
         lib.bc_run.argtypes = [vp, d, d, lng, vp, vp]
         lib.bc_run_log.argtypes = [vp, d, d, lng, vp, vp] + [vp] * 6
-        lib.bc_run.restype = lib.bc_run_log.restype = lng
+        lib.bc_run_noisy.argtypes = [vp, d, d, lng, vp, vp, vp, vp, vp, vp, d, d]
+        lib.bc_run.restype = lib.bc_run_log.restype = lib.bc_run_noisy.restype = lng
+        from kneelab.engine import rng
+
+        self._tables = (rng.KI, rng.WI, rng.FI)  # kneelab's ziggurat tables, shared with the C side
+        self._ptrs = tuple(a.ctypes.data for a in self._tables)
+        self.sigma, self.a_f = noisy_constants()
         self.x0 = np.array(X0, dtype=float)
         self.acc = np.empty(13)
         self.out_x = np.empty(4)
         self._head = (self.x0.ctypes.data, LOAD[0], LOAD[1])
         self._tail = (self.acc.ctypes.data, self.out_x.ctypes.data)
         self._logs = {}
+        self.cores = os.cpu_count() or 1
+        self._pool = None
 
     def run(self, n_steps=10_000):
         """Metrics only; returns the accumulator (13) and the final state (4)."""
         self.lib.bc_run(*self._head, n_steps, *self._tail)
         return self.acc, self.out_x
+
+    def run_noisy(self, n_steps=10_000, seed=0, acc=None, out_x=None):
+        """Metrics only with NOISY sensors, the stream seeded as kneelab seeds a run with seed32 =
+        ``seed``; returns the accumulator and the final state."""
+        from kneelab.engine.rng import stream
+
+        acc = np.empty(13) if acc is None else acc
+        out_x = np.empty(4) if out_x is None else out_x
+        st = stream(seed)
+        self.lib.bc_run_noisy(self.x0.ctypes.data, LOAD[0], LOAD[1], n_steps, acc.ctypes.data, out_x.ctypes.data,
+                              st.ctypes.data, *self._ptrs, self.sigma, self.a_f)
+        return acc, out_x
+
+    def run_both(self, n_runs, n_steps=10_000, noisy=False):
+        """n_runs runs on every core: one thread per core, each with its own buffers, calling
+        bc_run (ctypes releases the GIL during the call, so the threads run in parallel). The C
+        side of a per-run comparison with the parallel batch: both pay for sharing the machine."""
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(self.cores)
+        k = self.cores
+        shares = [n_runs // k + (1 if i < n_runs % k else 0) for i in range(k)]
+        list(self._pool.map(self._runs, [(m, n_steps, noisy) for m in shares]))
+
+    def _runs(self, job):
+        m, n_steps, noisy = job
+        acc, out_x = np.empty(13), np.empty(4)
+        head, tail = (self.x0.ctypes.data, LOAD[0], LOAD[1]), (acc.ctypes.data, out_x.ctypes.data)
+        for i in range(m):
+            if noisy:
+                self.run_noisy(n_steps, i, acc, out_x)
+            else:
+                self.lib.bc_run(*head, n_steps, *tail)
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
 
     def logs(self, n_steps=10_000):
         """The log arrays of bc_run_log (allocated once per length, as a C program would)."""
@@ -104,6 +153,16 @@ class CLoop:
         lg, ptrs = self.logs(n_steps)
         self.lib.bc_run_log(*self._head, n_steps, *self._tail, *ptrs)
         return lg
+
+
+def noisy_constants():
+    """(position noise, the differentiated velocity's filter a) of NOISY, as kneelab packs them."""
+    import kneelab
+
+    s = kneelab.Sensors(**NOISY)
+    p = s.engine_pack(1e-3)
+    assert p[0] == p[1] and s.velocity == "differentiated" and s.encoder_counts is None
+    return float(p[0]), float(p[-2])
 
 
 def c_stats(acc):
@@ -134,6 +193,20 @@ def agreement(c, sc):
     return dx, dm, dl
 
 
+def agreement_noisy(c, sc):
+    """The same comparison with NOISY sensors (bc_run_noisy against simulate): final state and
+    metrics (relative)."""
+    import kneelab
+    from kneelab.scenario import seed32
+
+    sn = sc.replace(sensors=kneelab.Sensors(**NOISY), seed=3)
+    r = kneelab.simulate(sn)
+    acc, x = c.run_noisy(sn.n_steps, seed32(sn.seed))
+    st = c_stats(acc)
+    dm = max(float(np.max(np.abs(st[k] - r.stats[k]) / np.maximum(np.abs(r.stats[k]), 1e-300))) for k in st)
+    return float(np.max(np.abs(x - r.x[-1]))), dm
+
+
 def _time(fn, reps):
     t0 = time.perf_counter()
     for _ in range(reps):
@@ -144,17 +217,17 @@ def _time(fn, reps):
 class Pair:
     """One ratio: kneelab's call against C's, timed in alternating rounds."""
 
-    def __init__(self, c_fn, k_fn, c_reps=1, k_reps=1, per=1):
-        self.c_fn, self.k_fn, self.c_reps, self.k_reps, self.per = c_fn, k_fn, c_reps, k_reps, per
+    def __init__(self, c_fn, k_fn, c_reps=1, k_reps=1, per=1, c_per=1):
+        self.c_fn, self.k_fn, self.c_reps, self.k_reps, self.per, self.c_per = c_fn, k_fn, c_reps, k_reps, per, c_per
         self.tc, self.tk = [], []
 
     def measure(self, first_c):
         if first_c:
-            self.tc.append(_time(self.c_fn, self.c_reps))
+            self.tc.append(_time(self.c_fn, self.c_reps) / self.c_per)
             self.tk.append(_time(self.k_fn, self.k_reps) / self.per)
         else:
             self.tk.append(_time(self.k_fn, self.k_reps) / self.per)
-            self.tc.append(_time(self.c_fn, self.c_reps))
+            self.tc.append(_time(self.c_fn, self.c_reps) / self.c_per)
 
     @property
     def ratio(self):
@@ -254,12 +327,13 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as d:
         c = CLoop(d)
         dx, dm, dl = agreement(c, sc)
-        mism = "" if max(dx, dl) <= 1e-9 and dm <= 1e-9 else "  MISMATCH: the C loop is not the same run"
+        nx, nm = agreement_noisy(c, sc)
+        mism = "" if max(dx, dl, nx) <= 1e-9 and max(dm, nm) <= 1e-9 else "  MISMATCH: the C loop is not the same run"
         print(f"kneelab vs plain C (cc -O2, benchmarks/c/bc_loop.c): 10 s of BC at 1 kHz, RK4 dt = 1 ms; "
               f"{os.cpu_count()} cores, numba {numba.__version__} ({numba.get_num_threads()} threads); "
               f"medians of {rounds} alternating rounds; batches of {nbatch} runs" + (" (--quick: indicative only)" if args.quick else ""))
         print(f"  C vs kneelab, max differences: final state {dx:.1e}, metrics {dm:.1e} (relative, simulate and "
-              f"simulate_batch), logs {dl:.1e}{mism}")
+              f"simulate_batch), logs {dl:.1e}; with noisy sensors: final state {nx:.1e}, metrics {nm:.1e}{mism}")
 
         n = sc.n_steps
         load0 = os.getloadavg()[0]
@@ -278,10 +352,11 @@ def main(argv=None):
                 s = s.replace(sensors=kneelab.Sensors(**NOISY)) if noisy else s
                 b = kneelab.simulate_batch(s, seeds=seeds)
                 shown = "".join(f" ({k} {v:g})" for k, v in keys.items())
-                label = f"batch per run / C: {name}{shown}" + (" + sensor noise" if noisy else "")
+                label = f"batch / C, per run on all cores: {name}{shown}" + (" + sensor noise" if noisy else "")
                 bad = int(np.sum(~b.success))
                 note = f"({bad}/{nbatch} runs diverged, by t = {np.nanmax(b.failure_time):.3g} s: not comparable)" if bad else ""
-                pair = Pair(lambda: c.run(n), lambda s=s: kneelab.simulate_batch(s, seeds=seeds), c_reps=5, per=nbatch)
+                pair = Pair(lambda noisy=noisy: c.run_both(nbatch, n, noisy=noisy),
+                            lambda s=s: kneelab.simulate_batch(s, seeds=seeds), per=nbatch, c_per=nbatch)
                 batches.append((label, note, pair))
         run_rounds([single, single_log] + [p for _, _, p in batches], rounds)
         line("simulate() / C logging every sample", single_log.ratio,
@@ -303,6 +378,7 @@ def main(argv=None):
         dev = float(np.max(np.abs(sol.y[:2].T - kneelab.simulate(s_ivp).q)))
         line(f"solve_ivp RK45 rtol 1e-8 / C ({ivp_duration:g} s runs, {few} rounds)", ivp.ratio,
              f"(continuous control: max |q - kneelab| = {dev:.1e} rad, {sol.nfev} rhs calls)")
+        c.close()
 
     fill, warm = startup()
     t = warm["first_simulate"]

@@ -6,7 +6,8 @@ One tuning: the Bat algorithm and the Grey Wolf optimizer, 30 agents x 100 itera
 evaluations) of Backstepping's c1..c4 on the C loop's scenario (benchmarks/c/bc_loop.c: 10 s at
 1 kHz, the paper's leg, constant load), through ``kneelab.tuning`` itself: the optimizer, the
 batch engine, the sqlite log (one transaction per generation), and nothing else. The baseline is
-3,000 runs of the C loop spread over the machine's cores (C's single-run time x 3000 / cores).
+3,000 runs of the C loop on the machine's cores, one thread per core (bench_engine.CLoop.run_both),
+so that both sides pay for sharing the machine.
 Rounds alternate C and tuning; each ratio is the median over the rounds. Target: < 1.2.
 
 Runs that diverge stop early and are cheap, so the number of diverged evaluations is printed too.
@@ -84,8 +85,8 @@ def main(argv=None):
         problem = load_problem(f)
         n = problem.training[0][1].n_steps
         print(f"kneelab tune vs plain C: {args.agents} agents x {args.iterations} iterations = {budget} runs of 10 s at "
-              f"1 kHz (BC c1..c4), {cores} cores; baseline = C single-run time x {budget} / {cores} cores; "
-              f"medians of {args.rounds} alternating rounds")
+              f"1 kHz (BC c1..c4), {cores} cores; baseline = {budget} runs of the C loop on {cores} cores (one thread "
+              f"each); medians of {args.rounds} alternating rounds")
         for kind in backends:
             with Backend(kind, workers=2) as be:
                 problem.evaluate(np.full((2, 4), 9.0), be)  # compile / warm the workers
@@ -93,18 +94,18 @@ def main(argv=None):
                     ratios, times, info = [], [], None
                     for k in range(args.rounds):
                         t0 = time.perf_counter()
-                        for _ in range(20):
-                            c.run(n)
-                        c_run = (time.perf_counter() - t0) / 20
+                        c.run_both(budget, n)  # the baseline: the same number of C runs on every core
+                        c_all = time.perf_counter() - t0
                         dt, nev, ndiv = one_tuning(problem, name, budget, be, d, k)
-                        ratios.append(dt / (c_run * budget / cores))
+                        ratios.append(dt / c_all)
                         times.append(dt)
-                        info = (nev, ndiv, c_run)
+                        info = (nev, ndiv, c_all)
                     r = statistics.median(ratios)
                     ok = "ok" if r < TARGET else "MISSED"
                     print(f"  {name:<4} backend {kind:<6} tuning / C on {cores} cores {r:6.3f}   target < {TARGET}: {ok}  "
-                          f"(tuning {statistics.median(times):.2f} s, C run {info[2] * 1e3:.3f} ms, {info[0]} evaluations, "
+                          f"(tuning {statistics.median(times):.2f} s, {budget} C runs {info[2]:.2f} s, {info[0]} evaluations, "
                           f"{info[1]} diverged)")
+        c.close()
     print(f"  load average at the end {os.getloadavg()[0]:.2f}")
 
 

@@ -9,16 +9,19 @@
  *   reference:  q_d = 0.5 sin(t) on both links (kneelab's Sine with frequency 1/(2 pi))
  *   controller: tau = M(q) v + C qd + G,  v = alpha_dot - e1 - K2 e2, gains (9, 9, 9, 9),
  *               sampled at every step (control period = dt) and held (zero-order hold),
- *               saturated at +-100 N m; perfect sensors
+ *               saturated at +-100 N m; perfect sensors (bc_run_noisy: kneelab's noisy ones)
  *   load:       constant F; it and the initial state are arguments
  *   integrator: classical RK4, dt = 1 ms; a run stops if a state is not finite or |qd| > 100
  *   metrics:    kneelab's accumulator (template.py's `acc`, 13 doubles): sums of e^2, max |e|,
  *               sums of tau^2, sum of ((tau_k - tau_{k-1})/T)^2 and its count, saturated
  *               counts, samples, divergence time (NaN if none)
  *
- * Two entry points, loaded with ctypes by the benchmark (cc -O2 -shared -fPIC):
- *   bc_run     metrics only (compare with kneelab.simulate_batch, which logs nothing)
- *   bc_run_log also logs every sample into caller-provided row-major arrays, as simulate() does
+ * Three entry points, loaded with ctypes by the benchmark (cc -O2 -shared -fPIC):
+ *   bc_run       metrics only (compare with kneelab.simulate_batch, which logs nothing)
+ *   bc_run_log   also logs every sample into caller-provided row-major arrays, as simulate() does
+ *   bc_run_noisy metrics only, with kneelab's noisy sensors (position noise from kneelab's random
+ *                stream, differentiated velocity): the controller's model is then evaluated at y,
+ *                apart from the plant's at x
  * Both return the number of steps taken before a divergence, or -1 for a completed run, and
  * leave the final state in out_x.
  *
@@ -29,6 +32,7 @@
  * accumulators live in registers; and 1/det, 1/T are multiplied instead of divided.
  */
 #include <math.h>
+#include <stdint.h>
 
 #if defined(__GNUC__)
 #define HOT static inline __attribute__((always_inline))
@@ -96,14 +100,70 @@ HOT void accel(double q1, double q2, double v1, double v2, double u1, double u2,
 
 HOT double clip(double v) { return v > LIM ? LIM : (v < -LIM ? -LIM : v); }
 
+/* The noisy sensors (bc_run_noisy): kneelab's random stream, SFC64 with state [a, b, c, counter],
+ * and its ziggurat normals; the tables (KI, WI, FI, 256 each) are kneelab.engine.rng's, passed in
+ * by the caller, so that both sides draw the same numbers. */
+typedef struct {
+    uint64_t *st;
+    const uint64_t *ki;
+    const double *wi, *fi;
+} Rng;
+
+HOT uint64_t next_u64(uint64_t *s) {
+    const uint64_t tmp = s[0] + s[1] + s[3];
+    s[0] = s[1] ^ (s[1] >> 11);
+    s[1] = s[2] + (s[2] << 3);
+    s[2] = ((s[2] << 24) | (s[2] >> 40)) + tmp;
+    s[3] += 1;
+    return tmp;
+}
+
+HOT double next_double(uint64_t *s) { return (double)(next_u64(s) >> 11) * (1.0 / 9007199254740992.0); }
+
+#define ZIG_R 3.6541528853610088
+
+static double normal_slow(Rng g, int idx, uint64_t rabs, double x, int *ok) {
+    *ok = 1;
+    if (idx == 0) {
+        for (;;) {
+            double xx = -log1p(-next_double(g.st)) / ZIG_R;
+            double yy = -log1p(-next_double(g.st));
+            if (yy + yy > xx * xx) return ((rabs >> 8) & 1) ? -(ZIG_R + xx) : ZIG_R + xx;
+        }
+    }
+    if ((g.fi[idx - 1] - g.fi[idx]) * next_double(g.st) + g.fi[idx] < exp(-0.5 * x * x)) return x;
+    *ok = 0;
+    return 0.0;
+}
+
+HOT double standard_normal(Rng g) {
+    for (;;) {
+        uint64_t r = next_u64(g.st);
+        int idx = (int)(r & 0xff);
+        r >>= 8;
+        uint64_t rabs = (r >> 1) & 0x000fffffffffffffULL;
+        double x = (double)(int64_t)rabs * g.wi[idx] * (1.0 - 2.0 * (double)(int64_t)(r & 1));
+        if (rabs < g.ki[idx]) return x;
+        int ok;
+        double v = normal_slow(g, idx, rabs, x, &ok);
+        if (ok) return v;
+    }
+}
+
 HOT long run_core(const double *x0, double F1, double F2, long N, double *acc, double *out_x, int log,
-                  double *t_log, double *x_log, double *r_log, double *u_log, double *f_log, double *y_log) {
+                  double *t_log, double *x_log, double *r_log, double *u_log, double *f_log, double *y_log,
+                  int noisy, Rng g, double sigma, double a_f) {
     const double h = 0.5 * DT, h6 = DT / 6.0, lim_s = LIM * (1.0 - 1e-12), inv_tc = 1.0 / TC;
     double x1 = x0[0], x2 = x0[1], v1 = x0[2], v2 = x0[3];
     double u1 = 0.0, u2 = 0.0;
     double se1 = 0.0, se2 = 0.0, me1 = 0.0, me2 = 0.0, st1 = 0.0, st2 = 0.0;
     double sr1 = 0.0, sr2 = 0.0, nr = 0.0, sat1 = 0.0, sat2 = 0.0;
     long fail = -1, k;
+    /* the noisy sensors' state (kneelab's Sensors.initial_state): last measured position, filtered
+     * velocity (the true initial one), started */
+    double sp1 = x1, sp2 = x2, sv1 = v1, sv2 = v2;
+    int started = 0;
+    double ylog1 = x1, ylog2 = x2, ylog3 = v1, ylog4 = v2; /* y of the last control sample */
     for (k = 0; k <= N; k++) {
         const double t = k * DT;
         /* reference: one sincos of t serves both links */
@@ -112,13 +172,30 @@ HOT long run_core(const double *x0, double F1, double F2, long N, double *acc, d
         /* M(q), C qd + G at x_k: the controller's model and the first RK4 stage */
         const Terms T0 = terms(x1, x2, v1, v2);
         if (k % NSUB == 0) {
-            /* vector-form backstepping on y = x */
-            double e11 = x1 - qr, e12 = x2 - qr, ed1 = v1 - qdr, ed2 = v2 - qdr;
+            double y1 = x1, y2 = x2, y3 = v1, y4 = v2;
+            Terms Ty = T0; /* perfect sensors: the model at y = x is the plant's at x */
+            if (noisy) {   /* kneelab's sensor_kernel: position noise, differentiated velocity */
+                y1 = x1 + sigma * standard_normal(g);
+                y2 = x2 + sigma * standard_normal(g);
+                if (started) {
+                    sv1 += a_f * ((y1 - sp1) / TC - sv1);
+                    sv2 += a_f * ((y2 - sp2) / TC - sv2);
+                }
+                started = 1;
+                sp1 = y1;
+                sp2 = y2;
+                y3 = sv1;
+                y4 = sv2;
+                Ty = terms(y1, y2, y3, y4);
+            }
+            ylog1 = y1; ylog2 = y2; ylog3 = y3; ylog4 = y4;
+            /* vector-form backstepping on y */
+            double e11 = y1 - qr, e12 = y2 - qr, ed1 = y3 - qdr, ed2 = y4 - qdr;
             double e21 = ed1 + C1 * e11, e22 = ed2 + C3 * e12;
             double w1 = qddr - C1 * ed1 - e11 - C2 * e21;
             double w2 = qddr - C3 * ed2 - e12 - C4 * e22;
-            double n1 = clip(M11 * w1 + T0.m12 * w2 + T0.n1);
-            double n2 = clip(T0.m12 * w1 + M22 * w2 + T0.n2);
+            double n1 = clip(M11 * w1 + Ty.m12 * w2 + Ty.n1);
+            double n2 = clip(Ty.m12 * w1 + M22 * w2 + Ty.n2);
             if (k > 0) {
                 double d1 = (n1 - u1) * inv_tc, d2 = (n2 - u2) * inv_tc;
                 sr1 += d1 * d1;
@@ -149,7 +226,7 @@ HOT long run_core(const double *x0, double F1, double F2, long N, double *acc, d
             r_log[4 * k] = qr; r_log[4 * k + 1] = qr; r_log[4 * k + 2] = qdr; r_log[4 * k + 3] = qdr;
             u_log[2 * k] = u1; u_log[2 * k + 1] = u2;
             f_log[2 * k] = F1; f_log[2 * k + 1] = F2;
-            y_log[4 * k] = x1; y_log[4 * k + 1] = x2; y_log[4 * k + 2] = v1; y_log[4 * k + 3] = v2;
+            y_log[4 * k] = ylog1; y_log[4 * k + 1] = ylog2; y_log[4 * k + 2] = ylog3; y_log[4 * k + 3] = ylog4;
         }
         if (k == N) break;
         /* RK4 */
@@ -180,14 +257,25 @@ HOT long run_core(const double *x0, double F1, double F2, long N, double *acc, d
     return fail;
 }
 
+static const Rng NO_RNG = {0, 0, 0, 0};
+
 /* metrics only */
 long bc_run(const double *x0, double F1, double F2, long N, double *acc, double *out_x) {
-    return run_core(x0, F1, F2, N, acc, out_x, 0, 0, 0, 0, 0, 0, 0);
+    return run_core(x0, F1, F2, N, acc, out_x, 0, 0, 0, 0, 0, 0, 0, 0, NO_RNG, 0.0, 0.0);
+}
+
+/* metrics only, with kneelab's noisy sensors: position noise sigma on both joints (drawn from the
+ * stream st, seeded by the caller as kneelab seeds a run) and the differentiated velocity through
+ * the filter a_f = 1 - exp(-2 pi f_c T) */
+long bc_run_noisy(const double *x0, double F1, double F2, long N, double *acc, double *out_x, uint64_t *st,
+                  const uint64_t *ki, const double *wi, const double *fi, double sigma, double a_f) {
+    Rng g = {st, ki, wi, fi};
+    return run_core(x0, F1, F2, N, acc, out_x, 0, 0, 0, 0, 0, 0, 0, 1, g, sigma, a_f);
 }
 
 /* metrics and every sample logged: t (N+1), x (N+1, 4), r (N+1, 4), tau (N+1, 2), F (N+1, 2),
  * measured y (N+1, 4) */
 long bc_run_log(const double *x0, double F1, double F2, long N, double *acc, double *out_x, double *t_log,
                 double *x_log, double *r_log, double *u_log, double *f_log, double *y_log) {
-    return run_core(x0, F1, F2, N, acc, out_x, 1, t_log, x_log, r_log, u_log, f_log, y_log);
+    return run_core(x0, F1, F2, N, acc, out_x, 1, t_log, x_log, r_log, u_log, f_log, y_log, 0, NO_RNG, 0.0, 0.0);
 }

@@ -34,7 +34,7 @@ run taken in chunks [k0, k1) gives the same bits as one call.
 """
 
 NACC = 14
-TEMPLATE_VERSION = "9"
+TEMPLATE_VERSION = "11"
 
 
 #: The plant's acceleration at a step and its RK4 step: one text, used by ``run`` and ``advance``
@@ -103,6 +103,9 @@ SENS = {sens}
 NACC = {nacc}
 KNEE = {knee}
 NSUB1 = {nsub1}
+U1 = np.uint64(1)
+U2 = np.uint64(2)
+U3 = np.uint64(3)
 
 
 @njit(cache=True, error_model="numpy"{run_options})
@@ -168,8 +171,9 @@ def run(pp, pc, cs, c_used, pr, ps, ss, rs, {dargs}x0, dt, N, nsub, Tc, lim, vma
             v1 = r[2]
         f1, f2 = DIST(t, x1, x2, v1, v2)
         if NSUB1 or k % nsub == 0:
-            for j in range(nc):
-                c_used[j] = cs[j]
+            if every > 0:  # the state the controller starts from, for the logs (a batch keeps none)
+                for j in range(nc):
+                    c_used[j] = cs[j]
             y1, y2, y3, y4 = SENS(ps, ss, rs, t, (x1, x2, v1, v2), Tc)
             t1, t2, b12, b21 = CTRL(pc, cs, t, (y1, y2, y3, y4), r, Tc, lim)
             if KNEE:
@@ -209,28 +213,32 @@ def run(pp, pc, cs, c_used, pr, ps, ss, rs, {dargs}x0, dt, N, nsub, Tc, lim, vma
         s11 += 1.0
         if k == nlog:
             nlog += every
-            logs[row] = t
-            i4 = 4 * row
-            i2 = 2 * row
-            logs[ox + i4] = x1
-            logs[ox + i4 + 1] = x2
-            logs[ox + i4 + 2] = v1
-            logs[ox + i4 + 3] = v2
-            logs[orr + i4] = r[0]
-            logs[orr + i4 + 1] = r[1]
-            logs[orr + i4 + 2] = r[2]
-            logs[orr + i4 + 3] = r[3]
-            logs[ou + i2] = tau1
-            logs[ou + i2 + 1] = u2
-            logs[of + i2] = f1
-            logs[of + i2 + 1] = f2
+            # unsigned indices: numba then omits its negative-index wraparound on every store
+            logs[np.uint64(row)] = t
+            i = np.uint64(ox + 4 * row)
+            logs[i] = x1
+            logs[i + U1] = x2
+            logs[i + U2] = v1
+            logs[i + U3] = v2
+            i = np.uint64(orr + 4 * row)
+            logs[i] = r[0]
+            logs[i + U1] = r[1]
+            logs[i + U2] = r[2]
+            logs[i + U3] = r[3]
+            i = np.uint64(ou + 2 * row)
+            logs[i] = tau1
+            logs[i + U1] = u2
+            i = np.uint64(of + 2 * row)
+            logs[i] = f1
+            logs[i + U1] = f2
             ic = oc + nc * row
             for j in range(nc):
                 logs[ic + j] = c_used[j]
-            logs[oy + i4] = y1
-            logs[oy + i4 + 1] = y2
-            logs[oy + i4 + 2] = y3
-            logs[oy + i4 + 3] = y4
+            i = np.uint64(oy + 4 * row)
+            logs[i] = y1
+            logs[i + U1] = y2
+            logs[i + U2] = y3
+            logs[i + U3] = y4
             row += 1
         if k == N:
             break
