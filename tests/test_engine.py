@@ -363,3 +363,17 @@ def test_a_reused_log_block_never_aliases_a_live_result():
         t.join()
     assert len({id(r.q.base) for r in out}) == len(out)
     assert all(r.x.tobytes() == a.x.tobytes() for r in out)
+
+
+def test_batch_restores_the_callers_parallel_chunksize():
+    """simulate_batch hands out runs one at a time per thread and then puts numba's setting back."""
+    import numba
+
+    old = numba.set_parallel_chunksize(3)
+    try:
+        sc = kneelab.scenarios.paper("bc").replace(duration=0.05)
+        b = kneelab.simulate_batch(sc, seeds=np.arange(4))
+        assert numba.get_parallel_chunksize() == 3
+        assert b.rms_error.tobytes() == np.tile(kneelab.simulate(sc).stats["rms_error"], (4, 1)).tobytes()
+    finally:
+        numba.set_parallel_chunksize(old)

@@ -57,12 +57,13 @@ def _pid_joint(kp, ki, kd, fc, e, ed, I, D, Tc, g, lim):
 
 @njit(cache=True, error_model="numpy")
 def pid_kernel(p, s, t, y, r, Tc, lim):
-    g1 = 0.0
-    g2 = 0.0
-    if p[_GC] == 1.0:
-        M11, M12, M22, n1, n2 = terms(p, y[0], y[1], 0.0, 0.0)  # with qd = 0: n = G
-        g1 = n1
-        g2 = n2
+    # with qd = 0, n = G. Evaluated whatever the flag: unconditional, its sines are the ones the
+    # plant's first RK4 stage computes at the same angles (perfect sensors), which the compiled
+    # loop then shares (computed only under the flag, they were computed twice: 10 % of a run)
+    M11, M12, M22, n1, n2 = terms(p, y[0], y[1], 0.0, 0.0)
+    gc = p[_GC] == 1.0
+    g1 = n1 if gc else 0.0
+    g2 = n2 if gc else 0.0
     t1, s[0], s[2] = _pid_joint(p[_KP], p[_KI], p[_KD], p[_FC], r[0] - y[0], r[2] - y[2], s[0], s[2], Tc, g1, lim)
     t2, s[1], s[3] = _pid_joint(p[_KP + 1], p[_KI + 1], p[_KD + 1], p[_FC + 1], r[1] - y[1], r[3] - y[3], s[1], s[3], Tc, g2, lim)
     return t1, t2, 0.0, 0.0

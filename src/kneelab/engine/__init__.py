@@ -523,7 +523,16 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
         seeds32 = np.array([_seed32_cached(int(s), seed32) for s in seeds_int.tolist()], dtype=np.uint32)
     out = np.empty((n, NACC))
     mod = _engine(sc)[1]
-    mod.batch(np.ascontiguousarray(pp), np.ascontiguousarray(pc), p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0, *p.args, seeds32, out)
+    # one run at a time per thread (numba's default hands each thread an equal share up front): a
+    # thread that is slowed, or whose runs diverge early, leaves the rest to the others
+    import numba
+
+    old_chunk = numba.set_parallel_chunksize(1)
+    try:
+        mod.batch(np.ascontiguousarray(pp), np.ascontiguousarray(pc), p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0, *p.args,
+                  seeds32, out)
+    finally:
+        numba.set_parallel_chunksize(old_chunk)
     st = _batch_stats(out)
     ft = out[:, 12].copy()
     ok = np.isnan(ft)
