@@ -136,7 +136,9 @@ class NoAliasCompiler(_Compiler):
     them again at every step: about 6 % of a run (benchmarks/bench_engine.py)."""
 
     def define_pipelines(self):
-        self.state.flags.noalias = True
+        flags = self.state.flags
+        if hasattr(flags, "noalias"):  # a numba without the flag compiles run as it would anyway
+            flags.noalias = True
         return super().define_pipelines()
 
 
