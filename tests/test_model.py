@@ -44,6 +44,9 @@ def test_compiled_kernels_match_numpy_model(a, b, u, v, t1, t2):
         np.testing.assert_allclose([n1, n2], leg.bias([a, b], [u, v]), rtol=1e-12, atol=1e-12)
         acc = _kernels.accel(p, a, b, u, v, t1, t2)
         np.testing.assert_allclose(acc, leg.forward_dynamics([a, b], [u, v], [t1, t2]), rtol=1e-10, atol=1e-9)
+        G = _kernels.gravity(p, a, b)
+        assert G == _kernels.terms(p, a, b, 0.0, 0.0)[3:]  # the same numbers as the bias at rest
+        np.testing.assert_allclose(G, leg.gravity([a, b]), rtol=1e-12, atol=1e-12)
 
 
 def _lagrangian(p, s, q, qd):

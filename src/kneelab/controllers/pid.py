@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..model._kernels import terms
+from ..model._kernels import gravity
 from ..schema import Flag, Vector, param, register
 from .base import Controller
 
@@ -57,10 +57,10 @@ def _pid_joint(kp, ki, kd, fc, e, ed, I, D, Tc, g, lim):
 
 @njit(cache=True, error_model="numpy")
 def pid_kernel(p, s, t, y, r, Tc, lim):
-    # with qd = 0, n = G. Evaluated whatever the flag: unconditional, its sines are the ones the
-    # plant's first RK4 stage computes at the same angles (perfect sensors), which the compiled
+    # G(q) of the nominal model. Evaluated whatever the flag: unconditional, its sines are the ones
+    # the plant's first RK4 stage computes at the same angles (perfect sensors), which the compiled
     # loop then shares (computed only under the flag, they were computed twice: 10 % of a run)
-    M11, M12, M22, n1, n2 = terms(p, y[0], y[1], 0.0, 0.0)
+    n1, n2 = gravity(p, y[0], y[1])
     gc = p[_GC] == 1.0
     g1 = n1 if gc else 0.0
     g2 = n2 if gc else 0.0

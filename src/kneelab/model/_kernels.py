@@ -52,6 +52,19 @@ def terms(p, q1, q2, qd1, qd2):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def gravity(p, q1, q2):
+    """G(q): :func:`terms`' bias at qd = 0, without its sine and cosine of q1 - q2 (the same
+    numbers: 0 - x is -x, and a zero may differ only in sign)."""
+    m1 = p[0]
+    m2 = p[1]
+    L1 = p[4]
+    r1 = p[6]
+    r2 = p[7]
+    g = p[8] * p[9]
+    return -((m1 * r1 + m2 * L1) * g * math.sin(q1)), -(m2 * r2 * g * math.sin(q2))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def accel(p, q1, q2, qd1, qd2, u1, u2):
     """Forward dynamics: qdd = M^-1 (u - C qd - G), where u = tau - F (net generalised force)."""
     M11, M12, M22, n1, n2 = terms(p, q1, q2, qd1, qd2)
