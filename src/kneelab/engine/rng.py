@@ -15,8 +15,9 @@ on its seed alone (not on the thread that runs it, nor on what ran before).
   magnitude; the tail beyond r = 3.6541528853610088 is sampled by Marsaglia's method. The tables
   are built here from the layers' defining recurrence, not copied. numpy's
   ``Generator(SFC64).standard_normal`` uses the same method on the same words; its tables were
-  rounded differently in the last few bits, so the two agree to about 1e-15 relative (a test
-  checks it), not bit for bit.
+  rounded differently in the last few bits, so the two agree to about 1e-14 relative (a test
+  checks it), not bit for bit. The tables are computed with ``math`` (the platform's libm), once at
+  import.
 
 About 2.7 ns per normal in a loop compiled without reference counting (the engine's fast build),
 against about 24 ns for numba's ``np.random.standard_normal`` (MT19937, polar method), which the
@@ -54,7 +55,7 @@ def _tables():
     ki[0] = np.uint64(round(ZIG_R * math.exp(-0.5 * ZIG_R * ZIG_R) / ZIG_V * _M1))
     wi = x / _M1
     wi[0] = ZIG_V / math.exp(-0.5 * ZIG_R * ZIG_R) / _M1  # the base strip's width, V / f(r)
-    fi = np.exp(-0.5 * x * x)
+    fi = np.array([math.exp(-0.5 * v * v) for v in x])  # the platform's libm, as the engine's sines
     return ki, wi, fi
 
 
