@@ -75,8 +75,8 @@ def _run_signature(sc, p):
     from numba import typeof
 
     e = np.empty
-    args = (p.pp, p.pc, p.cs0, p.cs0, p.pr, p.ps, p.ss0, np.empty(WORDS, dtype=np.uint64), *p.pds, p.x0, *p.args, p.seed32, sc.log_every, 0, 1, e(10), 0,
-            e(0), p.rows, e(NACC), e(4))
+    args = (p.pp, p.pc, p.cs0, p.cs0, p.pr, p.ps, p.ss0, np.empty(WORDS, dtype=np.uint64), *p.pds, p.x0, *p.args,
+            p.seed32, sc.log_every, 0, 1, e(10), 0, e(0), p.rows, e(NACC), e(4))
     return tuple(typeof(a) for a in args)
 
 

@@ -41,6 +41,8 @@ import tempfile
 import types
 from pathlib import Path
 
+from numba.core.compiler import Compiler as _Compiler
+
 from ..errors import ConfigError
 from ..model._kernels import NPACK
 from . import template
@@ -121,9 +123,6 @@ def cache_dir() -> Path:
 #: kneelab's kernels do not either. Only for kneelab's own kernels (module doc); if such a build
 #: does not compile, :func:`build` falls back to the safe one.
 FAST_RUN_OPTIONS = ", _nrt=False"
-
-
-from numba.core.compiler import Compiler as _Compiler
 
 
 class NoAliasCompiler(_Compiler):
