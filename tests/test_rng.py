@@ -44,28 +44,22 @@ def numpy_sfc64(words):
     return bg
 
 
-@njit(cache=True)
-def _raw(st, n):
-    out = np.empty(n, dtype=np.uint64)
-    for i in range(n):
-        out[i] = rng.next_u64(st)
-    return out
+def _drawer(draw, dtype):
+    """A compiled f(st, n): n draws of ``draw`` from the stream st (advanced in place)."""
+
+    @njit
+    def f(st, n):
+        out = np.empty(n, dtype=dtype)
+        for i in range(n):
+            out[i] = draw(st)
+        return out
+
+    return f
 
 
-@njit(cache=True)
-def _doubles(st, n):
-    out = np.empty(n)
-    for i in range(n):
-        out[i] = rng.next_double(st)
-    return out
-
-
-@njit(cache=True)
-def _normals(st, n):
-    out = np.empty(n)
-    for i in range(n):
-        out[i] = rng.standard_normal(st)
-    return out
+_raw = _drawer(rng.next_u64, np.uint64)
+_doubles = _drawer(rng.next_double, np.float64)
+_normals = _drawer(rng.standard_normal, np.float64)
 
 
 def test_splitmix64_known_output():

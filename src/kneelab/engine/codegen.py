@@ -224,7 +224,8 @@ def render(ctrl_key: str, ref_key: str, sens_key: str, dist_keys: list[str], key
     src = template.SOURCE.format(key=key, ctrl=slot(0, ctrl_key), ref=slot(1, ref_key), sens=slot(2, sens_key),
                                  dist_globals=dist_globals, dargs=dargs, nacc=template.NACC,
                                  knee=bool(knee), nsub1=bool(nsub1), pq=pq, run_options=run_options,
-                                 accel=template.ACCEL, rk4=template.RK4)
+                                 accel=template.ACCEL, rk4=template.RK4,
+                                 accept_run=template.ACCEPT_RUN, accept_advance=template.ACCEPT_ADVANCE)
     return "\n".join(_expand_dist(line, n) for line in src.split("\n"))
 
 

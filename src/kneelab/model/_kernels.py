@@ -32,29 +32,9 @@ def pack(params, gravity: str, actuated: str = "both") -> np.ndarray:
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def terms(p, q1, q2, qd1, qd2):
-    """M11, M12, M22 and n = C(q, qd) qd + G(q): the bias vector (n1, n2)."""
-    m1 = p[0]
-    m2 = p[1]
-    L1 = p[4]
-    r1 = p[6]
-    r2 = p[7]
-    g = p[8] * p[9]
-    d = q1 - q2
-    k = m2 * L1 * r2
-    M11 = p[2] + m1 * r1 * r1 + m2 * L1 * L1
-    M22 = p[3] + m2 * r2 * r2
-    M12 = k * math.cos(d)
-    h = k * math.sin(d)
-    n1 = h * qd2 * qd2 - (m1 * r1 + m2 * L1) * g * math.sin(q1)
-    n2 = -h * qd1 * qd1 - m2 * r2 * g * math.sin(q2)
-    return M11, M12, M22, n1, n2
-
-
-@njit(cache=True, error_model="numpy", inline="always")
 def gravity(p, q1, q2):
-    """G(q): :func:`terms`' bias at qd = 0, without its sine and cosine of q1 - q2 (the same
-    numbers: 0 - x is -x, and a zero may differ only in sign)."""
+    """G(q): :func:`terms`' bias at qd = 0, without its sine and cosine of q1 - q2 (terms adds it
+    to the velocity terms; at rest the two agree up to the sign of a zero)."""
     m1 = p[0]
     m2 = p[1]
     L1 = p[4]
@@ -62,6 +42,24 @@ def gravity(p, q1, q2):
     r2 = p[7]
     g = p[8] * p[9]
     return -((m1 * r1 + m2 * L1) * g * math.sin(q1)), -(m2 * r2 * g * math.sin(q2))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def terms(p, q1, q2, qd1, qd2):
+    """M11, M12, M22 and n = C(q, qd) qd + G(q): the bias vector (n1, n2)."""
+    m1 = p[0]
+    m2 = p[1]
+    L1 = p[4]
+    r1 = p[6]
+    r2 = p[7]
+    d = q1 - q2
+    k = m2 * L1 * r2
+    M11 = p[2] + m1 * r1 * r1 + m2 * L1 * L1
+    M22 = p[3] + m2 * r2 * r2
+    M12 = k * math.cos(d)
+    h = k * math.sin(d)
+    G1, G2 = gravity(p, q1, q2)
+    return M11, M12, M22, h * qd2 * qd2 + G1, -h * qd1 * qd1 + G2
 
 
 @njit(cache=True, error_model="numpy", inline="always")
