@@ -126,11 +126,15 @@ class CLoop:
 
     def _runs(self, job):
         m, n_steps, noisy = job
+        from kneelab.engine.rng import stream
+
         acc, out_x = np.empty(13), np.empty(4)
         head, tail = (self.x0.ctypes.data, LOAD[0], LOAD[1]), (acc.ctypes.data, out_x.ctypes.data)
-        for i in range(m):
+        st = stream(m)  # noisy: one stream per thread, seeded here, so that the loop times C alone
+        noise = (st.ctypes.data, *self._ptrs, self.sigma, self.a_f)
+        for _ in range(m):
             if noisy:
-                self.run_noisy(n_steps, i, acc, out_x)
+                self.lib.bc_run_noisy(*head, n_steps, *tail, *noise)
             else:
                 self.lib.bc_run(*head, n_steps, *tail)
 
