@@ -210,7 +210,7 @@ def test_unsupported_modes_raise_and_the_actuator_refuses_torque_outside_torque_
     with pytest.raises(Exception, match="control mode|IDLE"):
         act.set_output_torque(1.0)  # opensourceleg's ControlModeException in IDLE
     for mode in (CONTROL_MODES.POSITION, CONTROL_MODES.VOLTAGE, CONTROL_MODES.IMPEDANCE, CONTROL_MODES.VELOCITY):
-        with pytest.raises(NotImplementedError):
+        with pytest.raises(ConfigError, match=f"{mode.name} control mode is not simulated; use CONTROL_MODES.CURRENT"):
             act.set_control_mode(mode)
     act.set_control_mode(CONTROL_MODES.TORQUE)
     act.set_output_torque(1.0)

@@ -327,8 +327,8 @@ def _build_simulated_actuator():
     )
 
     def _unsupported(what):
-        raise NotImplementedError(f"SimulatedOSLActuator: {what} is not simulated; it runs in current or torque mode "
-                                  "(its current loop is ideal)")
+        raise ConfigError(f"SimulatedOSLActuator: {what} is not simulated; use CONTROL_MODES.CURRENT or "
+                          "CONTROL_MODES.TORQUE (its current loop is ideal)")
 
     class SimulatedOSLActuator(base.ActuatorBase):
         """An opensourceleg actuator over kneelab's knee-only plant (see the module docstring).
