@@ -155,6 +155,37 @@ def test_pid_without_integral_leaves_the_proportional_error():
     assert np.all(np.abs(e - F_SET / KP) > 0.3 * F_SET / KP)  # gravity matters: the two cases differ
 
 
+@pytest.mark.parametrize("period", [1e-3, 2e-3, 5e-3])
+def test_pid_derivative_filter_is_the_exact_first_order_lag_for_the_control_period(period):
+    """The derivative's filter is a first-order lag with cut-off f_c, sampled at T. For a constant
+    input u its exact discretisation gives D(kT) = u (1 - exp(-2 pi f_c k T)): the filter constant
+    a = 1 - exp(-2 pi f_c T) (derived once per run for the run's T) must be the one of *this* T."""
+    ctrl = PID(kp=(0.0, 0.0), ki=(0.0, 0.0), kd=(1.0, 1.0), derivative_cutoff_hz=(20.0, 5.0),
+               gravity_compensation=False).bind(LEG)
+    u = np.array([0.3, -0.7])  # the reference's rate, at rest: e_dot = u
+    s = ctrl.initial_state()
+    for k in range(1, 41):
+        out = ctrl.step(k * period, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, u[0], u[1], 0.0, 0.0), s, period)
+        s = out.state
+        D = u * (1.0 - np.exp(-2.0 * np.pi * np.array([20.0, 5.0]) * k * period))
+        np.testing.assert_allclose(s[2:], D, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(out.tau, D, rtol=1e-12, atol=1e-15)  # kd = 1: tau = D
+
+
+def test_pid_batch_sweep_of_the_cutoff_equals_single_runs():
+    """simulate_batch derives the filter constants of every row of a sweep: each row equals its
+    own simulate() bit for bit (a constant left from the scenario's cut-off would not)."""
+    sc = PAPER.replace(controller=PID(), duration=1.0)
+    fc = np.array([[5.0, 5.0], [50.0, 20.0], [200.0, 100.0]])
+    b = kneelab.simulate_batch(sc, params={"derivative_cutoff_hz": fc})
+    for i in range(len(fc)):
+        r = kneelab.simulate(sc.replace(controller=PID(derivative_cutoff_hz=fc[i])))
+        for key, got in (("rms_error", b.rms_error[i]), ("rms_torque_rate", b.rms_torque_rate[i]), ("max_abs_error", b.max_error[i])):
+            np.testing.assert_array_equal(got, r.stats[key], err_msg=f"run {i}: {key}")
+    base = kneelab.simulate(sc).stats  # the scenario's own cut-off (50 Hz): every row differs from it
+    assert all(not np.array_equal(b.rms_error[i], base["rms_error"]) for i in range(len(fc)))
+
+
 # -- backstepping sliding mode and its disturbance observer ----------------------------------------
 
 

@@ -5,9 +5,12 @@ fields are its TOML keys) with a nominal model and one numba kernel::
 
     tau1, tau2, b12, b21 = kernel(p, s, t, y, r, Tc, lim)
 
-* ``p``: the float64 vector :meth:`Controller.pack` builds: the nominal model packed (11
-  floats, see :mod:`kneelab.model._kernels`; ``p[10] == 1`` for a knee-only prosthesis), then
-  the fields in order (``Controller.layout()`` gives each field's slice);
+* ``p``: the float64 vector :meth:`Controller.engine_pack` builds for a control period: the
+  nominal model packed (11 floats, see :mod:`kneelab.model._kernels`; ``p[10] == 1`` for a
+  knee-only prosthesis), then the fields in order (``Controller.layout()`` gives each field's
+  slice), then the controller's derived constants, if it has any (``derived_names``, computed
+  once per run by :meth:`Controller.derive` from the fields and the control period: a filter's
+  coefficient, say, that the kernel would otherwise compute at every sample);
 * ``s``: the controller's state (float64, ``len(state_names)``), which the kernel updates **in
   place** to the state for the next sample; ``t`` the sample time [s];
 * ``y = (q1, q2, qd1, qd2)``: the *measured* state (what the sensors give, never the true x);
@@ -51,6 +54,10 @@ class Controller(Component):
 
     kind = "controller"
 
+    #: Names of the constants the controller derives from its fields and the control period, once
+    #: per run (:meth:`derive`); :meth:`engine_pack` appends them after the fields. None by default.
+    derived_names = ()
+
     def __post_init__(self):
         if self.model is not None and not isinstance(self.model, TwoLinkLeg):
             raise ConfigError(f"controller.model must be a TwoLinkLeg or None, got {type(self.model).__name__}")
@@ -77,6 +84,31 @@ class Controller(Component):
 
         return super().layout(NPACK if prefix is None else prefix)
 
+    @classmethod
+    def derived_start(cls) -> int:
+        """Index of the first derived constant in :meth:`engine_pack`'s vector (the end of the fields)."""
+        from ..model._kernels import NPACK
+
+        return max((s.stop for s in cls.layout().values()), default=NPACK)
+
+    @classmethod
+    def derive(cls, rows: np.ndarray, period: float) -> None:
+        """Fill the derived constants (the last ``len(derived_names)`` columns) of packed vectors
+        ``rows`` (n, length), in place, from their fields and the control period ``period`` [s].
+        Called once per run: by :meth:`engine_pack`, and by ``simulate_batch`` for the rows of its
+        parameter sweep. Nothing to derive by default."""
+
+    def engine_pack(self, period: float) -> np.ndarray:
+        """The vector the kernel reads for the control period ``period`` [s]: :meth:`pack`, then the
+        derived constants (:attr:`derived_names`, :meth:`derive`). The engine, ``step`` and the
+        runtime all hand the kernel this."""
+        p = self.pack()
+        if not self.derived_names:
+            return p
+        rows = np.concatenate([p, np.zeros(len(self.derived_names))])[None, :]
+        type(self).derive(rows, float(period))
+        return rows[0]
+
     def initial_state(self) -> np.ndarray:
         return np.zeros(len(self.state_names))
 
@@ -92,7 +124,7 @@ class Controller(Component):
         if s.size != len(self.state_names) or len(r) != 6 or len(yy) != 4:
             raise ConfigError(f"step(): state must have {len(self.state_names)} values ({', '.join(self.state_names) or 'none'}), "
                               f"got {s.size}; y 4 values, got {len(yy)}; ref 6 values, got {len(r)}")
-        out = type(self).kernel(self.pack(), s, float(t), yy, r,
+        out = type(self).kernel(self.engine_pack(period), s, float(t), yy, r,
                                 float(period), float(torque_limit))
         B = None if out[2] == 0.0 and out[3] == 0.0 else np.array([[0.0, out[2]], [out[3], 0.0]])
         return ControlOutput(np.array(out[:2]), s, B)

@@ -39,15 +39,24 @@ class PID(Controller):
     gravity_compensation: bool = param(True, Flag(), "add the nominal model's gravity torque G^(q)")
 
     state_names = ("I1", "I2", "D1", "D2")
+    #: the derivative filter's a_j = 1 - exp(-2 pi f_c,j T), computed once per run (not at every sample)
+    derived_names = ("a1", "a2")
+
+    @classmethod
+    def derive(cls, rows, period):
+        T = float(period)
+        for row in rows:
+            for j in range(2):  # math.exp, in the order the kernel used to compute it at every sample: the same bits
+                row[_DA + j] = 1.0 - math.exp(-2.0 * math.pi * float(row[_FC + j]) * T)
 
 
 _P = PID.layout()
 _KP, _KI, _KD, _FC, _GC = (_P[k].start for k in ("kp", "ki", "kd", "derivative_cutoff_hz", "gravity_compensation"))
+_DA = PID.derived_start()  #: a1, a2 (derived_names)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _pid_joint(kp, ki, kd, fc, e, ed, I, D, Tc, g, lim):
-    a = 1.0 - math.exp(-2.0 * math.pi * fc * Tc)
+def _pid_joint(kp, ki, kd, a, e, ed, I, D, Tc, g, lim):
     D = D + a * (ed - D)
     tau = kp * e + ki * I + kd * D + g
     if not (abs(tau) >= lim and tau * e > 0.0):
@@ -64,8 +73,10 @@ def pid_kernel(p, s, t, y, r, Tc, lim):
     gc = p[_GC] == 1.0
     g1 = n1 if gc else 0.0
     g2 = n2 if gc else 0.0
-    t1, s[0], s[2] = _pid_joint(p[_KP], p[_KI], p[_KD], p[_FC], r[0] - y[0], r[2] - y[2], s[0], s[2], Tc, g1, lim)
-    t2, s[1], s[3] = _pid_joint(p[_KP + 1], p[_KI + 1], p[_KD + 1], p[_FC + 1], r[1] - y[1], r[3] - y[3], s[1], s[3], Tc, g2, lim)
+    # the filters' a1, a2 were derived once for this run (PID.derive): computed here, LLVM could
+    # not hoist exp out of the loop behind the sensors' random draws (11 % of a noisy run)
+    t1, s[0], s[2] = _pid_joint(p[_KP], p[_KI], p[_KD], p[_DA], r[0] - y[0], r[2] - y[2], s[0], s[2], Tc, g1, lim)
+    t2, s[1], s[3] = _pid_joint(p[_KP + 1], p[_KI + 1], p[_KD + 1], p[_DA + 1], r[1] - y[1], r[3] - y[3], s[1], s[3], Tc, g2, lim)
     return t1, t2, 0.0, 0.0
 
 

@@ -114,7 +114,7 @@ class _Packed:
 
     def __init__(self, sc):
         self.pp = sc.true_plant.packed()
-        self.pc = sc.controller.pack()
+        self.pc = sc.controller.engine_pack(sc.control_period)  # with its per-run derived constants
         self.cs0 = np.ascontiguousarray(sc.controller.initial_state(), dtype=np.float64).ravel()
         if self.cs0.size != len(sc.controller.state_names):
             raise ConfigError(
@@ -491,6 +491,8 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
             raise ConfigError(f"simulate_batch: {m if len(m) <= 200 else m[:200] + '…'}; give values in the key's range "
                               "(docs/scenario-files.md)") from None
         pc[:, lay[key]] = a
+    if ctrl.derived_names:  # the per-run constants of the swept values
+        type(ctrl).derive(pc, sc.control_period)
     pp = np.tile(p.pp, (n, 1))
     low, high = _plant_bounds()
     for key in plant:

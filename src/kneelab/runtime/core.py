@@ -72,7 +72,7 @@ class RuntimeController:
         self.knee = scenario.model.actuated == "knee"
         self.period = float(scenario.control_period)
         self.limit = float(scenario.torque_limit)
-        self._pc = np.ascontiguousarray(ctrl.pack(), dtype=float)
+        self._pc = np.ascontiguousarray(ctrl.engine_pack(self.period), dtype=float)
         self._cs0 = np.ascontiguousarray(ctrl.initial_state(), dtype=float).ravel()
         self._pr = np.ascontiguousarray(scenario.reference.pack(), dtype=float)
         self._sp = sup.pack(self._pc[:11], self.period)
