@@ -2,25 +2,30 @@
 
     python benchmarks/bench_engine.py [--rounds 30] [--quick]
 
-The baseline is benchmarks/c/bc_loop.c: the engine's loop (src/kneelab/engine/template.py) for
-one 10 s Backstepping run at 1 kHz (vector form, RK4 at dt = 1 ms, controller sampled every step
-with zero-order hold, saturation at 100 N m, constant load, sine reference, Table I leg), built
-here with ``cc -O2`` into a shared library and called through ctypes. Its result is checked
-against kneelab.simulate on the same scenario before anything is timed.
+The baseline is benchmarks/c/loop.c: the engine's loop (src/kneelab/engine/template.py) for one
+10 s run at 1 kHz (RK4 at dt = 1 ms, controller sampled every step with zero-order hold,
+saturation at 100 N m, constant load, sine reference, Table I leg), with a C twin of every
+built-in controller at its default parameters (C_TWINS), built here with ``cc -O2`` into a shared
+library and called through ctypes. Every twin's result, with perfect and with noisy sensors, is
+checked against kneelab.simulate on the same scenario before anything is timed (bit for bit; a
+difference is printed as a MISMATCH).
 
 The machine may be shared and noisy, so every ratio is measured once per round, round after round
 (a slow spell is spread over all of them), C and kneelab alternate within a round (ABBA order),
 and each ratio is the median over the rounds of the ratio within a round. Printed, one line each:
 
 * simulate() of that run / C: against the C loop that logs every sample as simulate() does (the
-  target; the issue's original bc_loop.c logged too), and, for context, against the metrics-only
+  target; the issue's original C loop logged too), and, for context, against the metrics-only
   C loop (kneelab's metrics-only path is simulate_batch);
 * simulate_batch per run (--batch runs on all cores) / C's per-run time when it too runs --batch
-  runs on all cores (one thread per core), for every registered controller, against bc_run with
-  perfect sensors and against bc_run_noisy (the same sensors, the same random stream) with noisy
-  ones, with perfect sensors and with noisy ones (position noise 1 mrad, differentiated
-  velocity; ABC with gamma = 10 there, NOISY_KEYS); a batch in which runs diverged is flagged,
-  since a run that stops early is cheap;
+  runs on all cores (one thread per core), for every registered controller against its C twin
+  (NAME_run), with perfect sensors and with noisy ones (NAME_run_noisy: position noise 1 mrad,
+  differentiated velocity, the same random stream; ABC with gamma = 10 there, NOISY_KEYS); a
+  controller without a twin is timed against BC's and the line says so; a batch in which runs
+  diverged is flagged, since a run that stops early is cheap. (On the sine the impedance FSM
+  stays in its first phase: its line times the impedance law and the transition tests.);
+* for context, the same per-run ratio on one thread on each side (numba.set_num_threads(1)
+  against one C thread), for BC: the loop itself, without the two cores' sharing;
 * the Python-interpreted engine and scipy's solve_ivp (RK45, rtol 1e-8, continuous controller
   in the right-hand side) / C, for context, over a few rounds;
 * start-up: the first simulate() in a fresh process whose cache is warm.
@@ -41,20 +46,26 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-C_SOURCE = HERE / "c" / "bc_loop.c"
+C_SOURCE = HERE / "c" / "loop.c"
 X0 = (0.1, -0.1, 0.0, 0.0)  #: an initial error, so that the controller has something to do
 LOAD = (1.212, 0.5843)  #: constant load [N m] (kneelab.scenarios.PAPER_DISTURBANCE)
 NOISY = dict(position_noise=1e-3, velocity="differentiated")
 #: controller keys for the noisy batches where a default is unstable with NOISY's differentiated
 #: velocity: ABC's gamma = 50 is above its sampled limit there (20-30 at 1 kHz, docs/simulation.md)
 NOISY_KEYS = {"adaptive-backstepping": dict(gamma=10.0)}
+#: Each registered controller's twin in loop.c (the prefix of its entry points NAME_run and NAME_run_noisy),
+#: with its default parameters (and NOISY_KEYS with noise) compiled in. A controller without one is
+#: compared with BC's loop, and the line says so.
+C_TWINS = {"backstepping": "bc", "adaptive-backstepping": "abc", "computed-torque": "ct", "sliding-mode": "smc",
+           "backstepping-sliding-mode": "bsmc", "pid": "pid", "impedance-fsm": "imp"}
+NACC_C = 14  #: the C loop's accumulator: kneelab's (engine.template.NACC), in the same order
 TARGET_SINGLE = 1.1
 TARGET_BATCH = 1.0
 TARGET_STARTUP = 1.0  #: [s]
 
 
 def bc_scenario(duration=10.0):
-    """The run bc_loop.c hard-codes (its constants are the ones below)."""
+    """The run loop.c hard-codes (its constants are the ones below), with BC."""
     import kneelab
     from kneelab.controllers import Backstepping
     from kneelab.disturbances import Constant
@@ -69,25 +80,31 @@ def bc_scenario(duration=10.0):
 
 
 class CLoop:
-    """bc_loop.c, compiled now with cc -O2 and loaded into this process."""
+    """loop.c, compiled now with cc -O2 and loaded into this process. ``ctrl`` names a controller's
+    twin in it (C_TWINS' values; default BC's)."""
 
     def __init__(self, workdir):
-        so = Path(workdir) / "bc_loop.so"
+        so = Path(workdir) / "loop.so"
         cc = os.environ.get("CC", "cc")
         subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", str(so), str(C_SOURCE), "-lm"], check=True)
         self.lib = lib = ctypes.CDLL(str(so))
         vp, d, lng = ctypes.c_void_p, ctypes.c_double, ctypes.c_long
-        lib.bc_run.argtypes = [vp, d, d, lng, vp, vp]
+        self._fn = {}
+        for name in C_TWINS.values():
+            f, fn = getattr(lib, f"{name}_run"), getattr(lib, f"{name}_run_noisy")
+            f.argtypes = [vp, d, d, lng, vp, vp]
+            fn.argtypes = [vp, d, d, lng, vp, vp, vp, vp, vp, vp, d, d]
+            f.restype = fn.restype = lng
+            self._fn[name] = (f, fn)
         lib.bc_run_log.argtypes = [vp, d, d, lng, vp, vp] + [vp] * 6
-        lib.bc_run_noisy.argtypes = [vp, d, d, lng, vp, vp, vp, vp, vp, vp, d, d]
-        lib.bc_run.restype = lib.bc_run_log.restype = lib.bc_run_noisy.restype = lng
+        lib.bc_run_log.restype = lng
         from kneelab.engine import rng
 
         self._tables = (rng.KI, rng.WI, rng.FI)  # kneelab's ziggurat tables, shared with the C side
         self._ptrs = tuple(a.ctypes.data for a in self._tables)
         self.sigma, self.a_f = noisy_constants()
         self.x0 = np.array(X0, dtype=float)
-        self.acc = np.empty(13)
+        self.acc = np.empty(NACC_C)
         self.out_x = np.empty(4)
         self._head = (self.x0.ctypes.data, LOAD[0], LOAD[1])
         self._tail = (self.acc.ctypes.data, self.out_x.ctypes.data)
@@ -95,48 +112,50 @@ class CLoop:
         self.cores = os.cpu_count() or 1
         self._pool = None
 
-    def run(self, n_steps=10_000):
-        """Metrics only; returns the accumulator (13) and the final state (4)."""
-        self.lib.bc_run(*self._head, n_steps, *self._tail)
+    def run(self, n_steps=10_000, ctrl="bc"):
+        """Metrics only; returns the accumulator (NACC_C) and the final state (4)."""
+        self._fn[ctrl][0](*self._head, n_steps, *self._tail)
         return self.acc, self.out_x
 
-    def run_noisy(self, n_steps=10_000, seed=0, acc=None, out_x=None):
+    def run_noisy(self, n_steps=10_000, seed=0, ctrl="bc"):
         """Metrics only with NOISY sensors, the stream seeded as kneelab seeds a run with seed32 =
         ``seed``; returns the accumulator and the final state."""
         from kneelab.engine.rng import stream
 
-        acc = np.empty(13) if acc is None else acc
-        out_x = np.empty(4) if out_x is None else out_x
         st = stream(seed)
-        self.lib.bc_run_noisy(self.x0.ctypes.data, LOAD[0], LOAD[1], n_steps, acc.ctypes.data, out_x.ctypes.data,
-                              st.ctypes.data, *self._ptrs, self.sigma, self.a_f)
-        return acc, out_x
+        self._fn[ctrl][1](*self._head, n_steps, *self._tail, st.ctypes.data, *self._ptrs, self.sigma, self.a_f)
+        return self.acc, self.out_x
 
-    def run_both(self, n_runs, n_steps=10_000, noisy=False):
-        """n_runs runs on every core: one thread per core, each with its own buffers, calling
-        bc_run (ctypes releases the GIL during the call, so the threads run in parallel). The C
-        side of a per-run comparison with the parallel batch: both pay for sharing the machine."""
+    def run_both(self, n_runs, n_steps=10_000, noisy=False, ctrl="bc"):
+        """n_runs runs on every core: one thread per core, each with its own buffers, calling the C
+        loop (ctypes releases the GIL during the call, so the threads run in parallel). The C side
+        of a per-run comparison with the parallel batch: both pay for sharing the machine."""
         if self._pool is None:
             from concurrent.futures import ThreadPoolExecutor
 
             self._pool = ThreadPoolExecutor(self.cores)
         k = self.cores
         shares = [n_runs // k + (1 if i < n_runs % k else 0) for i in range(k)]
-        list(self._pool.map(self._runs, [(m, n_steps, noisy) for m in shares]))
+        list(self._pool.map(self._runs, [(m, n_steps, noisy, ctrl) for m in shares]))
+
+    def run_serial(self, n_runs, n_steps=10_000, noisy=False, ctrl="bc"):
+        """n_runs runs one after another on this thread (the one-thread context line)."""
+        self._runs((n_runs, n_steps, noisy, ctrl))
 
     def _runs(self, job):
-        m, n_steps, noisy = job
+        m, n_steps, noisy, ctrl = job
         from kneelab.engine.rng import stream
 
-        acc, out_x = np.empty(13), np.empty(4)
+        acc, out_x = np.empty(NACC_C), np.empty(4)
         head, tail = (self.x0.ctypes.data, LOAD[0], LOAD[1]), (acc.ctypes.data, out_x.ctypes.data)
         st = stream(m)  # noisy: one stream per thread, seeded here, so that the loop times C alone
         noise = (st.ctypes.data, *self._ptrs, self.sigma, self.a_f)
+        f, fn = self._fn[ctrl]
         for _ in range(m):
             if noisy:
-                self.lib.bc_run_noisy(*head, n_steps, *tail, *noise)
+                fn(*head, n_steps, *tail, *noise)
             else:
-                self.lib.bc_run(*head, n_steps, *tail)
+                f(*head, n_steps, *tail)
 
     def close(self):
         if self._pool is not None:
@@ -153,7 +172,7 @@ class CLoop:
         return self._logs[n_steps]
 
     def run_log(self, n_steps=10_000):
-        """Metrics and every sample logged; returns the logs by name (t, x, r, u, f, y)."""
+        """BC, metrics and every sample logged; returns the logs by name (t, x, r, u, f, y)."""
         lg, ptrs = self.logs(n_steps)
         self.lib.bc_run_log(*self._head, n_steps, *self._tail, *ptrs)
         return lg
@@ -173,7 +192,8 @@ def c_stats(acc):
     """kneelab's Result.stats from the C accumulator (the formulas of kneelab.engine._stats)."""
     n = max(acc[11], 1.0)
     return {"rms_error": np.sqrt(acc[0:2] / n), "max_abs_error": acc[2:4], "rms_torque": np.sqrt(acc[4:6] / n),
-            "rms_torque_rate": np.sqrt(acc[6:8] / max(acc[8], 1.0)), "saturated_fraction": acc[9:11] / n}
+            "rms_torque_rate": np.sqrt(acc[6:8] / max(acc[8], 1.0)), "saturated_fraction": acc[9:11] / n,
+            "rms_knee_error": np.sqrt(acc[13] / n)}
 
 
 def agreement(c, sc):
@@ -187,7 +207,8 @@ def agreement(c, sc):
     dx = float(np.max(np.abs(x - r.x[-1])))
     st = c_stats(acc)
     batch = {"rms_error": kb.rms_error[0], "max_abs_error": kb.max_error[0], "rms_torque": kb.rms_torque[0],
-             "rms_torque_rate": kb.rms_torque_rate[0], "saturated_fraction": kb.saturated_fraction[0]}
+             "rms_torque_rate": kb.rms_torque_rate[0], "saturated_fraction": kb.saturated_fraction[0],
+             "rms_knee_error": kb.rms_knee_error[0]}
     dm = max(float(np.max(np.abs(st[k] - ref[k]) / np.maximum(np.abs(ref[k]), 1e-300)))
              for ref in (r.stats, batch) for k in st)
     lg = c.run_log(sc.n_steps)
@@ -197,18 +218,32 @@ def agreement(c, sc):
     return dx, dm, dl
 
 
-def agreement_noisy(c, sc):
-    """The same comparison with NOISY sensors (bc_run_noisy against simulate): final state and
-    metrics (relative)."""
+def agreement_twin(c, sc, twin, noisy):
+    """A controller's twin in loop.c against simulate() of the scenario sc (that controller, with
+    NOISY sensors and seed 3 if noisy): max differences of the final state and of the metrics
+    (relative)."""
     import kneelab
     from kneelab.scenario import seed32
 
-    sn = sc.replace(sensors=kneelab.Sensors(**NOISY), seed=3)
-    r = kneelab.simulate(sn)
-    acc, x = c.run_noisy(sn.n_steps, seed32(sn.seed))
+    if noisy:
+        sc = sc.replace(sensors=kneelab.Sensors(**NOISY), seed=3)
+    r = kneelab.simulate(sc)
+    acc, x = c.run_noisy(sc.n_steps, seed32(sc.seed), ctrl=twin) if noisy else c.run(sc.n_steps, ctrl=twin)
     st = c_stats(acc)
     dm = max(float(np.max(np.abs(st[k] - r.stats[k]) / np.maximum(np.abs(r.stats[k]), 1e-300))) for k in st)
     return float(np.max(np.abs(x - r.x[-1]))), dm
+
+
+def _one_thread(fn, *args, **kw):
+    """fn(*args, **kw) with numba's parallel loops on one thread."""
+    import numba
+
+    old = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        return fn(*args, **kw)
+    finally:
+        numba.set_num_threads(old)
 
 
 def _time(fn, reps):
@@ -331,45 +366,63 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as d:
         c = CLoop(d)
         dx, dm, dl = agreement(c, sc)
-        nx, nm = agreement_noisy(c, sc)
-        mism = "" if max(dx, dl, nx) <= 1e-9 and max(dm, nm) <= 1e-9 else "  MISMATCH: the C loop is not the same run"
-        print(f"kneelab vs plain C (cc -O2, benchmarks/c/bc_loop.c): 10 s of BC at 1 kHz, RK4 dt = 1 ms; "
+        mism = "" if max(dx, dl) <= 1e-9 and dm <= 1e-9 else "  MISMATCH: the C loop is not the same run"
+        print(f"kneelab vs plain C (cc -O2, benchmarks/c/loop.c): 10 s at 1 kHz, RK4 dt = 1 ms; "
               f"{os.cpu_count()} cores, numba {numba.__version__} ({numba.get_num_threads()} threads); "
               f"medians of {rounds} alternating rounds; batches of {nbatch} runs" + (" (--quick: indicative only)" if args.quick else ""))
-        print(f"  C vs kneelab, max differences: final state {dx:.1e}, metrics {dm:.1e} (relative, simulate and "
-              f"simulate_batch), logs {dl:.1e}; with noisy sensors: final state {nx:.1e}, metrics {nm:.1e}{mism}")
+        print(f"  BC in C vs kneelab, max differences: final state {dx:.1e}, metrics {dm:.1e} (relative, simulate and "
+              f"simulate_batch), logs {dl:.1e}{mism}")
 
         n = sc.n_steps
-        load0 = os.getloadavg()[0]
         # the single run: simulate() allocates and fills the logs, as a user's call does
         single = Pair(lambda: c.run(n), lambda: kneelab.simulate(sc), c_reps=5, k_reps=5)
         single_log = Pair(lambda: c.run_log(n), lambda: kneelab.simulate(sc), c_reps=5, k_reps=5)
-        # batches: per-run time on all cores against C's single run
+        # batches: per-run time on all cores against the controller's C twin on all cores
         seeds = np.arange(nbatch)
-        batches = []
+        batches, worst = [], (0.0, 0.0)
         for name, cls in CONTROLLERS.items():
             if name == "none":
                 continue
+            twin = C_TWINS.get(name)
             for noisy in (False, True):
                 keys = NOISY_KEYS.get(name, {}) if noisy else {}
                 s = sc.replace(controller=cls(**keys))
+                agree = ""
+                if twin is not None:  # the C twin must be the same run before it is timed
+                    ex, em = agreement_twin(c, s, twin, noisy)
+                    worst = (max(worst[0], ex), max(worst[1], em))
+                    agree = "" if ex <= 1e-9 and em <= 1e-9 else f"MISMATCH with its C twin ({ex:.1e}, {em:.1e}): "
                 s = s.replace(sensors=kneelab.Sensors(**NOISY)) if noisy else s
                 b = kneelab.simulate_batch(s, seeds=seeds)
                 shown = "".join(f" ({k} {v:g})" for k, v in keys.items())
                 label = f"batch / C, per run on all cores: {name}{shown}" + (" + sensor noise" if noisy else "")
                 bad = int(np.sum(~b.success))
-                note = f"({bad}/{nbatch} runs diverged, by t = {np.nanmax(b.failure_time):.3g} s: not comparable)" if bad else ""
-                pair = Pair(lambda noisy=noisy: c.run_both(nbatch, n, noisy=noisy),
+                note = agree + (f"({bad}/{nbatch} runs diverged, by t = {np.nanmax(b.failure_time):.3g} s: not comparable)" if bad else "")
+                if twin is None:
+                    note += "(no C twin in loop.c: against BC's)"
+                pair = Pair(lambda noisy=noisy, twin=twin or "bc": c.run_both(nbatch, n, noisy=noisy, ctrl=twin),
                             lambda s=s: kneelab.simulate_batch(s, seeds=seeds), per=nbatch, c_per=nbatch)
                 batches.append((label, note, pair))
-        run_rounds([single, single_log] + [p for _, _, p in batches], rounds)
+        one = []  # context: one thread on each side, BC
+        for noisy in (False, True):
+            s = sc.replace(sensors=kneelab.Sensors(**NOISY)) if noisy else sc
+            one.append((noisy, Pair(lambda noisy=noisy: c.run_serial(nbatch, n, noisy=noisy),
+                                    lambda s=s: _one_thread(kneelab.simulate_batch, s, seeds=seeds), per=nbatch, c_per=nbatch)))
+        print(f"  every controller's C twin vs simulate(), perfect and noisy sensors (seed 3), max differences: "
+              f"final state {worst[0]:.1e}, metrics {worst[1]:.1e}")
+        load0 = os.getloadavg()[0]
+        run_rounds([single, single_log] + [p for _, _, p in batches] + [p for _, p in one], rounds)
         line("simulate() / C logging every sample", single_log.ratio,
              f"{verdict(single_log.ratio, TARGET_SINGLE)}  (C {single_log.c_time * 1e3:.3f} ms, kneelab "
              f"{single_log.k_time * 1e3:.3f} ms)")
         line("simulate() / C metrics only", single.ratio,
              f"(context: simulate() logs, this C does not; C {single.c_time * 1e3:.3f} ms)")
         for label, note, pair in batches:
-            line(label, pair.ratio, note.strip() if note else verdict(pair.ratio, TARGET_BATCH))
+            line(label, pair.ratio, (note + "  " + verdict(pair.ratio, TARGET_BATCH)).strip())
+
+        for noisy, pair in one:
+            line("batch / C, per run on one thread each: backstepping" + (" + sensor noise" if noisy else ""), pair.ratio,
+                 "(context: the loop alone)")
 
         # context, over a few rounds: the interpreted engine and scipy
         s_py = sc.replace(duration=py_duration)

@@ -3,7 +3,7 @@
     python benchmarks/bench_tune.py [--rounds 3] [--iterations 100] [--agents 30] [--dask]
 
 One tuning: the Bat algorithm and the Grey Wolf optimizer, 30 agents x 100 iterations (3,000
-evaluations) of Backstepping's c1..c4 on the C loop's scenario (benchmarks/c/bc_loop.c: 10 s at
+evaluations) of Backstepping's c1..c4 on the C loop's scenario (benchmarks/c/loop.c, BC: 10 s at
 1 kHz, the paper's leg, constant load), through ``kneelab.tuning`` itself: the optimizer, the
 batch engine, the sqlite log (one transaction per generation), and nothing else. The baseline is
 3,000 runs of the C loop on the machine's cores, one thread per core (bench_engine.CLoop.run_both),

@@ -14,6 +14,9 @@ def test_bench_engine_quick_runs_and_c_agrees():
                        text=True, timeout=900)
     assert p.returncode == 0, p.stderr
     assert "simulate() / C" in p.stdout and "start-up" in p.stdout
+    # every C twin was checked against kneelab (bit for bit) before it was timed, and agreed
+    assert "C twin vs simulate()" in p.stdout and "MISMATCH" not in p.stdout, p.stdout
+    assert p.stdout.count("batch / C, per run on all cores") == 14 and "no C twin" not in p.stdout
 
 
 def test_bench_compare_runs():
