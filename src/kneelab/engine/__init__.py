@@ -491,7 +491,7 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
             raise ConfigError(f"simulate_batch: {m if len(m) <= 200 else m[:200] + '…'}; give values in the key's range "
                               "(docs/scenario-files.md)") from None
         pc[:, lay[key]] = a
-    if ctrl.derived_names:  # the per-run constants of the swept values
+    if params and ctrl.derived_names:  # the per-run constants of the swept values (p.pc has the scenario's)
         type(ctrl).derive(pc, sc.control_period)
     pp = np.tile(p.pp, (n, 1))
     low, high = _plant_bounds()
