@@ -377,3 +377,35 @@ def test_batch_restores_the_callers_parallel_chunksize():
         assert b.rms_error.tobytes() == np.tile(kneelab.simulate(sc).stats["rms_error"], (4, 1)).tobytes()
     finally:
         numba.set_parallel_chunksize(old)
+
+
+_BATCH_OVERLOAD_SCRIPT = """
+import numpy as np
+import kneelab
+from kneelab.engine import _batch_run_signature, _engine, engine_module
+
+sc = kneelab.scenarios.paper("bc").replace(duration=0.05, sensors=kneelab.Sensors(position_noise=1e-3), seed=5)
+b = kneelab.simulate_batch(sc, seeds=[1, 2])
+p, mod = _engine(sc)
+lit = [s for s in mod.run.overloads if any("Literal" in str(t) for t in s)]
+assert lit == [_batch_run_signature(sc, p)], lit
+r = kneelab.simulate(sc.replace(seed=2))
+assert b.rms_error[1].tobytes() == np.asarray(r.stats["rms_error"]).tobytes()
+print("one batch overload")
+"""
+
+
+def test_batch_calls_the_run_overload_loaded_before_it(tmp_path):
+    """simulate_batch loads run() for the arguments batch passes it before batch itself, so that
+    batch's call resolves to that code in every process (engine._load_batch_run). In a process that
+    compiles the engine from scratch (a new cache folder), batch then finds exactly that overload:
+    a signature that differs from the one batch types (a wrong literal, a shifted index) would make
+    batch compile a second one, and cached processes would run batch's relinked copy of the loop."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, KNEELAB_CACHE_DIR=str(tmp_path))
+    p = subprocess.run([sys.executable, "-c", _BATCH_OVERLOAD_SCRIPT], capture_output=True, text=True, env=env, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "one batch overload" in p.stdout

@@ -80,6 +80,40 @@ def _run_signature(sc, p):
     return tuple(typeof(a) for a in args)
 
 
+def _batch_run_signature(sc, p):
+    """numba types of run()'s arguments as ``batch`` passes them: simulate()'s, with the four
+    arguments that batch gives as the constant 0 (``every``, ``k0``, ``row0`` and ``M``: no logs)
+    typed as numba does a constant, ``Literal[int](0)``."""
+    from numba import types
+
+    sig = list(_run_signature(sc, p))
+    for i in (-9, -8, -5, -3):  # every, k0, row0, M (the signature ends ..., k1, carry, row0, logs, M, acc, out_x)
+        sig[i] = types.literal(0)
+    return tuple(sig)
+
+
+#: engine modules whose batch-called run() has been loaded in this process (_load_batch_run)
+_BATCH_READY: set = set()
+
+
+def _load_batch_run(mod, sc, p):
+    """Load (from numba's cache, or compile) run() for the arguments ``batch`` passes it, before
+    ``batch`` itself is first loaded in this process.
+
+    Why: numba links a copy of run() into batch's own code library, as a weak symbol, and
+    re-optimises it there. A process that compiles batch (the first one) calls run()'s own library,
+    loaded before it; a process that loads batch from the cache runs the re-optimised copy instead,
+    unless run()'s library is already loaded, when the weak copy resolves to it. The two are the
+    same numbers but not the same machine code: for the impedance FSM the copy was 6 % slower
+    (benchmarks/bench_engine.py, cached against fresh). Loading run() first gives every process
+    the code of the first one."""
+    key = mod.__name__
+    if key in _BATCH_READY or not hasattr(mod.run, "compile"):
+        return
+    mod.run.compile(_batch_run_signature(sc, p))
+    _BATCH_READY.add(key)
+
+
 def _engine(sc, compiled: bool = True):
     """``(packed scenario, engine module)``, built once per scenario object (again if a component
     class's kernel was replaced); with ``compiled``, ``run`` is compiled (or loaded from numba's
@@ -529,6 +563,7 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
     # thread that is slowed, or whose runs diverge early, leaves the rest to the others
     import numba
 
+    _load_batch_run(mod, sc, p)
     old_chunk = numba.set_parallel_chunksize(1)
     try:
         mod.batch(np.ascontiguousarray(pp), np.ascontiguousarray(pc), p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0, *p.args,
