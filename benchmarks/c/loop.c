@@ -216,7 +216,7 @@ HOT void ct(double y1, double y2, double y3, double y4, Ref r, Terms T, double *
 HOT void smc(double y1, double y2, double y3, double y4, Ref r, Terms T, double *t1, double *t2) {
     double ed1 = y3 - r.qdr, ed2 = y4 - r.qdr;
     double s1 = ed1 + 10.0 * (y1 - r.qr), s2 = ed2 + 10.0 * (y2 - r.qr);
-    double k1 = 10.0 * unit_sat(s1 / 0.5), k2 = 5.0 * unit_sat(s2 / 0.5);
+    double k1 = 10.0 * unit_sat(s1 * (1.0 / 0.5)), k2 = 5.0 * unit_sat(s2 * (1.0 / 0.5));
     double w1 = r.qddr - 10.0 * ed1, w2 = r.qddr - 10.0 * ed2;
     *t1 = M11 * w1 + T.m12 * w2 + T.n1 - k1;
     *t2 = T.m12 * w1 + M22 * w2 + T.n2 - k2;
@@ -235,8 +235,8 @@ HOT void bsmc(CState *c, double y1, double y2, double y3, double y4, Ref r, Term
         c->z[4] = 1.0;
     }
     double F1 = c->z[0] - m1, F2 = c->z[1] - m2;
-    *t1 = *t1 + F1 - 2.0 * unit_sat(e21 / 0.5);
-    *t2 = *t2 + F2 - 1.0 * unit_sat(e22 / 0.5);
+    *t1 = *t1 + F1 - 2.0 * unit_sat(e21 * (1.0 / 0.5));
+    *t2 = *t2 + F2 - 1.0 * unit_sat(e22 * (1.0 / 0.5));
     double u1 = clip(*t1), u2 = clip(*t2);
     double md = -T.h * (y3 - y4); /* M^_dot = [[0, md], [md, 0]] */
     c->z[0] += TC * L * (u1 - T.n1 + md * y4 - F1);

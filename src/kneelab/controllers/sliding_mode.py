@@ -66,8 +66,11 @@ def sliding_mode_kernel(p, s, t, y, r, Tc, lim):
     s1 = ed1 + p[_SL] * (y[0] - r[0])
     s2 = ed2 + p[_SL + 1] * (y[1] - r[1])
     if p[_SW] == 0.0:
-        k1 = p[_SK] * sat(s1 / p[_SP])
-        k2 = p[_SK + 1] * sat(s2 / p[_SP + 1])
+        # s / phi as s times 1 / phi: the reciprocal is loop-invariant, so the compiled loop computes
+        # it once per run, where a division would sit on every sample's critical path (2 % of a run;
+        # the same bits for a power-of-two phi such as the default, within 1 ulp otherwise)
+        k1 = p[_SK] * sat(s1 * (1.0 / p[_SP]))
+        k2 = p[_SK + 1] * sat(s2 * (1.0 / p[_SP + 1]))
     else:
         k1 = p[_SK] * math.copysign(1.0, s1) if s1 != 0.0 else 0.0
         k2 = p[_SK + 1] * math.copysign(1.0, s2) if s2 != 0.0 else 0.0
@@ -124,8 +127,8 @@ def backstepping_sliding_mode_kernel(p, s, t, y, r, Tc, lim):
     F2 = s[1] - m2
     if knee:
         F1 = 0.0
-    t1 = t1 + F1 - p[_MK] * sat(e21 / p[_MP])
-    t2 = t2 + F2 - p[_MK + 1] * sat(e22 / p[_MP + 1])
+    t1 = t1 + F1 - p[_MK] * sat(e21 * (1.0 / p[_MP]))  # e2 / phi: see sliding_mode_kernel
+    t2 = t2 + F2 - p[_MK + 1] * sat(e22 * (1.0 / p[_MP + 1]))
     u1 = min(max(t1, -lim), lim)
     u2 = min(max(t2, -lim), lim)
     M11_, M12_, M22_, n1, n2 = terms(p, y[0], y[1], y[2], y[3])
