@@ -221,6 +221,39 @@ def test_sensor_noise_is_the_documented_stream():
     assert np.max(np.abs(noise[1:] - z[:-1])) > 1.0
 
 
+SENSOR_SETTINGS = [
+    dict(),
+    dict(position_noise=(1e-3, 2e-3)),
+    dict(encoder_counts=4096),
+    dict(position_noise=1e-3, encoder_counts=4096, velocity="differentiated", velocity_cutoff_hz=(30.0, 60.0)),
+    dict(velocity="measured", velocity_noise=(0.01, 0.0)),
+    dict(position_noise=(0.0, 1e-3), velocity="measured"),
+    dict(velocity="differentiated"),
+]
+
+
+@pytest.mark.parametrize("settings", SENSOR_SETTINGS)
+def test_the_engines_sensor_kernel_gives_sensor_kernels_numbers(settings):
+    """Sensors.engine_kernel() fixes sensor_kernel's switches for the model (specialised_kernel):
+    over 200 samples from random states, the same y, the same sensor state and the same draws from
+    the stream (the stream's words after the samples) as sensor_kernel, bit for bit."""
+    from kneelab.engine.rng import stream
+    from kneelab.sensors import sensor_kernel
+
+    sens = kneelab.Sensors(**settings)
+    fast = sens.engine_kernel()
+    assert (fast is not sensor_kernel) and ((fast is kneelab.sensors.perfect_kernel) == sens.perfect)
+    p = sens.engine_pack(1e-3)
+    xs = np.random.default_rng(4).normal(scale=(0.5, 0.5, 3.0, 3.0), size=(200, 4))
+    out = []
+    for k in (sensor_kernel, fast):
+        s, rng, ys = sens.initial_state(xs[0]), stream(11), []
+        for i, x in enumerate(xs):
+            ys.append(k(p, s, rng, i * 1e-3, tuple(x), 1e-3))
+        out.append((np.array(ys).tobytes(), s.tobytes(), rng.tobytes()))
+    assert out[0] == out[1]
+
+
 def test_same_seed_same_bits_other_seed_other_noise():
     sc = kneelab.scenarios.paper("abc").replace(sensors=NOISY, duration=1.0)
     a, b, c = kneelab.simulate(sc), kneelab.simulate(sc), kneelab.simulate(sc.replace(seed=1))

@@ -32,29 +32,31 @@ from ..schema import Choice, Component, Integer, Vector, param
 VELOCITY_MODES = ("true", "measured", "differentiated")
 
 
-@njit(cache=True, error_model="numpy")
-def sensor_kernel(p, s, rng, t, x, Tc):
+@njit(cache=True, error_model="numpy", inline="always")
+def _sense(p, s, rng, t, x, Tc, pos_noise, encoder, mode, vel_noise):
+    """The sensor model, once: ``sensor_kernel`` reads its four switches off ``p``; the engine's
+    copies (:meth:`Sensors.engine_kernel`) have them as constants, so that its loop carries no
+    branch on a setting that cannot change during a run."""
     # p = position_noise(2), encoder_counts, velocity mode, velocity_noise(2), velocity_cutoff_hz(2),
     #     then the filter's a1, a2 (Sensors.engine_pack(Tc)): the engine's sensor vector
     # s = previous measured position (2), filtered velocity (2), started flag
     # rng = the run's random stream (kneelab.engine.rng), advanced by each draw
     y1 = x[0]
     y2 = x[1]
-    if p[0] != 0.0 or p[1] != 0.0:
+    if pos_noise:
         y1 += p[0] * standard_normal(rng)
         y2 += p[1] * standard_normal(rng)
-    if p[2] > 0.0:
+    if encoder:
         dq = 2.0 * math.pi / p[2]
         y1 = dq * math.floor(y1 / dq + 0.5)
         y2 = dq * math.floor(y2 / dq + 0.5)
-    mode = p[3]
     if mode == 0.0:
         v1 = x[2]
         v2 = x[3]
     elif mode == 1.0:
         v1 = x[2]
         v2 = x[3]
-        if p[4] != 0.0 or p[5] != 0.0:
+        if vel_noise:
             v1 += p[4] * standard_normal(rng)
             v2 += p[5] * standard_normal(rng)
     else:
@@ -72,6 +74,37 @@ def sensor_kernel(p, s, rng, t, x, Tc):
     s[0] = y1
     s[1] = y2
     return y1, y2, v1, v2
+
+
+@njit(cache=True, error_model="numpy")
+def sensor_kernel(p, s, rng, t, x, Tc):
+    return _sense(p, s, rng, t, x, Tc, p[0] != 0.0 or p[1] != 0.0, p[2] > 0.0, p[3], p[4] != 0.0 or p[5] != 0.0)
+
+
+def switches(p) -> tuple:
+    """sensor_kernel's four switches as it reads them off a packed vector ``p``: position noise on,
+    encoder on, the velocity mode (0.0 true, 1.0 measured, 2.0 differentiated), velocity noise on."""
+    return (bool(p[0] != 0.0 or p[1] != 0.0), bool(p[2] > 0.0), float(p[3]), bool(p[4] != 0.0 or p[5] != 0.0))
+
+
+_SPECIALISED: dict = {}
+
+
+def specialised_kernel(pos_noise: bool, encoder: bool, mode: float, vel_noise: bool):
+    """sensor_kernel with its switches fixed (the same numbers for a vector with these switches):
+    one numba function per combination, named after it (``sensor_kernel_<p><e><m><v>``), so that
+    each is a distinct engine (``engine.codegen.kernel_key``)."""
+    key = (bool(pos_noise), bool(encoder), float(mode), bool(vel_noise))
+    fn = _SPECIALISED.get(key)
+    if fn is None:
+        a, b, m, c = key
+
+        def kernel(p, s, rng, t, x, Tc):
+            return _sense(p, s, rng, t, x, Tc, a, b, m, c)
+
+        kernel.__name__ = kernel.__qualname__ = f"sensor_kernel_{int(a)}{int(b)}{int(m)}{int(c)}"
+        fn = _SPECIALISED[key] = njit(error_model="numpy")(kernel)
+    return fn
 
 
 @njit(cache=True, error_model="numpy")
@@ -116,10 +149,13 @@ class Sensors(Component):
         return np.concatenate([p, np.array(extra, dtype=np.float64)])
 
     def engine_kernel(self):
-        """The kernel the engine runs: the class's, or perfect_kernel when that is sensor_kernel and
-        the model is perfect (the same numbers, a faster loop)."""
+        """The kernel the engine runs: the class's if it has its own; for sensor_kernel, perfect_kernel
+        when the model is perfect and otherwise sensor_kernel with this model's switches fixed
+        (:func:`specialised_kernel`): the same numbers, a faster loop (1-3 % of a noisy run)."""
         k = type(self).kernel
-        return perfect_kernel if k is sensor_kernel and self.perfect else k
+        if k is not sensor_kernel:
+            return k
+        return perfect_kernel if self.perfect else specialised_kernel(*switches(self.pack()))
 
     @property
     def random(self) -> bool:
@@ -141,4 +177,4 @@ class Sensors(Component):
         return np.array(y), s
 
 
-__all__ = ["Sensors", "VELOCITY_MODES", "perfect_kernel", "sensor_kernel"]
+__all__ = ["Sensors", "VELOCITY_MODES", "perfect_kernel", "sensor_kernel", "specialised_kernel", "switches"]
