@@ -1,6 +1,6 @@
 """Engine speed as ratios against a plain C loop run in the same process (never a timed test).
 
-    python benchmarks/bench_engine.py [--rounds 30] [--quick]
+    python benchmarks/bench_engine.py [--rounds 60] [--quick]
 
 The baseline is benchmarks/c/loop.c: the engine's loop (src/kneelab/engine/template.py) for one
 10 s run at 1 kHz (RK4 at dt = 1 ms, controller sampled every step with zero-order hold,
@@ -12,7 +12,10 @@ difference is printed as a MISMATCH).
 
 The machine may be shared and noisy, so every ratio is measured once per round, round after round
 (a slow spell is spread over all of them), C and kneelab alternate within a round (ABBA order),
-and each ratio is the median over the rounds of the ratio within a round. Printed, one line each:
+and each ratio is the median over the rounds of the ratio within a round. The per-round ratios of
+the batch lines spread widely on a 2-core VM (up to +-5 % between quartiles), so a batch line
+also prints a 95 % confidence interval of its median (order statistics, no assumption on the
+spread's shape); with 60 rounds (the default) it was 1-4 points wide here. Printed, one line each:
 
 * simulate() of that run / C: against the C loop that logs every sample as simulate() does (the
   target; the issue's original C loop logged too), and, for context, against the metrics-only
@@ -274,6 +277,17 @@ class Pair:
         return float(np.median(np.array(self.tk) / np.array(self.tc)))
 
     @property
+    def ratio_ci(self):
+        """A 95 % confidence interval of that median, distribution-free: the order statistics
+        j and k of the n per-round ratios with j, k = n/2 -+ 1.96 sqrt(n)/2 (the binomial's normal
+        approximation; the whole range below 6 rounds)."""
+        r = np.sort(np.array(self.tk) / np.array(self.tc))
+        n = r.size
+        half = 1.96 * np.sqrt(n) / 2.0
+        j, k = max(int(np.floor(n / 2.0 - half)), 0), min(int(np.ceil(n / 2.0 + half)), n - 1)
+        return float(r[j]), float(r[k])
+
+    @property
     def c_time(self):
         return float(np.median(self.tc))
 
@@ -346,7 +360,7 @@ def startup():
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rounds", type=int, default=30, help="alternating rounds per ratio (default 30)")
+    ap.add_argument("--rounds", type=int, default=60, help="alternating rounds per ratio (default 60)")
     ap.add_argument("--quick", action="store_true", help="3 rounds, batches of 8, 1 s context runs (a smoke test)")
     ap.add_argument("--batch", type=int, default=64, help="runs per simulate_batch call (default 64)")
     args = ap.parse_args(argv)
@@ -418,7 +432,8 @@ def main(argv=None):
         line("simulate() / C metrics only", single.ratio,
              f"(context: simulate() logs, this C does not; C {single.c_time * 1e3:.3f} ms)")
         for label, note, pair in batches:
-            line(label, pair.ratio, (note + "  " + verdict(pair.ratio, TARGET_BATCH)).strip())
+            lo, hi = pair.ratio_ci
+            line(label, pair.ratio, (note + "  " + verdict(pair.ratio, TARGET_BATCH) + f"  (95 % CI {lo:.2f}-{hi:.2f})").strip())
 
         for noisy, pair in one:
             line("batch / C, per run on one thread each: backstepping" + (" + sensor noise" if noisy else ""), pair.ratio,
