@@ -57,7 +57,8 @@ def _components(sc):
 
 def _kernels(sc):
     """The kernels the engine runs: each component's class kernel, except that a component with an
-    ``engine_kernel()`` method (the sensors) picks an equivalent one (perfect sensors)."""
+    ``engine_kernel()`` method (the sensors) picks an equivalent one (perfect sensors, or the model with
+    its switches fixed: ``kneelab.sensors.specialised_kernel``)."""
     ctrl = _kernel(sc.controller, "controller")
     ref = _kernel(sc.reference, "reference")
     sens = _kernel(sc.sensors, "sensors")
