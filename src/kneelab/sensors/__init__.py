@@ -151,7 +151,7 @@ class Sensors(Component):
     def engine_kernel(self):
         """The kernel the engine runs: the class's if it has its own; for sensor_kernel, perfect_kernel
         when the model is perfect and otherwise sensor_kernel with this model's switches fixed
-        (:func:`specialised_kernel`): the same numbers, a faster loop (1-3 % of a noisy run)."""
+        (:func:`specialised_kernel`): the same numbers, a faster loop (1-4 % of a noisy run)."""
         k = type(self).kernel
         if k is not sensor_kernel:
             return k
