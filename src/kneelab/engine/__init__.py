@@ -108,11 +108,9 @@ def _load_batch_run(mod, sc, p):
     same numbers but not the same machine code: for the impedance FSM the copy was 6 % slower
     (benchmarks/bench_engine.py, cached against fresh). Loading run() first gives every process
     the code of the first one."""
-    key = mod.__name__
-    if key in _BATCH_READY or not hasattr(mod.run, "compile"):
-        return
-    mod.run.compile(_batch_run_signature(sc, p))
-    _BATCH_READY.add(key)
+    if mod.__name__ not in _BATCH_READY:
+        mod.run.compile(_batch_run_signature(sc, p))
+        _BATCH_READY.add(mod.__name__)
 
 
 def _engine(sc, compiled: bool = True):

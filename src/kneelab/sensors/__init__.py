@@ -76,15 +76,19 @@ def _sense(p, s, rng, t, x, Tc, pos_noise, encoder, mode, vel_noise):
     return y1, y2, v1, v2
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def switches(p):
+    """The four switches of the packed vector ``p``: position noise on, encoder on, the velocity
+    mode (0.0 true, 1.0 measured, 2.0 differentiated), velocity noise on (only in mode 1, the one
+    that draws it). Read here once, by sensor_kernel and by Sensors."""
+    mode = p[3]
+    return p[0] != 0.0 or p[1] != 0.0, p[2] > 0.0, mode, mode == 1.0 and (p[4] != 0.0 or p[5] != 0.0)
+
+
 @njit(cache=True, error_model="numpy")
 def sensor_kernel(p, s, rng, t, x, Tc):
-    return _sense(p, s, rng, t, x, Tc, p[0] != 0.0 or p[1] != 0.0, p[2] > 0.0, p[3], p[4] != 0.0 or p[5] != 0.0)
-
-
-def switches(p) -> tuple:
-    """sensor_kernel's four switches as it reads them off a packed vector ``p``: position noise on,
-    encoder on, the velocity mode (0.0 true, 1.0 measured, 2.0 differentiated), velocity noise on."""
-    return (bool(p[0] != 0.0 or p[1] != 0.0), bool(p[2] > 0.0), float(p[3]), bool(p[4] != 0.0 or p[5] != 0.0))
+    a, b, m, c = switches(p)
+    return _sense(p, s, rng, t, x, Tc, a, b, m, c)
 
 
 _SPECIALISED: dict = {}
@@ -107,14 +111,8 @@ def specialised_kernel(pos_noise: bool, encoder: bool, mode: float, vel_noise: b
     return fn
 
 
-@njit(cache=True, error_model="numpy")
-def perfect_kernel(p, s, rng, t, x, Tc):
-    """What sensor_kernel computes (y and the state it writes) when ``Sensors.perfect``: without
-    the branches on p, so that the compiled loop sees y = x."""
-    s[4] = 1.0
-    s[0] = x[0]
-    s[1] = x[1]
-    return x[0], x[1], x[2], x[3]
+#: sensor_kernel for perfect sensors (no noise, no encoder, the true velocity): y = x
+perfect_kernel = specialised_kernel(False, False, 0.0, False)
 
 
 @dataclass(frozen=True, eq=False)
@@ -136,8 +134,8 @@ class Sensors(Component):
     def perfect(self) -> bool:
         """True when y = x exactly: no position noise, no encoder, the true velocity (read off the
         packed vector, as sensor_kernel reads it)."""
-        p = self.pack()
-        return bool(p[0] == 0.0 and p[1] == 0.0 and not p[2] > 0.0 and p[3] == 0.0)
+        pos, enc, mode, _ = switches(self.pack())
+        return not pos and not enc and mode == 0.0
 
     def engine_pack(self, period: float) -> np.ndarray:
         """The vector the engine hands sensor_kernel: :meth:`pack`, then the velocity filter's
@@ -149,18 +147,19 @@ class Sensors(Component):
         return np.concatenate([p, np.array(extra, dtype=np.float64)])
 
     def engine_kernel(self):
-        """The kernel the engine runs: the class's if it has its own; for sensor_kernel, perfect_kernel
-        when the model is perfect and otherwise sensor_kernel with this model's switches fixed
-        (:func:`specialised_kernel`): the same numbers, a faster loop (1-4 % of a noisy run)."""
+        """The kernel the engine runs: the class's if it has its own; for sensor_kernel, sensor_kernel
+        with this model's switches fixed (:func:`specialised_kernel`; perfect_kernel for perfect
+        sensors): the same numbers, a faster loop (1-4 % of a noisy run)."""
         k = type(self).kernel
         if k is not sensor_kernel:
             return k
-        return perfect_kernel if self.perfect else specialised_kernel(*switches(self.pack()))
+        return specialised_kernel(*switches(self.pack()))
 
     @property
     def random(self) -> bool:
         """True when the model draws random numbers."""
-        return bool(np.any(self.position_noise > 0)) or (self.velocity == "measured" and bool(np.any(self.velocity_noise > 0)))
+        pos, _, _, vel = switches(self.pack())
+        return bool(pos or vel)
 
     def initial_state(self, x0=None) -> np.ndarray:
         x0 = np.zeros(4) if x0 is None else np.asarray(x0, dtype=float)
