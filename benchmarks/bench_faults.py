@@ -43,7 +43,7 @@ def scenarios(duration):
         for sp in SPEEDS:
             p = Path(d) / f"walk-knee-{sp}.toml"
             p.write_text(text.replace('speed = "free"', f'speed = "{sp}"') + STOPS + "\n[supervisor]\n")
-            out[sp] = kneelab.load_scenario(p).replace(duration=duration)
+            out[sp] = kneelab.load_experiment(p).replace(duration=duration)
     return out
 
 

@@ -32,9 +32,9 @@ BOUND_TICKS = {"nan": 0, "spike": 0, "dropout": 1, "deadline-miss": 2, "controll
 
 @pytest.mark.parametrize("name", ["walk-knee-free", "paper-abc-vector", "walk-free"])
 def test_the_loop_on_the_simulated_leg_is_the_engines_run_bit_for_bit(name):
-    sc = kneelab.load_scenario(SCEN / f"{name}.toml").replace(duration=2.0, supervisor=TRANSPARENT)
-    r = kneelab.simulate(sc.replace(supervisor=None))
-    run = simulate_sil(sc, clock=SimClock())
+    sc = kneelab.load_scenario(SCEN / f"{name}.toml").replace(duration=2.0)
+    r = kneelab.simulate(sc)
+    run = simulate_sil(kneelab.Experiment(sc, supervisor=TRANSPARENT), clock=SimClock())
     ks = np.arange(0, len(r.t), sc.steps_per_control)
     s = run.result
     assert np.array_equal(s.t, r.t[ks])
@@ -62,7 +62,7 @@ def test_the_simulated_leg_sees_a_flipped_torque():
 
 @pytest.mark.parametrize("path", sorted(FAULTS.glob("*.toml")), ids=lambda p: p.stem)
 def test_every_example_fault_is_detected_within_its_bound_without_false_alarms(path):
-    sc = kneelab.load_scenario(path)
+    sc = kneelab.load_experiment(path)
     run = simulate_sil(sc)
     fm = run.fault_metrics
     f = sc.faults[0]
@@ -87,7 +87,7 @@ def test_clean_walking_at_every_speed_raises_no_false_alarm(tmp_path):
         text = (SCEN / "walk-knee-free.toml").read_text().replace('speed = "free"', f'speed = "{speed}"')
         p = tmp_path / f"walk-{speed}.toml"
         p.write_text(text + "\n[[disturbance]]\ntype = \"knee-stops\"\n\n[supervisor]\n")
-        sc = kneelab.load_scenario(p)
+        sc = kneelab.load_experiment(p)
         for seed in (1, 2):
             run = simulate_sil(sc.replace(seed=seed, duration=4.0))
             assert run.fault_metrics["false_alarms"] == 0, (speed, seed, run.events[:3])
@@ -116,8 +116,8 @@ def test_kneelab_simulate_of_a_fault_scenario_writes_events_and_metrics(tmp_path
     assert m["faults_injected"] == 1 and m["faults_detected"] == 1 and m["false_alarms"] == 0
     assert m["detection_latency_s"] == [0.0]
     # the resolved scenario reads back with its supervisor and fault
-    back = kneelab.load_scenario(tmp_path / "o" / "scenario.toml")
-    assert back.faults == kneelab.load_scenario(FAULTS / "spike.toml").faults and back.supervisor is not None
+    back = kneelab.load_experiment(tmp_path / "o" / "scenario.toml")
+    assert back.faults == kneelab.load_experiment(FAULTS / "spike.toml").faults and back.supervisor is not None
 
 
 def test_realtime_loop_keeps_its_pace(tmp_path):

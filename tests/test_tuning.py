@@ -105,7 +105,7 @@ def test_cost_matches_metrics_from_the_logged_run(tmp_path):
 
     with Backend("local") as be:
         got = prob.evaluate(V, be)
-    sc = prob.training[0][1]
+    sc = prob.training[0][1].scenario
     for i, v in enumerate(V):
         r = kneelab.simulate(sc.replace(controller=prob.space.controller(v)))
         e = r.q - r.q_ref
@@ -136,7 +136,7 @@ def test_a_diverged_run_costs_the_documented_penalty(tmp_path):
 
     with Backend("local") as be:
         got = prob.evaluate(np.array([[9.0, 9.0, 9.0, 5000.0], [9.0, 9.0, 9.0, 9.0]]), be)
-    b = kneelab.simulate_batch(prob.training[0][1], params={"gains": np.array([[9.0, 9.0, 9.0, 5000.0]])})
+    b = kneelab.simulate_batch(prob.training[0][1].scenario, params={"gains": np.array([[9.0, 9.0, 9.0, 5000.0]])})
     assert not b.success[0]
     ft = b.failure_time[0]
     assert got["diverged"].tolist() == [1, 0]
@@ -169,7 +169,7 @@ def test_monte_carlo_draws_are_common_to_every_candidate(tmp_path):
     seeds = np.random.SeedSequence(sc.seed).generate_state(3, np.uint32).astype(np.int64)
     for i, v in enumerate(V):
         g = np.array([[9.0, 9.0, v[0], v[1]]] * 3)
-        b = kneelab.simulate_batch(sc, params={"gains": g}, plant=plants, seeds=seeds)
+        b = kneelab.simulate_batch(sc.scenario, params={"gains": g}, plant=plants, seeds=seeds)
         assert got["tracking"][i] == pytest.approx(float(np.mean(np.sum(b.rms_error, axis=1))), rel=1e-12)
     # the held-out draws are other plants and other noise
     hold = prob._set("holdout")[0]

@@ -6,7 +6,7 @@ Conventions (docs/conventions.md): q = [theta1, theta2] absolute link angles fro
 
 from . import controllers, disturbances, metrics, references, runtime, scenarios, schema
 from .check import check_controller
-from .config import load_scenario, scenario_from_dict, scenario_to_toml
+from .config import experiment_from_dict, load_experiment, load_scenario, scenario_from_dict, scenario_to_toml
 from .controllers import (
     PID,
     AdaptiveBackstepping,
@@ -20,6 +20,7 @@ from .controllers import (
 )
 from .engine import simulate, simulate_batch
 from .errors import ConfigError, KneelabError, SimulationError
+from .experiment import Experiment
 from .model import LegParams, TwoLinkLeg
 from .references import RefSample
 from .result import BatchResult, Result
@@ -39,6 +40,7 @@ __all__ = [
     "ConfigError",
     "ControlOutput",
     "Controller",
+    "Experiment",
     "KneelabError",
     "LegParams",
     "RefSample",
@@ -52,6 +54,8 @@ __all__ = [
     "check_controller",
     "controllers",
     "disturbances",
+    "experiment_from_dict",
+    "load_experiment",
     "load_scenario",
     "metrics",
     "references",

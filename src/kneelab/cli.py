@@ -53,11 +53,11 @@ def _cmd_simulate(args) -> int:
 
     from . import metrics
     from ._io import Staged, check_out_dir
-    from .config import load_scenario, scenario_to_toml
-    from .engine import simulate
+    from .config import load_experiment, scenario_to_toml
 
     check_out_dir(args.out)
-    scenario = load_scenario(args.scenario)
+    experiment = load_experiment(args.scenario)
+    scenario = experiment.scenario
     budget = _bytes(args.max_memory, "--max-memory")
     need = estimate_bytes(scenario)
     if need > budget:
@@ -69,19 +69,21 @@ def _cmd_simulate(args) -> int:
     warnings = scenario.warnings()
     for w in warnings:
         print(f"kneelab: warning: {_shorten(_line(w))}", file=sys.stderr)
-    resolved = scenario_to_toml(scenario)
+    resolved = scenario_to_toml(experiment)
     extra = {}
-    if scenario.supervisor is not None or scenario.faults:
-        # behind a supervisor, with faults: tick by tick (kneelab.runtime.sil), on simulated time
-        from .runtime.sil import simulate_sil
-
-        if args.engine != "compiled":
-            raise ConfigError("--engine python does not apply to a scenario with [supervisor] or [[fault]] (it runs tick by tick)")
-        run = simulate_sil(scenario, progress=not args.quiet)
+    if experiment.uncertainty is not None and not args.quiet:
+        print(f"kneelab: note: {_line(scenario.name)} has [uncertainty]: this is its one run on the nominal plant; "
+              "kneelab compare and kneelab tune draw the plants", file=sys.stderr)
+    if experiment.supervised and args.engine != "compiled":
+        raise ConfigError("--engine python does not apply to a scenario with [supervisor] or [[fault]] (it runs tick by tick)")
+    # what the file says (kneelab.Experiment.run): behind a supervisor, with faults, tick by tick
+    # on simulated time (kneelab.runtime.sil); otherwise the one run
+    run = experiment.run(engine=args.engine, throw=False, progress=not args.quiet)
+    if experiment.supervised:
         result = run.result
         extra["events.csv"] = run.events_csv()
     else:
-        result = simulate(scenario, engine=args.engine, throw=False, progress=not args.quiet)
+        result = run
     summary = metrics.summary(result)
     if extra:
         summary.update(run.fault_metrics)
@@ -167,11 +169,11 @@ def _cmd_run(args) -> int:
 
     from . import metrics
     from ._io import Staged, check_out_dir
-    from .config import load_scenario, scenario_to_toml
+    from .config import load_experiment, scenario_to_toml
     from .runtime.sil import check_rate, preflight, simulate_sil
 
     check_out_dir(args.out)
-    scenario = load_scenario(args.scenario)
+    scenario = load_experiment(args.scenario)
     if args.rate is not None:
         check_rate(args.rate, scenario)
     sc = scenario.replace(**({"control_period": 1.0 / args.rate} if args.rate is not None else {}),
@@ -205,11 +207,14 @@ def _cmd_run(args) -> int:
 def _cmd_stability_map(args) -> int:
     from . import stability
     from ._io import check_out_dir, write_all
-    from .config import load_scenario
+    from .config import load_experiment
+    from .experiment import refuse_wrappers
     from .report import figures
 
     check_out_dir(args.out)
-    sc = load_scenario(args.scenario)
+    exp = load_experiment(args.scenario)
+    refuse_wrappers(exp, "kneelab stability-map", allowed=("uncertainty",))  # its nominal loop; the plants are compare's
+    sc = exp.scenario
     try:
         rates = [float(x) for x in args.rates.split(",") if x.strip()]
     except ValueError:

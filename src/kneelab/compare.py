@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from .backends import Backend, Job
-from .config import load_scenario
+from .config import load_experiment
+from .experiment import refuse_wrappers
 from .errors import ConfigError
 from .model._kernels import PLANT_KEYS
 from .schema import _kind_of, _safe, from_table
@@ -84,7 +85,12 @@ def suite_from_dict(d: dict, path, extra_top=()):
         p = (path.parent / f) if not Path(f).is_absolute() else Path(f)
         if not p.is_file():
             raise ConfigError(f"{where}: suite.scenarios names {f!r}, which does not exist (looked for {str(p)!r})")
-        scenarios.append((Path(f).stem, load_scenario(p)))
+        exp = load_experiment(p)
+        try:
+            refuse_wrappers(exp, "a suite (kneelab compare, kneelab tune)", allowed=("uncertainty",))
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {f}: {exc}") from None
+        scenarios.append((Path(f).stem, exp))
     ctrl_t = d.get("controller")
     if isinstance(ctrl_t, dict):
         ctrl_t = [ctrl_t]
@@ -122,7 +128,7 @@ def plan(scenarios, seeds, controllers, unc):
         plants = u.draw(sc.model, seeds) if u is not None else {}
         noise = np.random.SeedSequence(sc.seed).generate_state(seeds, np.uint32).astype(np.int64)
         for clabel, ctrl in controllers:
-            s2 = sc.replace(controller=ctrl)
+            s2 = sc.replace(controller=ctrl).scenario
             jobs.append(Job(s2, plant=plants, seeds=noise))
             meta.append((clabel, slabel, s2))
     return jobs, meta

@@ -58,9 +58,33 @@ def _choice(table, key, allowed, default, where):
     return v
 
 
+WRAPPER_TABLES = {"uncertainty": "[uncertainty]", "supervisor": "[supervisor]", "fault": "[[fault]]"}
+
+
+def _refuse_wrappers(d: dict, reader: str) -> None:
+    found = [t for k, t in WRAPPER_TABLES.items() if k in d]
+    if found:
+        runs = ("run it with experiment.run(), as kneelab simulate does" if any(k in d for k in ("supervisor", "fault")) else
+                "experiment.scenario is its nominal run, experiment.uncertainty the plants kneelab compare and kneelab tune draw")
+        raise ConfigError(f"{' and '.join(found)} {'are' if len(found) > 1 else 'is'} not part of a Scenario (one run) but of what "
+                          f"wraps it; read the file with kneelab.{reader}(...) and {runs}")
+
+
 def scenario_from_dict(d: dict, name: str = "scenario", base_dir=None) -> Scenario:
-    """Build and validate a Scenario from the parsed TOML table ``d``; relative file paths in it
-    (a csv reference's ``path``) are taken relative to ``base_dir`` (the scenario file's folder)."""
+    """Build and validate a Scenario (one run) from the parsed TOML table ``d``; relative file
+    paths in it (a csv reference's ``path``) are taken relative to ``base_dir`` (the scenario
+    file's folder). A table with ``[uncertainty]``, ``[supervisor]`` or ``[[fault]]`` is refused:
+    read it with :func:`experiment_from_dict`."""
+    _check_keys(d, TOP_KEYS, "scenario")
+    _refuse_wrappers(d, "experiment_from_dict")
+    return experiment_from_dict(d, name, base_dir).scenario
+
+
+def experiment_from_dict(d: dict, name: str = "scenario", base_dir=None):
+    """Build and validate a :class:`kneelab.Experiment` (the run and its ``[uncertainty]``,
+    ``[supervisor]`` and ``[[fault]]``) from the parsed TOML table ``d``."""
+    from .experiment import Experiment
+
     _check_keys(d, TOP_KEYS, "scenario")
     model_t = _table(d.get("model", {}), "model")
     _check_keys(model_t, MODEL_KEYS, "model")
@@ -138,8 +162,9 @@ def scenario_from_dict(d: dict, name: str = "scenario", base_dir=None) -> Scenar
         from .runtime.faults import faults_from_tables
 
         faults = faults_from_tables(d["fault"], math.inf)
-    return Scenario(model=model, plant=plant, controller=ctrl, reference=ref, disturbances=dists, sensors=sensors,
-                    name=nm, description=desc, uncertainty=unc, supervisor=sup, faults=faults, **sim_t)
+    sc = Scenario(model=model, plant=plant, controller=ctrl, reference=ref, disturbances=dists, sensors=sensors,
+                  name=nm, description=desc, **sim_t)
+    return Experiment(sc, uncertainty=unc, supervisor=sup, faults=faults)
 
 
 def _show_path(path) -> str:
@@ -149,13 +174,40 @@ def _show_path(path) -> str:
 
 
 def load_scenario(path) -> Scenario:
-    """Read a scenario TOML file (``docs/scenario-files.md``; UTF-8, a byte-order mark is allowed);
-    raises ConfigError on bad input."""
+    """Read a scenario TOML file that is one run (``docs/scenario-files.md``; UTF-8, a byte-order
+    mark is allowed); raises ConfigError on bad input. A file with ``[uncertainty]``,
+    ``[supervisor]`` or ``[[fault]]`` says more than one run: it is refused, naming
+    :func:`load_experiment`, which reads it."""
+    d, shown, path = _read_toml(path, "load_scenario")
+    try:
+        _refuse_wrappers(d, "load_experiment")
+    except ConfigError as exc:
+        raise ConfigError(f"{shown}: {exc}") from None
+    return _experiment(d, shown, path).scenario
+
+
+def load_experiment(path):
+    """Read any scenario TOML file into a :class:`kneelab.Experiment`: its run
+    (``.scenario``) and what wraps it (``.uncertainty``, ``.supervisor``, ``.faults``);
+    ``.run()`` does what ``kneelab simulate`` does with the file."""
+    d, shown, path = _read_toml(path, "load_experiment")
+    return _experiment(d, shown, path)
+
+
+def _experiment(d: dict, shown: str, path: Path):
+    try:
+        return experiment_from_dict(d, name=path.stem, base_dir=path.parent)
+    except ConfigError as exc:
+        raise ConfigError(f"{shown}: {exc}") from None
+
+
+def _read_toml(path, reader: str) -> tuple[dict, str, Path]:
+    """(the parsed table, the file's name as messages show it, the path) of a scenario file."""
     if isinstance(path, bytes) or not isinstance(path, (str, Path)):
-        raise ConfigError(f"load_scenario takes a file path (str or pathlib.Path), got {_kind_of(path)} {_short(path, 40)}")
+        raise ConfigError(f"{reader} takes a file path (str or pathlib.Path), got {_kind_of(path)} {_short(path, 40)}")
     shown = _show_path(path)
     if str(path) == "":
-        raise ConfigError("load_scenario: the path is empty; give the path of a .toml file")
+        raise ConfigError(f"{reader}: the path is empty; give the path of a .toml file")
     if "\x00" in str(path):
         raise ConfigError(f"scenario file {shown!r} is not a usable path (it has a NUL byte); give the path of a .toml file")
     try:
@@ -196,10 +248,7 @@ def load_scenario(path) -> Scenario:
             f"{shown}: the file has no keys (empty, or comments only); it would run the uncontrolled default leg. "
             "Give at least a [controller] table (docs/scenario-files.md)"
         )
-    try:
-        return scenario_from_dict(d, name=path.stem, base_dir=path.parent)
-    except ConfigError as exc:
-        raise ConfigError(f"{shown}: {exc}") from None
+    return d, shown, path
 
 
 MAX_FILE_BYTES = 1_000_000
@@ -224,7 +273,9 @@ def _toml_message(msg: str, text: str) -> str:
 
 
 def _need_scenario(sc, where: str):
-    if not isinstance(sc, Scenario):
+    from .experiment import Experiment
+
+    if not isinstance(sc, (Scenario, Experiment)):
         hint = " (read a file with kneelab.load_scenario first)" if isinstance(sc, (str, Path)) else ""
         raise ConfigError(f"{where} takes a kneelab.Scenario, got {type(sc).__name__} {_short(sc, 40)}{hint}; "
                           "build one with kneelab.Scenario(...) or kneelab.scenarios.get('paper-bc')")
@@ -234,9 +285,14 @@ def _leg_table(leg: TwoLinkLeg) -> dict:
     return {k: float(v) for k, v in leg.params.as_dict().items()}
 
 
-def scenario_to_dict(sc: Scenario) -> dict:
-    """The fully resolved scenario as TOML tables, every default explicit."""
+def scenario_to_dict(sc) -> dict:
+    """The fully resolved scenario (a Scenario, or an Experiment with its wrapper tables) as TOML
+    tables, every default explicit."""
+    from .experiment import as_experiment
+
     _need_scenario(sc, "scenario_to_dict")
+    exp = as_experiment(sc)
+    sc = exp.scenario
     nominal = sc.controller.model
     d = {"name": sc.name}
     if sc.description:
@@ -257,20 +313,20 @@ def scenario_to_dict(sc: Scenario) -> dict:
         "duration": sc.duration, "dt": sc.dt, "control_period": sc.control_period, "torque_limit": sc.torque_limit,
         "initial_state": init, "max_velocity": sc.max_velocity, "seed": sc.seed, "log_every": sc.log_every,
     }
-    if sc.uncertainty is not None:
-        d["uncertainty"] = sc.uncertainty.to_table()
-    if sc.supervisor is not None:
-        sup = to_table(sc.supervisor)
+    if exp.uncertainty is not None:
+        d["uncertainty"] = exp.uncertainty.to_table()
+    if exp.supervisor is not None:
+        sup = to_table(exp.supervisor)
         sup.pop("type")
         d["supervisor"] = sup
-    if sc.faults:
-        d["fault"] = [f.to_table() for f in sc.faults]
+    if exp.faults:
+        d["fault"] = [f.to_table() for f in exp.faults]
     return d
 
 
-def scenario_to_toml(sc: Scenario) -> str:
-    """A TOML text that ``load_scenario`` reads back into a scenario that simulates the same, bit
-    for bit (every default explicit). ``[model]`` is the controller's nominal model, ``[plant]``
+def scenario_to_toml(sc) -> str:
+    """A TOML text that ``load_scenario`` (``load_experiment`` for an Experiment) reads back into
+    one that simulates the same, bit for bit (every default explicit). ``[model]`` is the controller's nominal model, ``[plant]``
     the simulated leg when it differs."""
     _need_scenario(sc, "scenario_to_toml")
     return tomli_w.dumps(_plain(scenario_to_dict(sc)))

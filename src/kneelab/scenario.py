@@ -55,7 +55,7 @@ def seed32(seed: int) -> int:
     return int(np.random.SeedSequence(int(seed)).generate_state(1, np.uint32)[0])
 
 
-def _tuple_of(value, cls, key: str, example: str, not_one: str) -> tuple:
+def tuple_of(value, cls, key: str, example: str, not_one: str) -> tuple:
     """``value`` as a tuple of ``cls`` instances (a Scenario field such as ``disturbances``)."""
     if isinstance(value, cls):
         raise ConfigError(f"{key} must be a tuple of {key}: write {example}")
@@ -96,11 +96,12 @@ class Scenario(metaclass=CheckedCall):
     max_velocity: float = 100.0  #: |qd| beyond this [rad/s] counts as divergence
     seed: int = 0  #: seeds the sensor noise (see seed32)
     log_every: int = 1  #: keep every k-th sample in the logs
-    uncertainty: object = None  #: kneelab.uncertainty.Uncertainty: the plant spread of Monte Carlo runs (compare, tuning)
-    supervisor: object = None  #: kneelab.runtime.Supervisor: run tick by tick behind it (kneelab.runtime.sil)
-    faults: tuple = ()  #: kneelab.runtime.faults.Fault s injected in that run
     name: str = "scenario"
     description: str = ""
+
+    #: keys that are not a run's but what wraps it (kneelab.Experiment), with the fix
+    moved_keys = {k: (f"{k} is not part of a Scenario (one run) but of what wraps it: write "
+                      f"kneelab.Experiment(scenario, {k}=...) (docs/architecture.md)") for k in ("uncertainty", "supervisor", "faults")}
 
     def __post_init__(self):
         from .controllers import Controller, ZeroTorque
@@ -136,20 +137,9 @@ class Scenario(metaclass=CheckedCall):
         object.__setattr__(self, "controller", ctrl)
         if isinstance(self.reference, type) or not isinstance(self.reference, Reference):
             raise ConfigError(f"reference must be a kneelab Reference instance (e.g. kneelab.references.Sine()), got {self.reference!r}")
-        object.__setattr__(self, "disturbances", _tuple_of(
+        object.__setattr__(self, "disturbances", tuple_of(
             self.disturbances, Disturbance, "disturbances", "disturbances=(d,)",
             "is not a kneelab Disturbance instance (e.g. kneelab.disturbances.Constant(1.0))"))
-        from .uncertainty import Uncertainty
-
-        if self.uncertainty is not None and not isinstance(self.uncertainty, Uncertainty):
-            raise ConfigError(f"uncertainty must be a kneelab.uncertainty.Uncertainty or None, got {type(self.uncertainty).__name__}")
-        from .runtime.faults import Fault
-        from .runtime.supervisor import Supervisor
-
-        if self.supervisor is not None and not isinstance(self.supervisor, Supervisor):
-            raise ConfigError(f"supervisor must be a kneelab.runtime.Supervisor or None, got {type(self.supervisor).__name__}")
-        object.__setattr__(self, "faults", _tuple_of(self.faults, Fault, "faults", "faults=(f,)",
-                                                      "is not a kneelab.runtime.faults.Fault"))
         if not isinstance(self.sensors, Sensors):
             raise ConfigError(f"sensors must be a kneelab.Sensors, got {type(self.sensors).__name__}")
         object.__setattr__(self, "duration", scalar(self.duration, "simulation.duration", positive=True, high=1e9))
@@ -195,10 +185,6 @@ class Scenario(metaclass=CheckedCall):
             self.dt,
             f"simulation.duration = {self.duration:g} s is not an integer multiple of dt = {self.dt:g} s",
         )
-        for i, f in enumerate(self.faults):
-            if f.time >= self.duration:
-                raise ConfigError(f"fault[{i}].time = {f.time:g} s is outside the run (duration = {self.duration:g} s); "
-                                  "give a time before the end")
         rows = self.n_steps // self.log_every + 1
         if rows > MAX_LOG_ROWS:
             raise ConfigError(
@@ -276,6 +262,9 @@ class Scenario(metaclass=CheckedCall):
         model takes the new one when ``model`` changes; one given its own model keeps it."""
         names = {f.name for f in fields(self)}
         unknown = sorted(set(changes) - names)
+        for k in unknown:
+            if k in self.moved_keys:
+                raise ArgumentError(self.moved_keys[k])
         if unknown:
             raise ArgumentError(f"Scenario has no field {_short(unknown[0], 40)}{closest(unknown[0], names)}; "
                                 f"fields: {', '.join(sorted(names))}")

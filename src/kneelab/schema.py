@@ -99,6 +99,8 @@ def check_call(cls, args: tuple, kwargs: dict, label: str | None = None):
                             f"got {len(args)}; give the others by name: {fix}")
     given = set(positional[: len(args)])
     for key in kwargs:
+        if key not in names and key in getattr(cls, "moved_keys", {}):
+            raise ArgumentError(cls.moved_keys[key])
         if key not in names:
             raise ArgumentError(f"{label}() has no key {_short(key, 40)}{closest(key, names)}; "
                                 f"allowed keys: {', '.join(sorted(names)) or 'none'}")

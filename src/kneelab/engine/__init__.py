@@ -38,6 +38,14 @@ def _check_scenario(scenario):
     if not _SCENARIO_CLASS:
         _SCENARIO_CLASS.append(Scenario)
     if not isinstance(scenario, Scenario):
+        from ..experiment import Experiment
+
+        if isinstance(scenario, Experiment):
+            raise ConfigError(
+                f"{scenario.scenario.name}: simulate takes a Scenario (one run); this is an Experiment with "
+                f"{', '.join(scenario.wrappers()) or 'no wrappers'}: run it with experiment.run() (what kneelab simulate does), "
+                "or simulate experiment.scenario for the bare run"
+            )
         raise ConfigError(
             f"expected a Scenario, got {type(scenario).__name__}; build one with kneelab.Scenario(...), "
             "kneelab.scenarios.paper(...) or kneelab.load_scenario(path)"

@@ -597,11 +597,14 @@ def run_walking(scenario, duration: float | None = None, *, realtime: bool = Fal
     the exit commands zero torque); they are restored afterwards. Must run in the main thread
     (Python installs signal handlers only there)."""
     _, _, srl = _require()
-    from ..config import load_scenario
+    from ..config import load_experiment
+    from ..experiment import Experiment, as_experiment
     from ..runtime import RuntimeController
     from ..scenario import Scenario
 
-    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    exp = as_experiment(scenario) if isinstance(scenario, (Scenario, Experiment)) else load_experiment(scenario)
+    supervisor = exp.supervisor if supervisor is None else supervisor
+    sc = exp.scenario
     if duration is not None:
         sc = sc.replace(duration=_finite(duration, "duration"))
     if sc.model.actuated != "knee":

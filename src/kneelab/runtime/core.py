@@ -52,11 +52,15 @@ class RuntimeController:
     """See the module docstring. Built by :func:`load` or from a Scenario."""
 
     def __init__(self, scenario, supervisor: Supervisor | None = None, clock=time.monotonic, deadline_tolerance: float = 0.5):
+        from ..experiment import Experiment
         from ..scenario import Scenario
         from .tick import module_for
 
+        if isinstance(scenario, Experiment):  # a file's supervisor, unless one is given
+            supervisor = scenario.supervisor if supervisor is None else supervisor
+            scenario = scenario.scenario
         if not isinstance(scenario, Scenario):
-            raise ConfigError(f"RuntimeController takes a kneelab Scenario, got {type(scenario).__name__}")
+            raise ConfigError(f"RuntimeController takes a kneelab Scenario or Experiment, got {type(scenario).__name__}")
         ctrl = scenario.controller
         if getattr(ctrl, "needs_plant_acceleration", False):
             raise ConfigError(
@@ -64,7 +68,7 @@ class RuntimeController:
                 "acceleration at the same instant (the paper's per-link law is an algebraic loop that only a "
                 "simulation can solve); a device cannot measure it. Use form = \"vector\", or the knee-only leg"
             )
-        sup = supervisor if supervisor is not None else (getattr(scenario, "supervisor", None) or Supervisor())
+        sup = supervisor if supervisor is not None else Supervisor()
         if not isinstance(sup, Supervisor):
             raise ConfigError(f"supervisor must be a kneelab.runtime.Supervisor, got {type(sup).__name__}")
         self.scenario = scenario
@@ -164,6 +168,6 @@ class RuntimeController:
 
 def load(path, **kw) -> RuntimeController:
     """A runtime controller from a scenario TOML file (its ``[supervisor]`` table, if any)."""
-    from ..config import load_scenario
+    from ..config import load_experiment
 
-    return RuntimeController(load_scenario(path), **kw)
+    return RuntimeController(load_experiment(path), **kw)

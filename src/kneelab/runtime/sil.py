@@ -293,13 +293,14 @@ class SilRun:
 
 def simulate_sil(scenario, *, realtime: bool = False, rate: float | None = None, duration: float | None = None,
                  clock=None, progress: bool = False) -> SilRun:
-    """Run ``scenario`` tick by tick: its controller in a :class:`RuntimeController` behind its
-    supervisor (the default one if it has none), its faults injected, on the simulated leg;
-    ``rate`` [Hz] overrides its control rate, ``duration`` [s] its length; ``realtime`` paces the
-    loop by the wall clock."""
+    """Run ``scenario`` (a :class:`kneelab.Experiment`, or a Scenario: no faults) tick by tick: its
+    controller in a :class:`RuntimeController` behind its supervisor (the default one if it has
+    none), its faults injected, on the simulated leg; ``rate`` [Hz] overrides its control rate,
+    ``duration`` [s] its length; ``realtime`` paces the loop by the wall clock."""
+    from ..experiment import as_experiment
     from .core import RuntimeController
 
-    sc = scenario
+    sc = as_experiment(scenario)
     changes = {}
     if rate is not None:
         changes["control_period"] = check_rate(rate, sc)
@@ -310,6 +311,8 @@ def simulate_sil(scenario, *, realtime: bool = False, rate: float | None = None,
     if changes:
         sc = sc.replace(**changes)
     ctl = RuntimeController(sc, clock=clock or time.monotonic)
+    faults = sc.faults
+    sc = sc.scenario
     leg = SimulatedLeg(sc)
     if clock is None:
         clock = WallClock() if realtime else SimClock()
@@ -322,11 +325,11 @@ def simulate_sil(scenario, *, realtime: bool = False, rate: float | None = None,
         bar = tqdm(total=int(round(sc.duration / leg.period)), unit="tick", desc="run", leave=False,
                    disable=not sys.stderr.isatty())
     try:
-        log = run_loop(ctl, leg, sc.duration, clock=clock, faults=sc.faults, progress=bar.update if bar else None)
+        log = run_loop(ctl, leg, sc.duration, clock=clock, faults=faults, progress=bar.update if bar else None)
     finally:
         if bar is not None:
             bar.close()
-    result, fm = result_of(sc, log, ctl, leg, sc.faults)
+    result, fm = result_of(sc, log, ctl, leg, faults)
     return SilRun(result, list(ctl.events), fm, log, leg.period, realtime)
 
 
@@ -337,11 +340,13 @@ PREFLIGHT_SHARE = 0.8  #: a tick's work (p99) may take at most this share of the
 def preflight(scenario) -> dict:
     """Time ``PREFLIGHT_TICKS`` ticks of the loop's work on a simulated clock; refuse (ConfigError)
     a control rate whose period this machine cannot hold: p99 work above 80 % of the period."""
+    from ..experiment import as_experiment
     from .core import RuntimeController
 
-    sc = scenario.replace(faults=())
-    ctl = RuntimeController(sc, clock=WallClock())
-    leg = SimulatedLeg(sc)
+    exp = as_experiment(scenario).replace(faults=())
+    ctl = RuntimeController(exp, clock=WallClock())
+    leg = SimulatedLeg(exp.scenario)
+    sc = exp.scenario
     real = []
     n = min(PREFLIGHT_TICKS, int(round(sc.duration / sc.control_period)))
     for _ in range(max(n, 10)):

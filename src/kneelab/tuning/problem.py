@@ -65,8 +65,8 @@ class Problem:
     """Everything a tuning needs except the optimizer; built by :func:`load_problem`."""
 
     path: str
-    training: list  #: [(label, Scenario)] with the controller to tune
-    holdout: list  #: [(label, Scenario)]
+    training: list  #: [(label, kneelab.Experiment)] with the controller to tune (its uncertainty: the plant draws)
+    holdout: list  #: [(label, kneelab.Experiment)]
     space: SearchSpace
     weights: dict
     popsize: int = DEFAULT_POPSIZE
@@ -111,7 +111,7 @@ class Problem:
         for _label, sc, plants, seeds in self._set(which):
             d = len(seeds)
             jobs.append(Job(
-                sc,
+                sc.scenario,
                 params={f: np.repeat(a, d, axis=0) for f, a in params.items()},
                 plant={p: np.tile(v, k) for p, v in plants.items()},
                 seeds=np.tile(seeds, k),
@@ -223,7 +223,8 @@ def _read(path: Path) -> dict:
 def load_problem(path) -> Problem:
     """Read a scenario file or a suite file that has a ``[tuning]`` table (see the module docstring)."""
     from ..compare import suite_from_dict
-    from ..config import load_scenario, scenario_from_dict
+    from ..config import experiment_from_dict, load_experiment
+    from ..experiment import refuse_wrappers
 
     path = Path(path) if isinstance(path, (str, Path)) else path
     d = _read(path)
@@ -257,7 +258,9 @@ def load_problem(path) -> Problem:
                     changes["uncertainty"] = unc
                 training.append((label, sc.replace(**changes) if changes else sc))
         else:
-            training = [(path.stem, scenario_from_dict(copy.deepcopy(d), name=path.stem, base_dir=path.parent))]
+            exp = experiment_from_dict(copy.deepcopy(d), name=path.stem, base_dir=path.parent)
+            refuse_wrappers(exp, "kneelab tune", allowed=("uncertainty",))
+            training = [(path.stem, exp)]
     except ConfigError as exc:
         msg = str(exc)
         raise ConfigError(msg if msg.startswith(where) else f"{where}: {msg}") from None
@@ -300,7 +303,8 @@ def load_problem(path) -> Problem:
         p = Path(f) if Path(f).is_absolute() else path.parent / f
         if not p.is_file():
             raise ConfigError(f"{where}: tuning.holdout names {f[:200]!r}, which does not exist (looked for {str(p)[:200]!r})")
-        sc = load_scenario(p)
+        sc = load_experiment(p)
+        refuse_wrappers(sc, f"kneelab tune's held-out scenario {f!r}", allowed=("uncertainty",))
         try:
             sc = sc.replace(controller=ctrl)
         except ConfigError as exc:
