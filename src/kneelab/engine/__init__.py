@@ -2,11 +2,29 @@
 component kernels (:mod:`.codegen`).
 
 * ``engine="compiled"`` (default): the loop compiled by numba and cached on disk.
-* ``engine="python"``: the *same* loop source (``run.py_func``, reading the kernels themselves)
-  run by the Python interpreter, calling the same kernels; slow, for stepping through with a
-  debugger. Agreement between the two says little about correctness (they share every kernel);
+* ``engine="python"``: the *same* loop source run by the Python interpreter, calling each
+  component kernel's Python function (``kernel.py_func``), so that ``pdb`` and coverage see the
+  kernels' lines; about 100 times slower. It gives the compiled engine's numbers bit for bit
+  (``tests/test_python_engine.py``). The helpers a kernel calls (``kneelab.kernels.terms``,
+  ``standard_normal``, ...) and the loop's (``accel``, ``resolve``, ...) stay compiled.
+  Agreement between the two engines says little about correctness (they share every kernel);
   the physics is checked independently in the tests (sympy derivation, a plain-numpy reference
   integrator, analytic error dynamics, energy, Lyapunov decrease).
+* ``NUMBA_DISABLE_JIT=1`` in the environment (numba reads it at import): nothing is compiled,
+  helpers included; every engine is the Python one (``Result.engine == "python"``),
+  ``simulate_batch`` runs its runs one after another, and the numbers are the same.
+
+Where the generated source lives: in ``kneelab.engine.codegen.cache_dir()``
+(``$KNEELAB_CACHE_DIR/engines``, else ``~/.cache/kneelab/engines``):
+``kneelab_engine_<digest>.py`` is a compiled engine, ``kneelab_pyengine_<digest>.py`` the Python
+engine (the same lines, its ``@njit`` lines commented out), ``kneelab_tick_<digest>.py`` the
+runtime's tick; ``engine_module(scenario, engine="python").__file__`` names a scenario's.
+
+Stepping into a kernel: put ``breakpoint()`` in the kernel's source and run
+``simulate(scenario, engine="python")`` (the compiled engine cannot compile ``breakpoint()``:
+remove it afterwards), or ``pdb`` from the loop's ``CTRL(...)`` / ``REF(...)`` / ``SENS(...)`` /
+``D0(...)`` lines, or run the whole program with ``NUMBA_DISABLE_JIT=1`` to step into the
+helpers too.
 """
 
 from __future__ import annotations
@@ -133,8 +151,29 @@ def _engine(sc, compiled: bool = True):
     return p, mod
 
 
-def engine_module(scenario):
-    """The generated engine for this scenario's components (built and cached once)."""
+def _python_engine(sc):
+    """``(packed scenario, Python engine module)`` for ``engine="python"``
+    (:func:`.codegen.python_engine`), built once per scenario object (again if a component
+    class's kernel was replaced)."""
+    p = sc.__dict__.get("_packed")
+    e = None if p is None else p.py_engine
+    if e is not None and all(type(c).kernel is k for c, k in zip(p.components, e[1])):
+        return p, e[0]
+    class_kernels = tuple(type(c).kernel for c in _components(sc))
+    kernels = _kernels(sc)  # a missing or non-numba kernel is reported before anything else
+    p = _packed(sc)
+    mod = codegen.python_engine(*kernels, knee=p.knee, nsub1=p.nsub1)
+    p.py_engine = (mod, class_kernels)
+    return p, mod
+
+
+def engine_module(scenario, engine: str = "compiled"):
+    """The generated engine for this scenario's components (built and cached once): the compiled
+    one, or with ``engine="python"`` the Python one; ``.__file__`` is its source (module doc)."""
+    if engine == "python":
+        return _python_engine(scenario)[1]
+    if engine not in ENGINES:
+        raise ConfigError(f"engine = {_short(engine)} is not allowed; use one of {', '.join(map(repr, ENGINES))}")
     return _engine(scenario)[1]
 
 
@@ -144,6 +183,8 @@ class _Packed:
     #: set by _engine: (engine module, whether its run is compiled for these arguments, the
     #: components' class kernels it was built from)
     engine = None
+    #: set by _python_engine: (the Python engine module, the components' class kernels it was built from)
+    py_engine = None
 
     def __init__(self, sc):
         self.pp = sc.true_plant.packed()
@@ -177,6 +218,7 @@ class _Packed:
     def __getstate__(self):  # a pickled scenario carries its packing, not its engine module
         d = dict(self.__dict__)
         d.pop("engine", None)
+        d.pop("py_engine", None)
         return d
 
 
@@ -245,7 +287,10 @@ def simulate(scenario, *, engine: str = "compiled", throw: bool = True, progress
     A run that diverges (a non-finite state or |qd| > ``scenario.max_velocity``) stops there.
     With ``throw=True`` (default) that raises :class:`SimulationError` (its ``.result`` holds
     what was computed); with ``throw=False`` it is recorded in ``result.success``/``message``.
-    ``progress=True`` shows a progress bar on a terminal for long runs.
+    ``progress=True`` shows a progress bar on a terminal for long runs. ``engine``: ``"compiled"``
+    (default; ``"auto"`` is the same) or ``"python"``, the same loop as plain Python calling the
+    kernels' Python functions, for a debugger (module doc); under ``NUMBA_DISABLE_JIT=1`` always
+    the Python engine.
     """
     if engine == "compiled" or engine == "auto":
         compiled = True
@@ -253,10 +298,12 @@ def simulate(scenario, *, engine: str = "compiled", throw: bool = True, progress
         compiled = False
     else:
         raise ConfigError(f"engine = {_short(engine)} is not allowed; use one of {', '.join(map(repr, ENGINES))}")
+    if compiled and codegen.jit_disabled():  # NUMBA_DISABLE_JIT=1: nothing compiles, the Python engine runs
+        compiled = False
     engine = "compiled" if compiled else "python"
     _check_scenario(scenario)
     sc = scenario
-    p, mod = _engine(sc, compiled=compiled)
+    p, mod = _engine(sc) if compiled else _python_engine(sc)
     M = p.rows
     size = p.log_layout[0]
     logs = _SPARE.pop(size, None)  # atomic: no other thread gets the same block
@@ -269,7 +316,7 @@ def simulate(scenario, *, engine: str = "compiled", throw: bool = True, progress
     ss = p.ss0.copy()
     rs = np.empty(WORDS, dtype=np.uint64)  # the run's random stream (run seeds it at k = 0)
     carry = np.empty(10)
-    fn = mod.run if compiled else mod.run_python
+    fn = mod.run
     N = p.n_steps
     every = p.every
     seed = p.seed32
@@ -280,14 +327,17 @@ def simulate(scenario, *, engine: str = "compiled", throw: bool = True, progress
         chunk = CHUNK_STEPS if compiled else 2_000
         bar = _progress(N, progress and N >= PROGRESS_STEPS)
         rows, fail, k0 = 0, -1, 0
+        # errstate: run as Python under NUMBA_DISABLE_JIT, the random stream's uint64 arithmetic (modulo
+        # 2^64 by design) would warn of its wrap-around; compiled, nothing warns
         try:
-            while k0 <= N and fail < 0:
-                k1 = min(k0 + chunk, N + 1)
-                rows, fail = fn(p.pp, p.pc, cs, cu, p.pr, p.ps, ss, rs, *p.pds, p.x0, *p.args, seed, every,
-                                k0, k1, carry, rows, logs, M, acc, out_x)
-                if bar is not None:
-                    bar.update(k1 - k0)
-                k0 = k1
+            with np.errstate(over="ignore"):
+                while k0 <= N and fail < 0:
+                    k1 = min(k0 + chunk, N + 1)
+                    rows, fail = fn(p.pp, p.pc, cs, cu, p.pr, p.ps, ss, rs, *p.pds, p.x0, *p.args, seed, every,
+                                    k0, k1, carry, rows, logs, M, acc, out_x)
+                    if bar is not None:
+                        bar.update(k1 - k0)
+                    k0 = k1
         finally:
             if bar is not None:
                 bar.close()
@@ -458,6 +508,7 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
 
     Bad input raises :class:`~kneelab.errors.ConfigError` with a one-line message naming the
     argument. Returns a :class:`~kneelab.result.BatchResult`; a diverged run is recorded, never raised.
+    Under ``NUMBA_DISABLE_JIT=1`` the runs are the Python engine's, one after another (the same numbers).
     """
     from ..model._kernels import PLANT_KEYS
     from ..model.params import _FIELDS_DOC
@@ -558,17 +609,22 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
         seeds32 = np.array([_seed32_cached(int(s), seed32) for s in seeds_int.tolist()], dtype=np.uint32)
     out = np.empty((n, NACC))
     mod = _engine(sc)[1]
-    # one run at a time per thread (numba's default hands each thread an equal share up front): a
-    # thread that is slowed, or whose runs diverge early, leaves the rest to the others
-    import numba
+    if codegen.jit_disabled():  # NUMBA_DISABLE_JIT=1: the Python engine's batch, one run after another
+        with np.errstate(over="ignore"):  # the random stream's uint64 arithmetic wraps by design (simulate)
+            mod.batch(np.ascontiguousarray(pp), np.ascontiguousarray(pc), p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0,
+                      *p.args, seeds32, out)
+    else:
+        # one run at a time per thread (numba's default hands each thread an equal share up front): a
+        # thread that is slowed, or whose runs diverge early, leaves the rest to the others
+        import numba
 
-    _load_batch_run(mod, sc, p)
-    old_chunk = numba.set_parallel_chunksize(1)
-    try:
-        mod.batch(np.ascontiguousarray(pp), np.ascontiguousarray(pc), p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0, *p.args,
-                  seeds32, out)
-    finally:
-        numba.set_parallel_chunksize(old_chunk)
+        _load_batch_run(mod, sc, p)
+        old_chunk = numba.set_parallel_chunksize(1)
+        try:
+            mod.batch(np.ascontiguousarray(pp), np.ascontiguousarray(pc), p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0,
+                      *p.args, seeds32, out)
+        finally:
+            numba.set_parallel_chunksize(old_chunk)
     st = _batch_stats(out)
     ft = out[:, 12].copy()
     ok = np.isnan(ft)

@@ -27,6 +27,29 @@ Three builds of an engine (:func:`build` picks one; all give the same bits):
 Without the fast build's switch (numba lacks it), kneelab's own kernels get the inline build.
 Knee-only mode and "a control sample at every step" are compiled in (``KNEE``, ``NSUB1``), so
 they are part of an engine's key.
+
+Where the generated source lives: :func:`cache_dir` (``<cache folder>/engines/``) holds
+
+* ``kneelab_engine_<digest>.py``: a compiled engine (``run``, ``batch``, ``measure``, ``advance``,
+  ``seed``), next to numba's cache of it in ``__pycache__/``;
+* ``kneelab_pyengine_<digest>.py``: the same loop for ``engine="python"`` (:func:`python_engine`):
+  the same text (line for line) with each ``@njit`` line commented out and each kernel slot bound
+  to the kernel's Python function (``kernel.py_func``). Nothing in it is compiled, so numba
+  caches nothing for it;
+* ``kneelab_tick_<digest>.py``: the runtime's per-tick function (:mod:`kneelab.runtime.tick`).
+
+``<digest>`` is a hash of the kernels' keys (:func:`kernel_key`) and of the build;
+``kneelab.engine.engine_module(scenario, engine=...).__file__`` names a scenario's file. The
+first line of each file (``Key: ...``) says which kernels it was made from.
+
+Stepping into a kernel: run ``kneelab.simulate(scenario, engine="python")`` with a
+``breakpoint()`` in the kernel's source (the compiled engine cannot compile ``breakpoint()``:
+take it out again afterwards), or step from the loop (``CTRL(...)``, ``SENS(...)``, ...) with
+pdb. The helpers a kernel calls (``kneelab.kernels.terms``, ``standard_normal``, ...) and the
+loop's own (``accel``, ``resolve``, ...) stay compiled; with ``NUMBA_DISABLE_JIT=1`` in the
+environment (read by numba at import) nothing is compiled at all: ``@njit`` returns the plain
+function, :func:`build` gives the Python engine, and every engine (``simulate``, a serial
+``simulate_batch``, the runtime's tick) runs as Python, giving the same numbers.
 """
 
 from __future__ import annotations
@@ -38,9 +61,9 @@ import os
 import re
 import sys
 import tempfile
-import types
 from pathlib import Path
 
+from numba.core import config as _numba_config
 from numba.core.compiler import Compiler as _Compiler
 
 from ..errors import ConfigError
@@ -78,10 +101,24 @@ def _package_hash() -> str:
     return _SOURCE_HASH[key]
 
 
+def jit_disabled() -> bool:
+    """Whether numba compiles nothing (``NUMBA_DISABLE_JIT=1``): ``@njit`` then returns the
+    function itself, and every engine runs as Python (module doc)."""
+    return bool(_numba_config.DISABLE_JIT)
+
+
+def python_function(kernel):
+    """The Python function of a kernel: an ``@njit`` function's ``py_func``, or the kernel itself
+    (a plain function: what ``@njit`` returns under ``NUMBA_DISABLE_JIT=1``)."""
+    return getattr(kernel, "py_func", kernel)
+
+
 def kernel_key(kernel, what: str) -> str:
     """A stable key for a kernel: module, qualified name and a hash of its module's source."""
     py = getattr(kernel, "py_func", None)
-    if py is None or not hasattr(kernel, "signatures"):
+    if py is None and inspect.isfunction(kernel) and jit_disabled():  # @njit returned the function itself
+        py = kernel
+    elif py is None or not hasattr(kernel, "signatures"):
         raise ConfigError(
             f"the {what} kernel {kernel!r} is not a numba @njit function; decorate it with @numba.njit "
             "(see docs/architecture.md)"
@@ -208,14 +245,25 @@ def inline_copy(key: str):
     return hit[1]
 
 
+#: the prefix of a kernel's key in :data:`KERNELS` under which the Python engine finds its Python function
+PYTHON_KEY = "python:"
+
+_NJIT_LINE = re.compile(r"^@njit\(.*\)$", re.M)
+
+
 def render(ctrl_key: str, ref_key: str, sens_key: str, dist_keys: list[str], key: str, *, knee: bool = False,
-           nsub1: bool = False, inline: tuple = (), run_options: str = "") -> str:
+           nsub1: bool = False, inline: tuple = (), run_options: str = "", python: bool = False) -> str:
     """The engine's source. ``inline[i]``: whether kernel i (controller, reference, sensor, then the
-    disturbances) is compiled as part of ``run``; ``run_options``: extra numba options of ``run``."""
+    disturbances) is compiled as part of ``run``; ``run_options``: extra numba options of ``run``.
+    ``python``: the Python engine's source instead (:func:`python_engine`): every kernel slot reads
+    ``KERNELS[PYTHON_KEY + key]`` (the kernel's Python function) and every ``@njit`` line is a
+    comment, so that the lines are those of the compiled engine and nothing is compiled."""
     n = len(dist_keys)
     inline = tuple(inline) + (False,) * (3 + n - len(inline))
 
     def slot(i, k):
+        if python:
+            return f"KERNELS[{PYTHON_KEY + k!r}]"
         return f"inline_copy({k!r})" if inline[i] else f"KERNELS[{k!r}]"
 
     dargs = "".join(f"pd{i}, " for i in range(n))
@@ -226,7 +274,10 @@ def render(ctrl_key: str, ref_key: str, sens_key: str, dist_keys: list[str], key
                                  knee=bool(knee), nsub1=bool(nsub1), pq=pq, run_options=run_options,
                                  accel=template.ACCEL, rk4=template.RK4,
                                  accept_run=template.ACCEPT_RUN, accept_advance=template.ACCEPT_ADVANCE)
-    return "\n".join(_expand_dist(line, n) for line in src.split("\n"))
+    src = "\n".join(_expand_dist(line, n) for line in src.split("\n"))
+    if python:
+        src = _NJIT_LINE.sub(lambda m: f"# {m.group(0)}: not compiled (engine=\"python\")", src)
+    return src
 
 
 _DIST_LINE = re.compile(r"^(\s*)(\w+), (\w+) = DIST\((.*)\)$")
@@ -253,15 +304,6 @@ def _expand_dist(line: str, n: int) -> str:
     return "\n".join(out)
 
 
-def _python_run(module, kernels):
-    """``run.py_func`` reading the kernels themselves (compiled once and cached on disk) instead of
-    their uncached inlining copies: what ``engine="python"`` runs."""
-    fn = module.run.py_func
-    g = dict(fn.__globals__)
-    g.update(kernels)
-    return types.FunctionType(fn.__code__, g, fn.__name__, fn.__defaults__, fn.__closure__)
-
-
 BUILDS = ("fast", "inline", "safe")
 
 
@@ -282,7 +324,7 @@ def _ident(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, knee, nsub1, buil
 
 def engine_for(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, *, knee: bool = False, nsub1: bool = False,
                build: str = "safe"):
-    """The generated engine module (with ``run``, ``batch`` and ``run_python``) for these kernels:
+    """The generated engine module (with ``run``, ``batch``, ``measure``, ``advance``, ``seed``) for these kernels:
     the ``build`` named (module doc), with knee-only mode and ``nsub1`` (a control sample at every
     step) compiled in. Imported, not compiled (numba compiles at the first call)."""
     keys, kernels, inline, options, ident, digest = _ident(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, knee,
@@ -293,9 +335,36 @@ def engine_for(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, *, knee: bool
         return _MODULES[digest]
     src = render(keys[0], keys[1], keys[2], keys[3:], ident, knee=knee, nsub1=nsub1, inline=inline, run_options=options)
     module = import_generated(f"kneelab_engine_{digest}", src)
-    slots = ["CTRL", "REF", "SENS", *(f"D{i}" for i in range(len(keys) - 3))]
-    module.run_python = _python_run(module, dict(zip(slots, kernels)))
     _MODULES[digest] = module
+    return module
+
+
+_PYTHON: dict[tuple, object] = {}  #: python_engine's modules in this process, by the kernels' identities
+
+
+def python_engine(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, *, knee: bool = False, nsub1: bool = False):
+    """The engine for ``engine="python"``: the loop of :func:`engine_for`'s module as plain Python
+    (``kneelab_pyengine_<digest>.py`` in :func:`cache_dir`, module doc) calling each kernel's
+    Python function (:func:`python_function`), so that a debugger stops in a kernel and coverage
+    sees its lines. The helpers a kernel calls, and the loop's (``accel``, ``resolve``, ``clip``,
+    ``seed_stream``), are what they are: compiled, or plain Python under ``NUMBA_DISABLE_JIT=1``.
+    Its ``batch`` runs one run after another. Nothing is compiled, nothing goes into numba's cache.
+
+    One module per combination of kernel objects: a kernel redefined under the same key (same
+    module, name and source) gets a module of its own, bound to it."""
+    memo = (ctrl_kernel, ref_kernel, sens_kernel, tuple(dist_kernels), bool(knee), bool(nsub1))
+    module = _PYTHON.get(memo)
+    if module is not None:
+        return module
+    keys = [kernel_key(ctrl_kernel, "controller"), kernel_key(ref_kernel, "reference"), kernel_key(sens_kernel, "sensor")]
+    keys += [kernel_key(k, "disturbance") for k in dist_kernels]
+    ident = "|".join([template.TEMPLATE_VERSION, *keys, f"knee={bool(knee)}|nsub1={bool(nsub1)}|python"])
+    digest = hashlib.sha256(ident.encode()).hexdigest()[:20]
+    for k, fn in zip(keys, (ctrl_kernel, ref_kernel, sens_kernel, *dist_kernels)):
+        KERNELS[PYTHON_KEY + k] = python_function(fn)  # read by the module as it is imported, next line
+    src = render(keys[0], keys[1], keys[2], keys[3:], ident, knee=knee, nsub1=nsub1, python=True)
+    module = import_generated(f"kneelab_pyengine_{digest}", src)
+    _PYTHON[memo] = module
     return module
 
 
@@ -356,7 +425,10 @@ def build(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, *, knee: bool = Fa
     compile (module doc). ``signature``: a function giving the numba types of ``run``'s arguments;
     with it ``run`` is compiled (or loaded from numba's cache) now, so that a failure shows here,
     at build time, and not in the middle of a run; without it (the interpreted engine) nothing is
-    compiled. Remembered in this process, by the kernels' identities."""
+    compiled. Remembered in this process, by the kernels' identities. Under ``NUMBA_DISABLE_JIT=1``
+    (:func:`jit_disabled`): the Python engine, :func:`python_engine`."""
+    if jit_disabled():
+        return python_engine(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, knee=knee, nsub1=nsub1)
     args = (ctrl_kernel, ref_kernel, sens_kernel, dist_kernels)
     memo = (ctrl_kernel, ref_kernel, sens_kernel, tuple(dist_kernels), bool(knee), bool(nsub1))
     hit = _BUILT.get(memo)

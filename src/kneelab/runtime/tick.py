@@ -10,6 +10,10 @@ controller that raised: the supervisor alone.
 
 The controller is the simulator's kernel, called exactly as the engine's loop calls it, so a
 simulation replayed through the runtime gives the same torques, bit for bit.
+
+The source is ``kneelab_tick_<digest>.py`` in :func:`kneelab.engine.codegen.cache_dir`. Under
+``NUMBA_DISABLE_JIT=1`` its ``@njit`` are no-ops: the tick (with the controller's kernel and the
+supervisor) runs as Python, from a module of its own (``|nojit`` in its key), the same numbers.
 """
 
 from __future__ import annotations
@@ -80,6 +84,8 @@ def module_for(ctrl_kernel, ref_kernel, knee: bool):
     own = codegen.inlinable(ctrl_kernel), codegen.inlinable(ref_kernel)
     ident = "|".join([VERSION, *keys, f"knee={bool(knee)}", "".join("1" if o else "0" for o in own),
                       codegen.kernel_key(_supervisor_kernel(), "supervisor")])
+    if codegen.jit_disabled():  # NUMBA_DISABLE_JIT=1: @njit returns the plain functions, the tick runs as Python
+        ident += "|nojit"
     digest = hashlib.sha256(ident.encode()).hexdigest()[:20]
     if digest in _MODULES:
         return _MODULES[digest]
