@@ -61,6 +61,22 @@ def test_the_python_engine_gives_the_compiled_engines_numbers_bit_for_bit(name):
         assert other.measured.tobytes() != b.measured.tobytes()
 
 
+BUILTIN_CONTROLLERS = ("none", "backstepping", "adaptive-backstepping", "pid", "computed-torque", "sliding-mode",
+                       "backstepping-sliding-mode", "impedance-fsm")
+
+
+@pytest.mark.parametrize("which", [f"scenario:{f.stem}" for f in sorted(SCEN.glob("*.toml"))]
+                         + [f"controller:{c}" for c in BUILTIN_CONTROLLERS])
+def test_every_example_scenario_and_built_in_controller_agrees_bit_for_bit(which):
+    kind, name = which.split(":")
+    if kind == "scenario":
+        sc = kneelab.load_scenario(SCEN / f"{name}.toml")
+    else:
+        sc = kneelab.scenario_from_dict({"controller": {"type": name}, "disturbance": [{"type": "constant", "value": [1.2, 0.5]}]})
+    sc = sc.replace(duration=0.05)
+    assert_same_bits(kneelab.simulate(sc, throw=False), kneelab.simulate(sc, engine="python", throw=False))
+
+
 def test_a_diverging_run_stops_at_the_same_step_in_both_engines():
     sc = kneelab.scenarios.paper("bc").replace(duration=0.2, max_velocity=1.0, initial_state=(1.5, -1.5, 0.0, 0.0))
     a, b = kneelab.simulate(sc, throw=False), kneelab.simulate(sc, engine="python", throw=False)

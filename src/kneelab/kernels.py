@@ -8,6 +8,10 @@
 * ``accel(p, q1, q2, qd1, qd2, u1, u2) -> (qdd1, qdd2)``: forward dynamics for ``u = tau - F``;
 * ``standard_normal(rng) -> float``: a standard normal from a sensor kernel's random stream ``rng``
   (:mod:`kneelab.engine.rng`, advanced in place).
+
+Under ``simulate(..., engine="python")`` your kernel runs as Python (its ``py_func``: a
+``breakpoint()`` in it stops there) but these helpers stay compiled, so a debugger steps over
+them; with ``NUMBA_DISABLE_JIT=1`` they are plain Python too (:mod:`kneelab.engine`).
 """
 
 from .engine.rng import standard_normal

@@ -1,9 +1,10 @@
 """The one simulation loop, as source that :mod:`.codegen` fills in with a scenario's component
-kernels and compiles with numba (or runs uncompiled, for ``engine="python"``).
+kernels and compiles with numba (or, for ``engine="python"``, renders with its ``@njit`` lines
+as comments and runs as plain Python: :func:`.codegen.python_engine`).
 
 Slots: ``CTRL`` (controller kernel), ``REF`` (reference), ``SENS`` (sensor model) and one
 ``D<i>`` per disturbance term, each the kernel itself or its copy for inlining
-(:func:`.codegen.inline_copy`); ``run_options``, extra numba options of ``run`` (every build
+(:func:`.codegen.inline_copy`), or in the Python engine the kernel's Python function; ``run_options``, extra numba options of ``run`` (every build
 compiles it with its array arguments ``noalias``, :class:`.codegen.NoAliasCompiler`, so a caller
 never passes two arrays that share memory; the fast build also turns reference counting off:
 :data:`.codegen.FAST_RUN_OPTIONS`); ``KNEE`` and ``NSUB1``,
