@@ -89,6 +89,8 @@ BAD_CSV = {
     "radians": (None, "look like radians"),
     "not-0-100": (None, "must run from 0 to 100"),
     "text": (None, "row 6, column 'hip_deg': 'abc' is not a number"),
+    "duplicated-column": (None, "names column 'knee_deg' 2 times"),
+    "huge-cell": (None, "not a readable CSV file (field larger than field limit"),
 }
 
 
@@ -110,6 +112,11 @@ def test_bad_gait_csv_one_line_naming_file_row_column_exit_2(case, tmp_path, cap
             lines[-1] = "90," + lines[-1].split(",", 1)[1]
         elif case == "text":
             lines[5] = f"{pct[4]:g},abc,1"
+        elif case == "duplicated-column":
+            lines = [ln + ",1" for ln in lines]
+            lines[0] = "percent,hip_deg,knee_deg,knee_deg"
+        elif case == "huge-cell":
+            lines[3] = f"{pct[2]:g},{'1' * 200_000},10"
         text = "\n".join(lines) + "\n"
     (tmp_path / "c.csv").write_text(text)
     sc = tmp_path / "s.toml"
@@ -240,5 +247,25 @@ def test_a_csv_path_to_another_file_does_not_echo_its_content(tmp_path, capsys):
     sc.write_text(f"[reference]\ntype = 'csv'\npath = '{secret}'\n[controller]\ntype = 'backstepping'\n")
     assert main(["simulate", str(sc), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert "secret.txt" in err and "row 2, column 1" in err
+    assert "secret.txt" in err and "column 'percent' is missing" in err
     assert "hunter2" not in err and "password" not in err
+
+
+def test_other_columns_are_ignored_even_text(tmp_path):
+    """docs/gait.md: columns besides percent, hip_deg and knee_deg are ignored, text included."""
+    pct, hip, knee = knee_like_cycle()
+    plain = CsvCycle(path=str(write_csv(tmp_path / "a.csv", pct, hip, knee)), period=1.2)
+    rows = ["subject,percent,hip_deg,note,knee_deg"] + [f"S1,{p:g},{h:.6f},heel strike?,{k:.6f}" for p, h, k in zip(pct, hip, knee)]
+    (tmp_path / "b.csv").write_text("\n".join(rows) + "\n")
+    extra = CsvCycle(path=str(tmp_path / "b.csv"), period=1.2)
+    assert np.array_equal(plain.pack(), extra.pack())
+
+
+def test_a_symlink_loop_is_one_line(tmp_path, capsys):
+    loop = tmp_path / "loop.csv"
+    loop.symlink_to(tmp_path / "loop.csv")
+    sc = tmp_path / "s.toml"
+    sc.write_text("[reference]\ntype = 'csv'\npath = 'loop.csv'\n[controller]\ntype = 'backstepping'\n")
+    code = main(["simulate", str(sc), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err and "loop.csv" in err, err

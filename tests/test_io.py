@@ -71,10 +71,13 @@ def test_a_failing_stdout_stops_before_anything_is_moved_in(tmp_path):
 
 
 def test_a_killed_runs_temporary_folder_is_removed_by_the_next_run(tmp_path, capsys):
-    stale = tmp_path / ".kneelab-tmp-o-999999999-abc"
+    from kneelab._io import TMP_PREFIX, _key, _short
+
+    out = tmp_path / "o"
+    stale = tmp_path / f"{TMP_PREFIX}{_short(out)}~{_key(out)}~999999999~abc0"  # a dead process's
     stale.mkdir()
     (stale / "result.csv").write_text("half")
-    alive = tmp_path / f".kneelab-tmp-o-{os.getpid()}-xyz"  # a running process's: left alone
+    alive = tmp_path / f"{TMP_PREFIX}{_short(out)}~{_key(out)}~{os.getpid()}~abc1"  # a running process's: left alone
     alive.mkdir()
     assert main(["simulate", str(PAPER_BC), "--out", str(tmp_path / "o")]) == 0
     assert not stale.exists() and alive.exists()

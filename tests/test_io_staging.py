@@ -99,23 +99,18 @@ def dead_pid():
 
 def test_stale_cleanup_matches_the_name_exactly(tmp_path):
     dead = dead_pid()
-    # kneelab 0.2.0's names: the live staging of '--out sweep-<dead>' must survive '--out sweep'
-    other_live = tmp_path / f".kneelab-tmp-sweep-{dead}-{os.getpid()}-abc"
-    other_dead = tmp_path / f".kneelab-tmp-sweep-{dead}-{dead}-abc"
-    own_dead = tmp_path / f".kneelab-tmp-sweep-{dead}-abc"
-    # today's names
     out = tmp_path / "sweep"
     key, short = _io._key(out), _io._short(out)
     new_dead = tmp_path / f"{_io.TMP_PREFIX}{short}~{key}~{dead}~0123abcd"
     new_live = tmp_path / f"{_io.TMP_PREFIX}{short}~{key}~{os.getppid()}~0123abcd"
     other_key = _io._key(tmp_path / "sweep-5000")
     new_other = tmp_path / f"{_io.TMP_PREFIX}{short}~{other_key}~{dead}~0123abcd"
-    for p in (other_live, other_dead, own_dead, new_dead, new_live, new_other):
+    for p in (new_dead, new_live, new_other):
         p.mkdir()
         (p / "result.csv").write_text("half")
     write_all(out, {"x": "1"})
-    assert not own_dead.exists() and not new_dead.exists()
-    assert other_live.exists() and other_dead.exists() and new_live.exists() and new_other.exists()
+    assert not new_dead.exists()  # its own, of a dead process: removed
+    assert new_live.exists() and new_other.exists()  # a live process's, and another --out's: left alone
 
 
 def test_stale_staging_inside_an_existing_out_is_removed(tmp_path):

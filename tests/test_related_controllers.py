@@ -180,7 +180,7 @@ def test_pid_batch_sweep_of_the_cutoff_equals_single_runs():
     b = kneelab.simulate_batch(sc, params={"derivative_cutoff_hz": fc})
     for i in range(len(fc)):
         r = kneelab.simulate(sc.replace(controller=PID(derivative_cutoff_hz=fc[i])))
-        for key, got in (("rms_error", b.rms_error[i]), ("rms_torque_rate", b.rms_torque_rate[i]), ("max_abs_error", b.max_error[i])):
+        for key, got in (("rms_error", b.rms_error[i]), ("rms_torque_rate", b.rms_torque_rate[i]), ("max_abs_error", b.max_abs_error[i])):
             np.testing.assert_array_equal(got, r.stats[key], err_msg=f"run {i}: {key}")
     base = kneelab.simulate(sc).stats  # the scenario's own cut-off (50 Hz): every row differs from it
     assert all(not np.array_equal(b.rms_error[i], base["rms_error"]) for i in range(len(fc)))

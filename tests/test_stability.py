@@ -44,3 +44,34 @@ def test_cli_writes_the_map(tmp_path, capsys):
     p.write_text("[controller]\ntype = 'backstepping'\n")
     assert main(["stability-map", str(p), "--out", str(tmp_path / "y")]) == 2
     assert "adaptive" in capsys.readouterr().err
+
+
+def test_the_bracket_is_stable_below_and_diverges_above_within_one_percent(scenario):
+    from kneelab.stability import bracket
+
+    lo, hi = bracket(scenario, 1000.0)
+    assert lo < hi <= lo * 1.01
+    sc = scenario.replace(control_period=1e-3)
+    runs = [kneelab.simulate(sc.replace(controller=kneelab.AdaptiveBackstepping((11, 12, 15, 20), gamma=(f, f))), throw=False)
+            for f in (lo, hi)]
+    assert runs[0].success and not runs[1].success
+    assert max_stable_factor(scenario, 1000.0) == lo
+
+
+@pytest.mark.parametrize("rates, says", [
+    ("1000", "must be a list"), (["200"], "is not a number"), ([0], "must be above 0"), ([-5.0], "must be above 0"),
+    ([1000, 1000.0], "given twice"), ([], "is empty"), ([True], "is not a number"), ([2e6], "at most"),
+])
+def test_bad_rates_are_refused_before_any_run(scenario, rates, says):
+    from kneelab.errors import ConfigError
+    from kneelab.stability import stability_map
+
+    with pytest.raises(ConfigError, match=says):
+        stability_map(scenario, rates)
+
+
+def test_cli_refuses_a_repeated_rate(tmp_path, capsys):
+    p = tmp_path / "s.toml"
+    p.write_text("[controller]\ntype = 'adaptive-backstepping'\ngamma = [1, 1]\n[simulation]\nduration = 1.0\n")
+    assert main(["stability-map", str(p), "--rates", "1000,1000", "--out", str(tmp_path / "o")]) == 2
+    assert "given twice" in capsys.readouterr().err and not (tmp_path / "o").exists()

@@ -139,9 +139,6 @@ def _stage_name(out: Path) -> str:
     return f"{TMP_PREFIX}{_short(out)}~{_key(out)}~{os.getpid()}~{secrets.token_hex(4)}"
 
 
-_LEGACY_TAIL = re.compile(r"(\d+)-[A-Za-z0-9_]+")  # tempfile.mkdtemp's suffix has no '-'
-
-
 def _stale_owner(entry: str, out: Path, key: str, short: str) -> int | None:
     """The owner pid if ``entry`` is a staging folder of exactly ``out``, else None."""
     if not entry.startswith(TMP_PREFIX):
@@ -152,12 +149,6 @@ def _stale_owner(entry: str, out: Path, key: str, short: str) -> int | None:
         name, k, pid, rnd = parts
         if name == short and k == key and pid.isdigit() and re.fullmatch(r"[0-9a-f]+", rnd):
             return int(pid)
-    # names written by kneelab 0.2.0: .kneelab-tmp-<name>-<pid>-<random>
-    stem = f"{out.name}-"
-    if out.name and rest.startswith(stem):
-        m = _LEGACY_TAIL.fullmatch(rest[len(stem):])
-        if m:
-            return int(m.group(1))
     return None
 
 

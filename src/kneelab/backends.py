@@ -10,11 +10,13 @@ On a cluster every worker needs kneelab installed; components registered in a sc
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .errors import ConfigError
+from .schema import _short
 
 BACKENDS = ("local", "dask")
 CHUNK = 64  #: runs per dask task
@@ -53,12 +55,17 @@ def _concat(parts):
 
     first = parts[0]
     kw = {}
-    for name in ("success", "failure_time", "rms_error", "max_error", "rms_torque", "rms_torque_rate",
+    for name in ("success", "failure_time", "rms_error", "max_abs_error", "rms_torque", "rms_torque_rate",
                  "saturated_fraction", "seeds", "rms_knee_error"):
         kw[name] = np.concatenate([getattr(p, name) for p in parts])
     kw["params"] = {k: np.concatenate([p.params[k] for p in parts]) for k in first.params}
     kw["plant"] = {k: np.concatenate([p.plant[k] for p in parts]) for k in first.plant}
     return BatchResult(**kw)
+
+
+#: a dask scheduler's address: tcp:// (or tls://) HOST:PORT
+SCHEDULER_ADDRESS = re.compile(r"(?:tcp|tls)://(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):\d{1,5}")
+SCHEDULER_TIMEOUT_S = 10.0
 
 
 class Backend:
@@ -69,6 +76,11 @@ class Backend:
             raise ConfigError(f"--backend {kind!r} is not allowed; use one of {', '.join(BACKENDS)}")
         if scheduler is not None and kind != "dask":
             raise ConfigError("--scheduler needs --backend dask")
+        if scheduler is not None and (not isinstance(scheduler, str) or not SCHEDULER_ADDRESS.fullmatch(scheduler)):
+            raise ConfigError(f"--scheduler {_short(scheduler, 60)} is not a dask scheduler address; write it as "
+                              "tcp://HOST:PORT (e.g. tcp://127.0.0.1:8786)")
+        if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or not 1 <= workers <= 1024:
+            raise ConfigError(f"workers = {_short(workers, 40)} must be a whole number from 1 to 1024")
         self.kind, self.scheduler, self.workers = kind, scheduler, workers
         self._client = self._cluster = None
 
@@ -79,7 +91,12 @@ class Backend:
             except ImportError:
                 raise ConfigError("--backend dask needs dask.distributed: pip install 'kneelab[dask]'") from None
             if self.scheduler:
-                self._client = Client(self.scheduler)
+                try:
+                    self._client = Client(self.scheduler, timeout=SCHEDULER_TIMEOUT_S)
+                except (OSError, ValueError, TimeoutError) as exc:
+                    first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:160]
+                    raise ConfigError(f"--scheduler {self.scheduler}: no dask scheduler answered within "
+                                      f"{SCHEDULER_TIMEOUT_S:g} s ({first}); start one (dask scheduler) or check the address") from None
             else:
                 self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
                                              dashboard_address=None, silence_logs=40)

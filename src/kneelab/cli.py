@@ -18,6 +18,7 @@ import signal
 import sys
 from pathlib import Path
 
+from .cliutil import number_flag
 from .errors import ConfigError, KneelabError
 
 EXIT_CODES = """\
@@ -173,14 +174,14 @@ def _cmd_run(args) -> int:
     from .runtime.sil import check_rate, preflight, simulate_sil
 
     check_out_dir(args.out)
-    scenario = load_experiment(args.scenario)
+    exp = load_experiment(args.scenario)
     if args.rate is not None:
-        check_rate(args.rate, scenario)
-    sc = scenario.replace(**({"control_period": 1.0 / args.rate} if args.rate is not None else {}),
-                          **({"duration": args.duration} if args.duration is not None else {}))
+        check_rate(args.rate, exp.scenario)
+    sc = exp.replace(**({"control_period": 1.0 / args.rate} if args.rate is not None else {}),
+                     **({"duration": args.duration} if args.duration is not None else {}))
     if args.realtime:
-        preflight(sc)  # refuses a rate this machine cannot hold, before the run
-    run = simulate_sil(sc, realtime=args.realtime, progress=not args.quiet)
+        preflight(sc.scenario, sc.supervisor)  # refuses a rate this machine cannot hold, before the run
+    run = simulate_sil(sc.scenario, supervisor=sc.supervisor, faults=sc.faults, realtime=args.realtime, progress=not args.quiet)
     summary = metrics.summary(run.result)
     summary.update(run.fault_metrics)
     summary["events"] = len(run.events)
@@ -219,8 +220,10 @@ def _cmd_stability_map(args) -> int:
         rates = [float(x) for x in args.rates.split(",") if x.strip()]
     except ValueError:
         raise ConfigError(f"--rates {args.rates!r} must be comma-separated numbers in Hz, e.g. 200,500,1000") from None
-    if not rates or any(not (0 < r < 1e6) for r in rates):
-        raise ConfigError(f"--rates {args.rates!r}: give rates between 0 and 1e6 Hz")
+    try:
+        rates = stability.check_rates(rates)
+    except ConfigError as exc:
+        raise ConfigError(f"--rates {args.rates!r}: {exc}") from None
     rows = stability.stability_map(sc, rates)
     text = "control_rate_hz,max_stable_gamma\n" + "".join(f"{r:g},{g:.6g}\n" for r, g in rows)
     png = figures.to_png(stability.plot(rows, f"{sc.name}: sampled adaptation loop"))
@@ -252,19 +255,6 @@ def _cmd_scenario(args) -> int:
 
     print(scenario_to_toml(get(args.name)), end="")
     return 0
-
-
-def number_flag(flag: str, kind=float):
-    """An argparse ``type=`` for a number flag (``kind`` int or float) whose error names the flag."""
-    what = "a whole number" if kind is int else "a number"
-
-    def conv(text):
-        try:
-            return kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{flag} {text[:80]!r} is not {what}") from None
-
-    return conv
 
 
 class _Parser(argparse.ArgumentParser):

@@ -31,7 +31,7 @@ from .config import load_experiment
 from .experiment import refuse_wrappers
 from .errors import ConfigError
 from .model._kernels import PLANT_KEYS
-from .schema import _kind_of, _safe, from_table
+from .schema import _kind_of, _safe, _short, from_table
 from .uncertainty import Uncertainty
 
 SUITE_TOP = ("suite", "controller", "uncertainty")
@@ -46,6 +46,8 @@ RUN_METRICS = ("rms_q1_deg", "rms_q2_deg", "max_err_q1_deg", "max_err_q2_deg", "
 
 def load_suite(path):
     """(name, [(scenario label, Scenario)], seeds, [(label, controller)], Uncertainty | None)."""
+    if isinstance(path, bytes) or not isinstance(path, (str, Path)):
+        raise ConfigError(f"a suite is given as a file path (str or pathlib.Path), got {type(path).__name__} {_short(path, 40)}")
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"suite file {str(path)!r} does not exist; give the path of a .toml file")
@@ -56,6 +58,22 @@ def load_suite(path):
     except (UnicodeDecodeError, RecursionError):
         raise ConfigError(f"{path}: not a readable TOML text file") from None
     return suite_from_dict(d, path)
+
+
+def scenario_labels(files: list[str]) -> list[str]:
+    """A unique label per scenario file: its stem (``walk-free``), or where two files share a stem,
+    as much of its path as tells them apart (``x/a``, ``y/a``), so that no two scenarios merge in
+    the summary or overwrite each other's figures."""
+    parts = [Path(f).with_suffix("").parts for f in files]
+    labels = []
+    for i, pi in enumerate(parts):
+        n = 1
+        while n < len(pi) and any(pj[-n:] == pi[-n:] for j, pj in enumerate(parts) if j != i):
+            n += 1
+        labels.append("/".join(pi[-n:]))
+    if len(set(labels)) != len(labels):  # e.g. "a.toml" and "./a.toml" resolved apart but spelled alike
+        labels = [f"{lb}#{i}" for i, lb in enumerate(labels)]
+    return labels
 
 
 def suite_from_dict(d: dict, path, extra_top=()):
@@ -80,17 +98,22 @@ def suite_from_dict(d: dict, path, extra_top=()):
     seeds = s.get("seeds", 1)
     if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= 100_000:
         raise ConfigError(f"{where}: suite.seeds = {seeds!r} must be a whole number from 1 to 100000")
-    scenarios = []
+    scenarios, seen = [], {}
     for f in files:
         p = (path.parent / f) if not Path(f).is_absolute() else Path(f)
         if not p.is_file():
             raise ConfigError(f"{where}: suite.scenarios names {f!r}, which does not exist (looked for {str(p)!r})")
+        real = p.resolve()
+        if real in seen:
+            raise ConfigError(f"{where}: suite.scenarios lists {f!r} twice (also as {seen[real]!r}); list each scenario once")
+        seen[real] = f
         exp = load_experiment(p)
         try:
             refuse_wrappers(exp, "a suite (kneelab compare, kneelab tune)", allowed=("uncertainty",))
         except ConfigError as exc:
             raise ConfigError(f"{where}: {f}: {exc}") from None
-        scenarios.append((Path(f).stem, exp))
+        scenarios.append((f, exp))
+    scenarios = [(lb, exp) for lb, (_f, exp) in zip(scenario_labels([f for f, _ in scenarios]), scenarios, strict=True)]
     ctrl_t = d.get("controller")
     if isinstance(ctrl_t, dict):
         ctrl_t = [ctrl_t]
@@ -143,7 +166,7 @@ def run_table(b, sc) -> dict:
     j = _actuated(sc)
     return {
         "rms_q1_deg": b.rms_error[:, 0] * DEG, "rms_q2_deg": b.rms_error[:, 1] * DEG,
-        "max_err_q1_deg": b.max_error[:, 0] * DEG, "max_err_q2_deg": b.max_error[:, 1] * DEG,
+        "max_err_q1_deg": b.max_abs_error[:, 0] * DEG, "max_err_q2_deg": b.max_abs_error[:, 1] * DEG,
         "rms_knee_deg": b.rms_knee_error * DEG,
         "rms_torque_Nm": np.sqrt(np.sum(b.rms_torque[:, j] ** 2, axis=1)),
         "rms_torque_rate_Nm_s": np.sqrt(np.sum(b.rms_torque_rate[:, j] ** 2, axis=1)),
@@ -253,7 +276,7 @@ def _figures(results, meta, rows) -> dict:
             from .engine import simulate
 
             runs[clabel] = simulate(sc, throw=False)
-        files[f"tracking_{slabel}.png"] = figures.to_png(figures.cycle_overlay(runs, slabel))
+        files[f"tracking_{slabel.replace('/', '--')}.png"] = figures.to_png(figures.cycle_overlay(runs, slabel))
     return files
 
 

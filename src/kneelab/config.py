@@ -122,7 +122,7 @@ def experiment_from_dict(d: dict, name: str = "scenario", base_dir=None):
             p = Path(ref_t["path"])
             if not p.is_absolute():
                 ref_t = {**ref_t, "path": str((Path(base_dir) / p).resolve())}
-        except (ValueError, OSError) as exc:
+        except (ValueError, OSError, RuntimeError) as exc:  # RuntimeError: a symlink loop (Path.resolve)
             raise ConfigError(f"reference.path = {ref_t['path'][:80]!r} is not a usable file path ({exc})") from None
     ref = from_table("reference", ref_t, "reference", default_type=None)
 

@@ -70,6 +70,13 @@ class Experiment(metaclass=CheckedCall):
                                   "give a time before the end")
 
     @property
+    def not_a_scenario(self) -> str:
+        """What simulate() says when given this experiment (the engine does not import this module)."""
+        return (f"{self.scenario.name}: simulate takes a Scenario (one run); this is an Experiment with "
+                f"{', '.join(self.wrappers()) or 'no wrappers'}: run it with experiment.run() (what kneelab simulate does), "
+                "or simulate experiment.scenario for the bare run")
+
+    @property
     def supervised(self) -> bool:
         """Whether the file's run is tick by tick behind a supervisor (a supervisor or faults)."""
         return self.supervisor is not None or bool(self.faults)
@@ -110,7 +117,7 @@ class Experiment(metaclass=CheckedCall):
                                   "leave the engine at 'compiled'")
             from .runtime.sil import simulate_sil
 
-            return simulate_sil(self, progress=progress)
+            return simulate_sil(self.scenario, supervisor=self.supervisor, faults=self.faults, progress=progress)
         from .engine import simulate
 
         return simulate(self.scenario, engine=engine, throw=throw, progress=progress)

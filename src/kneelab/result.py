@@ -70,9 +70,9 @@ class Result:
                      controller_state=c, measured=y)
             return d[name]
         if name == "stats" and "_acc" in d:
-            from .engine import _stats1
+            from .layout import stats
 
-            d["stats"] = _stats1(d["_acc"])
+            d["stats"] = stats(d["_acc"])
             return d["stats"]
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
@@ -101,6 +101,37 @@ class Result:
     def error(self) -> np.ndarray:
         """(N, 2) tracking error ``q - q_ref`` [rad]."""
         return self.q - self.q_ref
+
+    # the metrics over every sample, by the names BatchResult gives them (kneelab.metrics reads the same)
+    @property
+    def rms_error(self) -> np.ndarray:
+        """(2,) RMS of q - q_ref over every sample [rad]."""
+        return np.array(self.stats["rms_error"])
+
+    @property
+    def max_abs_error(self) -> np.ndarray:
+        """(2,) largest |q - q_ref| [rad]."""
+        return np.array(self.stats["max_abs_error"])
+
+    @property
+    def rms_torque(self) -> np.ndarray:
+        """(2,) RMS of the applied torque [N m]."""
+        return np.array(self.stats["rms_torque"])
+
+    @property
+    def rms_torque_rate(self) -> np.ndarray:
+        """(2,) RMS of the torque's rate over control samples [N m/s]."""
+        return np.array(self.stats["rms_torque_rate"])
+
+    @property
+    def saturated_fraction(self) -> np.ndarray:
+        """(2,) share of samples with the torque at its limit."""
+        return np.array(self.stats["saturated_fraction"])
+
+    @property
+    def rms_knee_error(self) -> float:
+        """RMS of the knee angle's (q1 - q2) error [rad]."""
+        return float(self.stats["rms_knee_error"])
 
     def state(self, name: str) -> np.ndarray:
         """One named column of the controller's state, e.g. ``result.state("Fhat1")``."""
@@ -152,7 +183,7 @@ class BatchResult:
     success: np.ndarray  #: (n,) bool
     failure_time: np.ndarray  #: (n,) [s], NaN where the run completed
     rms_error: np.ndarray  #: (n, 2) [rad]
-    max_error: np.ndarray  #: (n, 2) [rad]
+    max_abs_error: np.ndarray  #: (n, 2) [rad] (Result's name; ``max_error`` is the old one)
     rms_torque: np.ndarray  #: (n, 2) [N m]
     rms_torque_rate: np.ndarray  #: (n, 2) [N m/s], over control samples
     saturated_fraction: np.ndarray  #: (n, 2)
@@ -163,6 +194,11 @@ class BatchResult:
 
     def __len__(self):
         return len(self.success)
+
+    @property
+    def max_error(self) -> np.ndarray:
+        """The old name of :attr:`max_abs_error` (kept for scripts written before 0.3)."""
+        return self.max_abs_error
 
     @property
     def status(self) -> list[str]:

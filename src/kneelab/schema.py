@@ -607,8 +607,7 @@ def markdown_tables() -> str:
     """The key tables of every registered component and of ``[sensors]``, as Markdown.
 
     ``docs/scenario-files.md`` holds this text between its ``<!-- keys -->`` markers; a test checks
-    that it is current. Regenerate with
-    ``python -c "import kneelab; print(kneelab.schema.markdown_tables(), end='')"``."""
+    that it is current. Regenerate every generated block with ``python scripts/gen_docs.py --write``."""
     from .sensors import Sensors
 
     out = []

@@ -46,7 +46,14 @@ def _stable(sc, gamma0, factors):
 
 def max_stable_factor(sc, rate, precision=0.01):
     """The largest factor on ``gamma`` that stays stable at ``rate`` Hz (inf if the whole grid is
-    stable, 0 if none is)."""
+    stable, 0 if none is): the stable end of :func:`bracket`."""
+    return bracket(sc, rate, precision)[0]
+
+
+def bracket(sc, rate, precision=0.01) -> tuple[float, float]:
+    """``(lo, hi)``: a factor on ``gamma`` whose run is stable and one within ``1 + precision``
+    above it whose run diverges, at ``rate`` Hz (``(inf, inf)`` if the whole grid is stable,
+    ``(0, GRID[0])`` if none is)."""
     ctrl = sc.controller
     if "gamma" not in {f for f in type(ctrl).layout()}:
         raise ConfigError(f"controller {ctrl.type_name!r} has no adaptation gain 'gamma'; the stability map is for adaptive controllers")
@@ -56,10 +63,10 @@ def max_stable_factor(sc, rate, precision=0.01):
     s = _scenario_at(sc, rate)
     ok = _stable(s, gamma0, GRID)
     if ok.all():
-        return float("inf")
+        return float("inf"), float("inf")
     first_bad = int(np.argmin(ok))
     if first_bad == 0:
-        return 0.0
+        return 0.0, float(GRID[0])
     lo, hi = GRID[first_bad - 1], GRID[first_bad]
     while hi / lo > 1 + precision:
         f = np.geomspace(lo, hi, 18)[1:-1]
@@ -71,11 +78,35 @@ def max_stable_factor(sc, rate, precision=0.01):
             hi = f[i]
             if i > 0:
                 lo = f[i - 1]
-    return float(lo)
+    return float(lo), float(hi)
+
+
+MAX_RATE_HZ = 1e6
+
+
+def check_rates(rates) -> list[float]:
+    """The control rates [Hz] of a stability map: numbers in (0, 1e6], each once, in the given
+    order; a ConfigError names a bad one."""
+    if isinstance(rates, (str, bytes)) or not hasattr(rates, "__iter__"):
+        raise ConfigError(f"rates = {str(rates)[:60]!r} must be a list of control rates in Hz, e.g. [200, 500, 1000]")
+    out = []
+    for r in rates:
+        if isinstance(r, (bool, np.bool_)) or not isinstance(r, (int, float, np.integer, np.floating)):
+            raise ConfigError(f"rate {str(r)[:40]!r} is not a number; give control rates in Hz, e.g. [200, 500, 1000]")
+        f = float(r)
+        if not 0 < f <= MAX_RATE_HZ:
+            raise ConfigError(f"rate {r!r} Hz must be above 0 and at most {MAX_RATE_HZ:g} Hz")
+        if f in out:
+            raise ConfigError(f"rate {f:g} Hz is given twice; give each rate once")
+        out.append(f)
+    if not out:
+        raise ConfigError("rates is empty; give at least one control rate in Hz, e.g. [200, 500, 1000]")
+    return out
 
 
 def stability_map(sc, rates) -> list[tuple[float, float]]:
-    return [(float(r), max_stable_factor(sc, r)) for r in rates]
+    """``[(rate [Hz], the largest stable factor on gamma)]`` per rate (:func:`max_stable_factor`)."""
+    return [(r, max_stable_factor(sc, r)) for r in check_rates(rates)]
 
 
 def plot(rows, title):

@@ -4,7 +4,7 @@ Importing this package registers every built-in. ``CONTROLLERS`` is a live view 
 so a user's ``@register("controller", ...)`` class appears in it too.
 """
 
-from ..schema import REGISTRY, from_table
+from ..schema import REGISTRY
 from .backstepping import ADAPTIVE_LAWS, FORMS, AdaptiveBackstepping, Backstepping
 from .base import ControlOutput, Controller, ZeroTorque
 from .computed_torque import ComputedTorque
@@ -13,10 +13,6 @@ from .pid import PID
 from .sliding_mode import BacksteppingSlidingMode, SlidingMode
 
 CONTROLLERS = REGISTRY["controller"]
-
-
-def make_controller(kind: str, **kwargs):
-    return from_table("controller", {"type": kind, **kwargs})
 
 
 __all__ = [
@@ -33,5 +29,4 @@ __all__ = [
     "ImpedanceFSM",
     "SlidingMode",
     "ZeroTorque",
-    "make_controller",
 ]

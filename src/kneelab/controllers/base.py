@@ -142,8 +142,3 @@ class ZeroTorque(Controller):
 
     kernel = zero_kernel
 
-
-def gains4(gains, name: str = "controller.gains") -> np.ndarray:
-    from ..schema import Vector
-
-    return Vector(n=4, broadcast=False, positive=True, names="c1, c2, c3, c4").check(gains, name)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..schema import REGISTRY, Component, Real, Vector, from_table, param, register
+from ..schema import REGISTRY, Component, Real, Vector, param, register
 
 TWO_PI = 2.0 * math.pi
 
@@ -124,10 +124,6 @@ class KneeStops(Disturbance):
     kernel = knee_stops_kernel
 
 
-def make_disturbance(kind: str, **kwargs):
-    return from_table("disturbance", {"type": kind, **kwargs})
-
-
 def total(disturbances, t, x) -> np.ndarray:
     """The sum of several disturbance terms at (t, x)."""
     f = np.zeros(2)
@@ -138,4 +134,4 @@ def total(disturbances, t, x) -> np.ndarray:
 
 from .gait_moment import GaitMoment  # noqa: E402  (registers "gait-moment")
 
-__all__ = ["GaitMoment", "DISTURBANCES", "Constant", "Disturbance", "KneeStops", "Sine", "Step", "make_disturbance", "total"]
+__all__ = ["GaitMoment", "DISTURBANCES", "Constant", "Disturbance", "KneeStops", "Sine", "Step", "total"]

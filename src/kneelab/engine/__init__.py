@@ -29,9 +29,7 @@ helpers too.
 
 from __future__ import annotations
 
-import math
 import sys
-import time
 
 import numpy as np
 
@@ -40,7 +38,7 @@ from ..result import BatchResult, Result
 from ..schema import _short, spec_fields
 from . import codegen
 from .rng import WORDS
-from .template import NACC
+from ..layout import NACC, stats
 
 ENGINES = ("compiled", "python", "auto")
 
@@ -56,14 +54,9 @@ def _check_scenario(scenario):
     if not _SCENARIO_CLASS:
         _SCENARIO_CLASS.append(Scenario)
     if not isinstance(scenario, Scenario):
-        from ..experiment import Experiment
-
-        if isinstance(scenario, Experiment):
-            raise ConfigError(
-                f"{scenario.scenario.name}: simulate takes a Scenario (one run); this is an Experiment with "
-                f"{', '.join(scenario.wrappers()) or 'no wrappers'}: run it with experiment.run() (what kneelab simulate does), "
-                "or simulate experiment.scenario for the bare run"
-            )
+        hint = getattr(scenario, "not_a_scenario", None)  # kneelab.Experiment says what runs it (a layer above)
+        if isinstance(hint, str):
+            raise ConfigError(hint)
         raise ConfigError(
             f"expected a Scenario, got {type(scenario).__name__}; build one with kneelab.Scenario(...), "
             "kneelab.scenarios.paper(...) or kneelab.load_scenario(path)"
@@ -372,39 +365,6 @@ def seed32_of(sc) -> int:
     return seed32(sc.seed)
 
 
-def _stats1(acc) -> dict:
-    """One run's metrics from its accumulator (the formulas of :func:`_stats`, on Python floats:
-    IEEE division and square root are correctly rounded, so the bits are numpy's)."""
-    a = acc.tolist()
-    n = max(a[11], 1.0)
-    nr = max(a[8], 1.0)
-    sqrt = math.sqrt
-    arr = np.array
-    return {
-        "rms_error": arr((sqrt(a[0] / n), sqrt(a[1] / n))), "max_abs_error": arr((a[2], a[3])),
-        "rms_torque": arr((sqrt(a[4] / n), sqrt(a[5] / n))),
-        "rms_torque_rate": arr((sqrt(a[6] / nr), sqrt(a[7] / nr))), "saturated_fraction": arr((a[9] / n, a[10] / n)),
-        "rms_knee_error": sqrt(a[13] / n), "samples": int(a[11]),
-    }
-
-
-def _stats(acc: np.ndarray, sc=None) -> list[dict]:
-    """Per-run metrics from an (n, NACC) accumulator."""
-    return [_stats1(a) for a in acc]
-
-
-def _batch_stats(out: np.ndarray) -> dict:
-    """The (n, 2) / (n,) metric arrays of a batch from its (n, NACC) accumulator, vectorised (the
-    same operations as :func:`_stats1`, element by element)."""
-    n = np.maximum(out[:, 11], 1.0)[:, None]
-    nr = np.maximum(out[:, 8], 1.0)[:, None]
-    return {
-        "rms_error": np.sqrt(out[:, 0:2] / n), "max_abs_error": out[:, 2:4].copy(), "rms_torque": np.sqrt(out[:, 4:6] / n),
-        "rms_torque_rate": np.sqrt(out[:, 6:8] / nr), "saturated_fraction": out[:, 9:11] / n,
-        "rms_knee_error": np.sqrt(out[:, 13] / n[:, 0]),
-    }
-
-
 def _show(v) -> str:
     """A bad value for a one-line message: its repr, cut to about 80 characters."""
     return _short(v, 80)
@@ -633,13 +593,13 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
                       *p.args, seeds32, out)
         finally:
             numba.set_parallel_chunksize(old_chunk)
-    st = _batch_stats(out)
+    st = stats(out)
     ft = out[:, 12].copy()
     ok = np.isnan(ft)
     for v in st.values():
         v[~ok] = np.nan
     return BatchResult(
-        success=ok, failure_time=ft, rms_error=st["rms_error"], max_error=st["max_abs_error"],
+        success=ok, failure_time=ft, rms_error=st["rms_error"], max_abs_error=st["max_abs_error"],
         rms_knee_error=st["rms_knee_error"], rms_torque=st["rms_torque"], rms_torque_rate=st["rms_torque_rate"],
         saturated_fraction=st["saturated_fraction"], seeds=seeds_int,
         params={k: np.asarray(v) for k, v in params.items()}, plant={k: np.asarray(v) for k, v in plant.items()},
@@ -669,16 +629,4 @@ def memory_estimate(scenario, csv: bool = False) -> int:
     return int(logs + rows * cols * (8 + 2 * CSV_CHARS) + rows * 24 * gait)
 
 
-def warmup() -> float:
-    """Compile (or load from the cache) the engine of the paper's scenarios; returns the seconds it took."""
-    from ..scenarios import paper
-
-    t0 = time.perf_counter()
-    for which in ("bc", "abc"):
-        sc = paper(which).replace(duration=0.01)
-        simulate(sc)
-        simulate_batch(sc, seeds=[0])
-    return time.perf_counter() - t0
-
-
-__all__ = ["ENGINES", "engine_module", "memory_estimate", "simulate", "simulate_batch", "warmup"]
+__all__ = ["ENGINES", "engine_module", "memory_estimate", "simulate", "simulate_batch"]

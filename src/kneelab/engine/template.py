@@ -34,7 +34,8 @@ Within a call the sums are kept in local variables and written back to ``acc`` a
 run taken in chunks [k0, k1) gives the same bits as one call.
 """
 
-NACC = 14
+from ..layout import NACC  # noqa: E402, F401  (codegen reads template.NACC; the layout is named in kneelab.layout)
+
 TEMPLATE_VERSION = "11"
 
 

@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import ConfigError
-from ..schema import MAX_ANGLE, REGISTRY, Component, Real, Vector, _show, from_table, param, register
+from ..schema import MAX_ANGLE, REGISTRY, Component, Real, Vector, _show, param, register
 
 TWO_PI = 2.0 * math.pi
 
@@ -123,10 +123,6 @@ class MinimumJerk(Reference):
 REFERENCES = REGISTRY["reference"]  #: the registry's references by type name (a live view)
 
 
-def make_reference(kind: str, **kwargs):
-    return from_table("reference", {"type": kind, **kwargs})
-
-
 from .gait import CsvCycle, Gait  # noqa: E402  (registers "gait" and "csv")
 
-__all__ = ["CsvCycle", "Gait", "REFERENCES", "MinimumJerk", "RefSample", "Reference", "Sine", "make_reference"]
+__all__ = ["CsvCycle", "Gait", "REFERENCES", "MinimumJerk", "RefSample", "Reference", "Sine"]

@@ -133,21 +133,39 @@ def _metadata() -> dict:
         raise ConfigError("kneelab's gait data is missing from this installation (kneelab/data/gait); reinstall kneelab") from None
 
 
-def _read_columns(text: str, where: str) -> dict:
-    rows = list(csv.reader(line for line in text.splitlines() if line.strip() and not line.startswith("#")))
+MAX_CELL_CHARS = 100  #: a number in a gait CSV is short; a longer cell is refused before it is parsed
+
+
+def _read_columns(text: str, where: str, wanted=None) -> dict:
+    """The numeric columns of a gait CSV by header name; with ``wanted``, only those columns are
+    read (the others, text or numbers, are ignored, as docs/gait.md says)."""
+    lines = [line for line in text.splitlines() if line.strip() and not line.startswith("#")]
+    try:
+        rows = list(csv.reader(lines))
+    except csv.Error as exc:  # e.g. a cell beyond the csv module's field size limit
+        raise ConfigError(f"{where}: not a readable CSV file ({exc}); give a header row and one row of numbers per sample") from None
     if not rows:
         raise ConfigError(f"{where}: the file is empty; give a header row and one row per sample")
     head = [h.strip() for h in rows[0]]
     gait_header = "percent" in head
-    cols = {h: [] for h in head}
+    keep = head if wanted is None else [h for h in head if h in wanted]
+    for h in keep:
+        if head.count(h) > 1:
+            raise ConfigError(f"{where}: the header names column {h[:40]!r} {head.count(h)} times; name each column once")
+    cols = {h: [] for h in keep}
     for i, row in enumerate(rows[1:], start=2):
         if len(row) != len(head):
             raise ConfigError(f"{where}: row {i} has {len(row)} values but the header has {len(head)} columns")
         for j, (h, v) in enumerate(zip(head, row)):
+            if h not in cols:
+                continue
             # a file whose header is not a gait CSV's (no 'percent' column) is not echoed: a mistyped
             # path must not print another file's content
             name = repr(h) if gait_header else str(j + 1)
             shown = f"{v.strip()[:20]!r} " if gait_header else ""
+            if len(v) > MAX_CELL_CHARS:
+                raise ConfigError(f"{where}: row {i}, column {name}: a cell of {len(v)} characters is not a number; "
+                                  "below its header a gait CSV holds numbers only (docs/gait.md)")
             try:
                 x = float(v)
             except ValueError:
@@ -195,7 +213,7 @@ def read_cycle_csv(path) -> Cycle:
     where = str(path)
     try:
         exists = path.is_file()
-    except (OSError, ValueError):
+    except (OSError, ValueError, RuntimeError):  # RuntimeError: a symlink loop, on some Pythons
         exists = False
     if not exists:
         raise ConfigError(f"reference.path = {where[:120]!r} is not a readable file; give a CSV file with columns percent, hip_deg, knee_deg")
@@ -203,11 +221,11 @@ def read_cycle_csv(path) -> Cycle:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{where}: cannot be read as UTF-8 text ({exc})") from None
-    c = _read_columns(text, where)
+    c = _read_columns(text, where, wanted=("percent", "hip_deg", "knee_deg"))
     for col in ("percent", "hip_deg", "knee_deg"):
         if col not in c:
             raise ConfigError(f"{where}: column {col!r} is missing; the header must have percent, hip_deg, knee_deg "
-                              f"(it has {len(c)} other columns)")
+                              "(other columns are ignored)")
     pct = c["percent"]
     if len(pct) < 8:
         raise ConfigError(f"{where}: {len(pct)} rows is too few for a gait cycle; give at least 8 (e.g. every 2 %)")

@@ -48,17 +48,26 @@ def _as_pair(v, what):
     return a
 
 
+def unpack(scenario, supervisor=None, faults=None):
+    """``(Scenario, supervisor or None, faults)`` of a Scenario or of a :class:`kneelab.Experiment`
+    (read by its attributes: the runtime sits below the experiment and does not import it);
+    ``supervisor`` and ``faults``, when given, replace the experiment's."""
+    inner = getattr(scenario, "scenario", None)
+    if inner is not None:
+        supervisor = scenario.supervisor if supervisor is None else supervisor
+        faults = scenario.faults if faults is None else faults
+        scenario = inner
+    return scenario, supervisor, tuple(faults or ())
+
+
 class RuntimeController:
     """See the module docstring. Built by :func:`load` or from a Scenario."""
 
     def __init__(self, scenario, supervisor: Supervisor | None = None, clock=time.monotonic, deadline_tolerance: float = 0.5):
-        from ..experiment import Experiment
         from ..scenario import Scenario
         from .tick import module_for
 
-        if isinstance(scenario, Experiment):  # a file's supervisor, unless one is given
-            supervisor = scenario.supervisor if supervisor is None else supervisor
-            scenario = scenario.scenario
+        scenario, supervisor, _faults = unpack(scenario, supervisor)  # an Experiment: its supervisor, unless one is given
         if not isinstance(scenario, Scenario):
             raise ConfigError(f"RuntimeController takes a kneelab Scenario or Experiment, got {type(scenario).__name__}")
         ctrl = scenario.controller

@@ -291,16 +291,16 @@ class SilRun:
         return "\n".join(lines) + "\n"
 
 
-def simulate_sil(scenario, *, realtime: bool = False, rate: float | None = None, duration: float | None = None,
-                 clock=None, progress: bool = False) -> SilRun:
-    """Run ``scenario`` (a :class:`kneelab.Experiment`, or a Scenario: no faults) tick by tick: its
-    controller in a :class:`RuntimeController` behind its supervisor (the default one if it has
-    none), its faults injected, on the simulated leg; ``rate`` [Hz] overrides its control rate,
-    ``duration`` [s] its length; ``realtime`` paces the loop by the wall clock."""
-    from ..experiment import as_experiment
-    from .core import RuntimeController
+def simulate_sil(scenario, *, supervisor=None, faults=None, realtime: bool = False, rate: float | None = None,
+                 duration: float | None = None, clock=None, progress: bool = False) -> SilRun:
+    """Run ``scenario`` (a Scenario, or a :class:`kneelab.Experiment` with its supervisor and faults)
+    tick by tick: its controller in a :class:`RuntimeController` behind ``supervisor`` (the default
+    one if none), ``faults`` injected, on the simulated leg; ``rate`` [Hz] overrides its control
+    rate, ``duration`` [s] its length; ``realtime`` paces the loop by the wall clock."""
+    from .core import RuntimeController, unpack
+    from .faults import Fault
 
-    sc = as_experiment(scenario)
+    sc, supervisor, faults = unpack(scenario, supervisor, faults)
     changes = {}
     if rate is not None:
         changes["control_period"] = check_rate(rate, sc)
@@ -310,9 +310,13 @@ def simulate_sil(scenario, *, realtime: bool = False, rate: float | None = None,
         changes["duration"] = float(duration)
     if changes:
         sc = sc.replace(**changes)
-    ctl = RuntimeController(sc, clock=clock or time.monotonic)
-    faults = sc.faults
-    sc = sc.scenario
+    for i, f in enumerate(faults):
+        if not isinstance(f, Fault):
+            raise ConfigError(f"fault {str(f)[:80]!r} is not a kneelab.runtime.faults.Fault")
+        if f.time >= sc.duration:
+            raise ConfigError(f"fault[{i}].time = {f.time:g} s is outside the run (duration = {sc.duration:g} s); "
+                              "give a time before the end")
+    ctl = RuntimeController(sc, supervisor=supervisor, clock=clock or time.monotonic)
     leg = SimulatedLeg(sc)
     if clock is None:
         clock = WallClock() if realtime else SimClock()
@@ -337,16 +341,14 @@ PREFLIGHT_TICKS = 200
 PREFLIGHT_SHARE = 0.8  #: a tick's work (p99) may take at most this share of the period
 
 
-def preflight(scenario) -> dict:
+def preflight(scenario, supervisor=None) -> dict:
     """Time ``PREFLIGHT_TICKS`` ticks of the loop's work on a simulated clock; refuse (ConfigError)
     a control rate whose period this machine cannot hold: p99 work above 80 % of the period."""
-    from ..experiment import as_experiment
-    from .core import RuntimeController
+    from .core import RuntimeController, unpack
 
-    exp = as_experiment(scenario).replace(faults=())
-    ctl = RuntimeController(exp, clock=WallClock())
-    leg = SimulatedLeg(exp.scenario)
-    sc = exp.scenario
+    sc, supervisor, _faults = unpack(scenario, supervisor)
+    ctl = RuntimeController(sc, supervisor=supervisor, clock=WallClock())
+    leg = SimulatedLeg(sc)
     real = []
     n = min(PREFLIGHT_TICKS, int(round(sc.duration / sc.control_period)))
     for _ in range(max(n, 10)):
@@ -356,7 +358,7 @@ def preflight(scenario) -> dict:
         leg.advance()
         real.append(time.perf_counter() - a)
     p99 = float(np.percentile(real, 99))
-    period = scenario.control_period
+    period = sc.control_period
     if p99 > PREFLIGHT_SHARE * period:
         raise ConfigError(
             f"this machine cannot hold {1 / period:g} Hz: one tick (read, control, command, integrate) takes "

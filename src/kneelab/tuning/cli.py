@@ -5,7 +5,7 @@ from __future__ import annotations
 
 
 def add_parser(sub, func) -> None:
-    from ..cli import number_flag
+    from ..cliutil import number_flag
 
     t = sub.add_parser("tune", help="tune a controller's gains (Bat, Grey Wolf, DE, CMA-ES, random search); docs/tuning.md")
     t.add_argument("file", help="a scenario or suite .toml file with a [tuning] table")

@@ -1,0 +1,113 @@
+"""The package's import graph: no import circles between modules, except the ones listed here as
+debt (each with what would remove it), so that no new one creeps in and a removed one is struck off.
+
+Every import counts, at module level or inside a function (a deferred import is still a
+dependency). Two kinds of edge are left out: a package's ``__init__`` importing its own submodules
+(re-exports) and a submodule importing from its own package (the base class a package's
+``__init__`` defines), the usual shape of a Python package.
+"""
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PKG = ROOT / "src" / "kneelab"
+
+#: circles that remain, each a sorted tuple of modules, with what removes it
+KNOWN = {
+    ("kneelab.config", "kneelab.experiment", "kneelab.runtime.core", "kneelab.runtime.sil"):
+        "config builds Supervisor and Fault (runtime/) for [supervisor] and [[fault]], and runtime.load reads a "
+        "file through config: moving those two data classes below runtime/ removes it",
+    ("kneelab.schema", "kneelab.sensors"):
+        "schema.markdown_tables documents [sensors]: registering the sensors as a kind removes it",
+}
+
+
+def _modules() -> dict:
+    out = {}
+    for p in PKG.rglob("*.py"):
+        parts = list(p.relative_to(PKG.parent).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts)] = p
+    return out
+
+
+def _targets(mod: str, is_pkg: bool, node, mods) -> set:
+    if isinstance(node, ast.Import):
+        return {a.name for a in node.names}
+    if node.level:
+        base = mod.split(".") if is_pkg else mod.split(".")[:-1]
+        base = base[: len(base) - (node.level - 1)]
+        m = ".".join(base + ([node.module] if node.module else []))
+    else:
+        m = node.module or ""
+    subs = {f"{m}.{a.name}" for a in node.names if f"{m}.{a.name}" in mods}
+    return subs if len(subs) == len(node.names) else subs | {m}
+
+
+def import_graph() -> dict:
+    mods = _modules()
+    graph = {}
+    for mod, path in mods.items():
+        is_pkg = path.name == "__init__.py"
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                deps |= _targets(mod, is_pkg, node, mods)
+        deps = {d for d in deps if d in mods and d != mod}
+        # a package and its own submodules: re-exports and base classes (see the module docstring)
+        deps = {d for d in deps if not d.startswith(mod + ".") and not mod.startswith(d + ".")}
+        graph[mod] = deps
+    return graph
+
+
+def circles(graph: dict) -> set:
+    """The strongly connected components of more than one module (Tarjan), as sorted tuples."""
+    index, low, stack, on, out = {}, {}, [], set(), set()
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.add(tuple(sorted(comp)))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_new_import_circle_and_the_known_ones_still_listed():
+    found = circles(import_graph())
+    new = found - set(KNOWN)
+    assert not new, f"new import circles: {sorted(new)}"
+    gone = set(KNOWN) - found
+    assert not gone, f"these circles are gone: strike them off KNOWN: {sorted(gone)}"
+
+
+def test_the_circle_finder_sees_a_circle():
+    g = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
+    assert circles(g) == {("a", "b", "c")}
+    assert circles({"a": {"b"}, "b": set()}) == set()
+
+
+def test_the_leaf_modules_import_nothing_of_kneelab():
+    """layout (the accumulator) and errors sit below everything."""
+    g = import_graph()
+    assert g["kneelab.layout"] == set() and g["kneelab.errors"] == set() and g["kneelab.cliutil"] == set()
