@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from kneelab.errors import ConfigError
 from kneelab.tuning import (
     OPTIMIZERS,
+    StateError,
     BatAlgorithm,
     GreyWolf,
     make_optimizer,
@@ -484,3 +485,97 @@ def test_minimize_history(name):
 def test_minimize_rejects_wrong_cost_shape():
     with pytest.raises(ConfigError, match="shape"):
         minimize(lambda X: np.zeros((X.shape[0], 1)), 2, "de", 6, 30, 0)
+
+
+# ---------------------------------------------------------------------------------------------
+# states are JSON and untrusted
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_state_is_strict_json_and_resumes_bit_identically_after_every_tell(name):
+    import json
+
+    dim, pop, budget, seed = 3, 10, 95, 4
+    ref_asks = []
+    run(make_optimizer(name, dim, pop, budget, seed), nasty, ref_asks)
+    opt = make_optimizer(name, dim, pop, budget, seed)
+    for k in range(len(ref_asks)):
+        text = state_to_json(opt.get_state())
+        assert json.loads(text) == opt.get_state()  # plain JSON: no pickle, no NaN/Infinity literals
+        fresh = make_optimizer(name, dim, pop, budget, seed=99)
+        fresh.set_state(state_from_json(text))
+        assert state_to_json(fresh.get_state()) == text
+        X = fresh.ask()
+        assert X.tobytes() == ref_asks[k].tobytes(), k
+        Y = opt.ask()
+        opt.tell(Y, nasty(Y))
+    text = state_to_json(opt.get_state())
+    fresh = make_optimizer(name, dim, pop, budget, seed=99)
+    fresh.set_state(state_from_json(text))
+    assert fresh.done and fresh.best_x.tobytes() == opt.best_x.tobytes() and state_to_json(fresh.get_state()) == text
+
+
+def test_cmaes_resumes_across_restarts():
+    """A flat cost makes cma stop every few generations: the state after restarts replays only the
+    current strategy's history and resumes to the same asks."""
+    flat = lambda X: np.ones(X.shape[0])  # noqa: E731
+    ref_asks, ref = [], make_optimizer("cmaes", 2, 6, 300, 1)
+    run(ref, flat, ref_asks)
+    assert ref.n_restarts >= 3
+    opt = make_optimizer("cmaes", 2, 6, 300, 1)
+    restarts_seen = set()
+    for k in range(len(ref_asks)):
+        state = state_from_json(state_to_json(opt.get_state()))
+        restarts_seen.add(state["algo"]["n_restarts"])
+        assert state["algo"]["told"]["shape"][0] <= k
+        fresh = make_optimizer("cmaes", 2, 6, 300, 5)
+        fresh.set_state(state)
+        assert fresh.ask().tobytes() == ref_asks[k].tobytes(), k
+        X = opt.ask()
+        opt.tell(X, flat(X))
+    assert len(restarts_seen) >= 3
+
+
+def test_state_from_json_refuses_a_pickle_without_loading_it(tmp_path):
+    import os
+
+    class Boom:
+        def __reduce__(self):
+            return (os.system, (f"touch {tmp_path / 'marker'}",))
+
+    with pytest.raises(StateError, match="it is a pickle"):
+        state_from_json(pickle.dumps(Boom()))
+    with pytest.raises(StateError, match="not JSON"):
+        state_from_json("{'a': 1}")
+    with pytest.raises(StateError, match="NaN"):
+        state_from_json('{"a": NaN}')
+    assert not (tmp_path / "marker").exists()
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_a_refused_state_leaves_the_optimizer_as_it_was(name):
+    opt = make_optimizer(name, 2, 6, 60, 3)
+    X = opt.ask()
+    opt.tell(X, sphere3(X))
+    good = opt.get_state()
+    target = make_optimizer(name, 2, 6, 60, 8)
+    before = state_to_json(target.get_state())
+    for bad in ({**good, "best_f": "1e3"}, {**good, "iteration": True}, {**good, "rng": {"bit_generator": "MT19937"}},
+                {**good, "opts": {**good["opts"], "nope": 1}}, {**good, "format": 1}, {**good, "algo": []}, [good]):
+        with pytest.raises(StateError) as err:
+            target.set_state(bad)
+        assert isinstance(err.value, ConfigError) and "\n" not in str(err.value)
+        assert state_to_json(target.get_state()) == before
+
+
+def test_cmaes_history_that_does_not_replay_is_refused():
+    opt = make_optimizer("cmaes", 3, 6, 120, 2)
+    for _ in range(4):
+        X = opt.ask()
+        opt.tell(X, sphere3(X))
+    opt.ask()
+    state = opt.get_state()
+    told = state["algo"]["told"]["data"]
+    told[:6] = told[:6][::-1]  # the first generation's ranking reversed: another search path
+    with pytest.raises(StateError, match="replaying its CMA-ES history does not"):
+        make_optimizer("cmaes", 3, 6, 120, 2).set_state(state)

@@ -418,3 +418,192 @@ def test_versus_random_is_a_real_test():
     few = versus_random({"de": [1.0, 1.1, 1.2], "random": [2.0, 2.1, 2.2]})
     assert "cannot reach" in few["de"][1] and few["de"][0] == pytest.approx(0.05)
     assert versus_random({"de": [1.0]})["de"][1].startswith("random search not run")
+
+
+# ----------------------------------------------------------------------------- the log is untrusted input
+class _Marker:
+    """Unpickling this runs ``os.system`` (touching a marker file): what a crafted log could do."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __reduce__(self):
+        import os
+
+        return (os.system, (f"touch {self.path}",))
+
+
+def _set_blobs(db, blob):
+    with sqlite3.connect(db) as c:
+        c.execute("UPDATE state SET blob = ?", (blob,))
+    c.close()
+
+
+def _log_files(out):
+    return sorted(p.name for p in out.iterdir() if p.name.startswith("tuning.sqlite"))
+
+
+def test_a_pickle_in_the_log_is_refused_and_never_run(tmp_path):
+    import pickle
+
+    f = short_bc(tmp_path, duration=0.3)
+    out = tmp_path / "o"
+    tune(f, out, optimizers="random", budget=20, seeds=1)
+    probe = tmp_path / "probe"
+    pickle.loads(pickle.dumps(_Marker(probe)))  # the payload is live: unpickling it does run the command
+    assert probe.exists()
+    marker = tmp_path / "marker"
+    _set_blobs(out / "tuning.sqlite", pickle.dumps(_Marker(marker)))
+    before = (out / "tuning.sqlite").read_bytes()
+    with pytest.raises(ConfigError, match=r"state for random seed 0 is not a kneelab optimizer state \(it is a pickle.*"
+                                          r"remove the file or choose another --out") as err:
+        tune(f, out, optimizers="random", budget=20, seeds=1, resume=True)
+    assert "\n" not in str(err.value)
+    assert not marker.exists()
+    assert (out / "tuning.sqlite").read_bytes() == before and _log_files(out) == ["tuning.sqlite"]
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda st: st["algo"]["positions"].update(shape=[3, 3]), r"algo\.positions has shape \[3, 3\], expected \[10, 4\]"),
+    (lambda st: st["algo"]["leader_f"].update(dtype="object"), r"algo\.leader_f has dtype 'object'"),
+    (lambda st: st.update(popsize=11), r"its popsize 11 is not this run's 10"),
+    (lambda st: st.update(n_evals=7), r"n_evals 7 does not follow from 2 generations of 10"),
+    (lambda st: st["rng"]["state"].update(inc="os.system"), r"rng\.state\.inc = str is not a whole number"),
+    (lambda st: st.update(extra=1), r"the state has keys extra it should not have"),
+    (lambda st: st["best_x"]["data"].__setitem__(0, [1]), r"best_x\[0\] is list, not a number"),
+])
+def test_a_tampered_json_state_is_refused_in_one_line(tmp_path, edit, match):
+    import json
+
+    f = short_bc(tmp_path, duration=0.3)
+    out = tmp_path / "o"
+    tune(f, out, optimizers="gwo", budget=20, seeds=1)
+    db = out / "tuning.sqlite"
+    with sqlite3.connect(db) as c:
+        st = json.loads(c.execute("SELECT blob FROM state").fetchone()[0])
+    c.close()
+    edit(st)
+    _set_blobs(db, json.dumps(st))
+    with pytest.raises(ConfigError, match=r"state for gwo seed 0 is not a kneelab optimizer state \(.*" + match) as err:
+        tune(f, out, optimizers="gwo", budget=20, seeds=1, resume=True)
+    assert "\n" not in str(err.value)
+
+
+def test_an_old_log_with_pickled_states_is_refused_with_rerun(tmp_path):
+    f = short_bc(tmp_path, duration=0.3)
+    out = tmp_path / "o"
+    tune(f, out, optimizers="random", budget=10, seeds=1)
+    with sqlite3.connect(out / "tuning.sqlite") as c:
+        c.execute("UPDATE meta SET value = '1' WHERE key = 'schema'")
+    c.close()
+    with pytest.raises(ConfigError, match="older kneelab that stored optimizer states as pickles.*rerun without --resume"):
+        tune(f, out, optimizers="random", budget=10, seeds=1, resume=True)
+
+
+def test_evaluations_that_disagree_with_the_states_are_refused(tmp_path):
+    f = short_bc(tmp_path, duration=0.3)
+    out = tmp_path / "o"
+    tune(f, out, optimizers="random", budget=20, seeds=1)
+    with sqlite3.connect(out / "tuning.sqlite") as c:
+        c.execute("DELETE FROM evals WHERE idx >= 15")
+    c.close()
+    with pytest.raises(ConfigError, match=r"not a consistent tuning log \(15 evaluations of random seed 0, its state says 20\)"):
+        tune(f, out, optimizers="random", budget=20, seeds=1, resume=True)
+    with sqlite3.connect(out / "tuning.sqlite") as c:
+        c.execute("UPDATE evals SET x = X'00' WHERE idx = 3")
+    c.close()
+    with pytest.raises(ConfigError, match=r"1 evaluation row\(s\) are not"):
+        tune(f, out, optimizers="random", budget=20, seeds=1, resume=True)
+
+
+@pytest.mark.parametrize("opt", ["bat", "gwo", "de", "cmaes", "random"])
+def test_an_interrupted_run_resumes_to_the_same_bits(tmp_path, opt, monkeypatch):
+    """Interrupted after its second generation (in the process), then resumed from the JSON states."""
+    from kneelab.tuning import store as store_mod
+
+    f = short_bc(tmp_path, duration=0.3)
+    tune(f, tmp_path / "ref", optimizers=opt, budget=45, seeds=2)
+    save, calls = store_mod.Store.save_generation, []
+
+    def interrupted(self, rows, states):
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        calls.append(1)
+        save(self, rows, states)
+
+    monkeypatch.setattr(store_mod.Store, "save_generation", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        tune(f, tmp_path / "o", optimizers=opt, budget=45, seeds=2)
+    monkeypatch.setattr(store_mod.Store, "save_generation", save)
+    assert _evals_in(tmp_path / "o" / "tuning.sqlite") == 2 * 2 * 10
+    tune(f, tmp_path / "o", optimizers=opt, budget=45, seeds=2, resume=True)
+    for name in ("evaluations.csv", "summary.json", "best.toml"):
+        assert (tmp_path / "o" / name).read_bytes() == (tmp_path / "ref" / name).read_bytes(), name
+
+
+def test_a_foreign_sqlite_file_is_refused_and_left_as_it_was(tmp_path):
+    f = short_bc(tmp_path, duration=0.3)
+    out = tmp_path / "o"
+    out.mkdir()
+    db = out / "tuning.sqlite"
+    with sqlite3.connect(db) as c:
+        c.execute("CREATE TABLE notes (t TEXT)")
+        c.execute("INSERT INTO notes VALUES ('mine')")
+    c.close()
+    before = db.read_bytes()
+    r = _cli("tune", f, "--optimizer", "random", "--budget", "10", "--seeds", "1", "--out", out, "--quiet", "--resume")
+    assert r.returncode == 2 and "is not a readable kneelab tuning log" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert db.read_bytes() == before and _log_files(out) == ["tuning.sqlite"]
+    assert before[18:20] == b"\x01\x01"  # still a rollback-journal database, not switched to WAL
+
+
+def test_a_refused_resume_leaves_the_log_byte_for_byte(tmp_path):
+    f = short_bc(tmp_path, duration=0.3)
+    out = tmp_path / "o"
+    tune(f, out, optimizers="random", budget=10, seeds=1)
+    before = (out / "tuning.sqlite").read_bytes()
+    with pytest.raises(ConfigError, match="seeds differ"):
+        tune(f, out, optimizers="random", budget=10, seeds=2, resume=True)
+    assert (out / "tuning.sqlite").read_bytes() == before and _log_files(out) == ["tuning.sqlite"]
+
+
+def test_a_second_tune_into_a_locked_folder_is_refused(tmp_path):
+    import fcntl
+    import os
+
+    f = short_bc(tmp_path, duration=0.3)
+    out = tmp_path / "o"
+    out.mkdir()
+    fd = os.open(out / "tuning.lock", os.O_RDWR | os.O_CREAT)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)  # as a running tune holds it
+        r = _cli("tune", f, "--optimizer", "random", "--budget", "10", "--seeds", "1", "--out", out, "--quiet")
+        assert r.returncode == 2, r.stderr
+        assert "another kneelab tune is writing to" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+        assert sorted(p.name for p in out.iterdir()) == ["tuning.lock"]
+        with pytest.raises(ConfigError, match="another kneelab tune is writing"):
+            tune(f, out, optimizers="random", budget=10, seeds=1)
+    finally:
+        os.close(fd)
+    tune(f, out, optimizers="random", budget=10, seeds=1)  # once released, it runs
+    assert (out / "evaluations.csv").exists()
+
+
+def test_two_concurrent_resumes_one_is_refused(tmp_path):
+    """Two processes `tune --resume` into one folder: one runs, the other is refused in one line."""
+    f = short_bc(tmp_path, duration=0.5)
+    out = tmp_path / "o"
+    script = tmp_path / "run.py"
+    script.write_text(RUNNER)
+    a = subprocess.Popen([sys.executable, str(script), str(f), str(out), "gwo", "400", "0"], stderr=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    while _evals_in(out / "tuning.sqlite") < 20 and a.poll() is None and time.monotonic() - t0 < 120:
+        time.sleep(0.02)
+    assert a.poll() is None, "the first run ended before the second started; raise its budget"
+    b = subprocess.run([sys.executable, "-m", "kneelab", "tune", str(f), "--optimizer", "gwo", "--budget", "400", "--seeds", "2",
+                        "--out", str(out), "--quiet", "--resume"], capture_output=True, text=True)
+    a.send_signal(signal.SIGKILL)
+    a.wait()
+    assert b.returncode == 2 and "another kneelab tune is writing to" in b.stderr, b.stderr
+    assert "IntegrityError" not in b.stderr and len(b.stderr.strip().splitlines()) == 1

@@ -18,11 +18,15 @@ Protocol
 * ``tell(X, f)``: ``X`` must be the array ``ask()`` returned (checked); ``f`` has shape ``(k,)``.
   ``nan`` is treated as ``+inf``; an infinite cost is never preferred to a finite one.
 * ``best_x`` / ``best_f``: the best point evaluated so far (``None`` / ``inf`` before the first tell).
-* ``get_state()`` returns a dict of plain Python values, numpy arrays and (for CMA-ES only) one
-  ``bytes`` blob; it is picklable, and ``state_to_json`` / ``state_from_json`` turn it into a JSON
-  string and back bit-exactly. ``set_state(state)`` on a fresh optimizer of the same kind (or
-  ``optimizer_from_state(state)``) resumes it: the following asks and the final result are
-  bit-identical to an uninterrupted run.
+* ``get_state()`` returns a JSON-able dict (numbers, strings, lists, dicts; arrays as
+  ``{"dtype", "shape", "data"}`` with non-finite floats as ``"inf"``, ``"-inf"``, ``"nan"``);
+  ``state_to_json`` / ``state_from_json`` turn it into a JSON string and back bit-exactly (JSON
+  writes a float64 as its shortest repr, which reads back to the same bits). ``set_state(state)``
+  on a fresh optimizer of the same kind (or ``optimizer_from_state(state)``) resumes it: the
+  following asks and the final result are bit-identical to an uninterrupted run. A state is
+  untrusted input: ``set_state`` checks every key, type and shape (and that a CMA-ES history
+  replays to its recorded generator states) and refuses anything else with a ``StateError``
+  (a ``ConfigError``) before changing the optimizer. Nothing is ever unpickled.
 
 Randomness comes only from ``np.random.default_rng(seed)`` (one ``Generator`` per optimizer, whose
 ``bit_generator.state`` is in the state); the same seed gives the same bits, and the global numpy
@@ -37,12 +41,11 @@ Optimizers: ``BatAlgorithm`` ("bat"), ``GreyWolf`` ("gwo"), ``DifferentialEvolut
 from __future__ import annotations
 
 import abc
-import base64
 import contextlib
 import copy
 import json
+import math
 import numbers
-import pickle
 
 import numpy as np
 
@@ -56,6 +59,7 @@ __all__ = [
     "GreyWolf",
     "Optimizer",
     "RandomSearch",
+    "StateError",
     "make_optimizer",
     "minimize",
     "optimizer_from_state",
@@ -63,7 +67,7 @@ __all__ = [
     "state_to_json",
 ]
 
-STATE_FORMAT = 1
+STATE_FORMAT = 2  #: 1 held a pickled cma object; it is refused
 
 
 # --------------------------------------------------------------------------------------------
@@ -98,10 +102,140 @@ def _clean_costs(f, k):
     return np.where(np.isnan(f), np.inf, f)
 
 
-def _copy_value(v):
-    if isinstance(v, np.ndarray):
-        return v.copy()
-    return copy.deepcopy(v)
+# --------------------------------------------------------------------------------------------
+# states as JSON-able values, and their strict reading
+
+
+class StateError(ConfigError):
+    """A state that is not a kneelab optimizer state; ``reason`` says what is wrong with it."""
+
+    def __init__(self, reason, name="optimizer"):
+        self.reason = reason
+        super().__init__(f"not a kneelab {name} state: {reason}")
+
+
+_NONFINITE = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
+_INT_DTYPES = {"int64": (-(2**63), 2**63 - 1), "uint32": (0, 2**32 - 1)}
+MAX_STATE_VALUES = 50_000_000  #: numbers in one state array at most (a larger one is refused)
+
+
+def _jfloat(x):
+    """A float as a JSON value: itself (JSON's repr round-trips float64 exactly) or "inf", "-inf", "nan"."""
+    x = float(x)
+    if math.isfinite(x):
+        return x
+    return "nan" if x != x else ("inf" if x > 0 else "-inf")
+
+
+def _jarray(a):
+    a = np.asarray(a)
+    if a.dtype == np.float64:
+        flat = a.ravel().tolist()
+        data = flat if np.all(np.isfinite(a)) else [_jfloat(v) for v in flat]
+    elif a.dtype == np.bool_ or a.dtype.name in _INT_DTYPES:
+        data = a.ravel().tolist()
+    else:  # pragma: no cover - every array of an optimizer's state is one of these
+        raise TypeError(f"no JSON form for an array of {a.dtype}")
+    return {"dtype": a.dtype.name, "shape": list(a.shape), "data": data}
+
+
+def _kind(v):
+    return "null" if v is None else type(v).__name__
+
+
+def _keys(v, keys, where):
+    if type(v) is not dict:
+        raise StateError(f"{where} is {_kind(v)}, not a table")
+    if set(v) != set(keys):
+        extra, missing = sorted(map(str, set(v) - set(keys)))[:3], sorted(set(keys) - set(v))[:3]
+        raise StateError(f"{where} has keys {', '.join(extra) or '-'} it should not have and lacks {', '.join(missing) or '-'}")
+    return v
+
+
+def _rint(v, where, lo, hi):
+    if type(v) is not int or not lo <= v <= hi:
+        shown = repr(v) if type(v) is int and abs(v) < 10**30 else _kind(v)
+        raise StateError(f"{where} = {shown[:40]} is not a whole number from {lo} to {hi}")
+    return v
+
+
+def _rfloat(v, where, nan=False, inf=True):
+    if type(v) is str and v in _NONFINITE:
+        x = _NONFINITE[v]
+    elif type(v) in (int, float):
+        try:
+            x = float(v)
+        except OverflowError:
+            raise StateError(f"{where} is too large for a float") from None
+    else:
+        raise StateError(f"{where} is {_kind(v)}, not a number")
+    if (x != x and not nan) or (math.isinf(x) and not inf):
+        raise StateError(f"{where} = {v!r} is not allowed")
+    return x
+
+
+def _rarray(v, where, dtype, shape, finite=False):
+    """The array of a ``_jarray`` value, checked: exactly ``dtype`` and ``shape``, every element of
+    its type (float64: numbers or "inf"/"-inf"/"nan"; with ``finite`` numbers only)."""
+    _keys(v, ("dtype", "shape", "data"), where)
+    if v["dtype"] != dtype:
+        raise StateError(f"{where} has dtype {str(v['dtype'])[:20]!r}, expected {dtype!r}")
+    sh = v["shape"]
+    if type(sh) is not list or len(sh) != len(shape) or not all(type(n) is int for n in sh) or any(
+            n != e for n, e in zip(sh, shape) if e is not None) or any(n < 0 for n in sh):
+        raise StateError(f"{where} has shape {str(sh)[:40]}, expected {[('any' if e is None else e) for e in shape]}")
+    size = math.prod(sh)
+    data = v["data"]
+    if size > MAX_STATE_VALUES or type(data) is not list or len(data) != size:
+        raise StateError(f"{where} has {len(data) if type(data) is list else _kind(data)} values, expected {size}")
+    if dtype == "float64":
+        if not all(type(x) is float for x in data):
+            data = [_rfloat(x, f"{where}[{i}]", nan=not finite, inf=not finite) for i, x in enumerate(data)]
+        a = np.array(data, dtype=np.float64)
+        if finite and not np.all(np.isfinite(a)):
+            raise StateError(f"{where} has values that are not finite")
+    elif dtype == "bool":
+        if not all(type(x) is bool for x in data):
+            raise StateError(f"{where} has values that are not true or false")
+        a = np.array(data, dtype=bool)
+    else:
+        lo, hi = _INT_DTYPES[dtype]
+        if not all(type(x) is int and lo <= x <= hi for x in data):
+            raise StateError(f"{where} has values that are not whole numbers from {lo} to {hi}")
+        a = np.array(data, dtype=dtype)
+    return a.reshape(sh)
+
+
+def _rpcg64(v, where):
+    """A ``Generator(PCG64).bit_generator.state`` dict, checked."""
+    _keys(v, ("bit_generator", "state", "has_uint32", "uinteger"), where)
+    if v["bit_generator"] != "PCG64":
+        raise StateError(f"{where}.bit_generator is not 'PCG64'")
+    _keys(v["state"], ("state", "inc"), f"{where}.state")
+    return {"bit_generator": "PCG64",
+            "state": {k: _rint(v["state"][k], f"{where}.state.{k}", 0, 2**128 - 1) for k in ("state", "inc")},
+            "has_uint32": _rint(v["has_uint32"], f"{where}.has_uint32", 0, 1),
+            "uinteger": _rint(v["uinteger"], f"{where}.uinteger", 0, 2**32 - 1)}
+
+
+def _jlegacy(s):
+    """numpy's legacy global state (``np.random.get_state()``) as a JSON-able dict."""
+    return {"key": _jarray(np.asarray(s[1], dtype=np.uint32)), "pos": int(s[2]), "has_gauss": int(s[3]),
+            "cached_gaussian": _jfloat(s[4])}
+
+
+def _rlegacy(v, where):
+    _keys(v, ("key", "pos", "has_gauss", "cached_gaussian"), where)
+    return ("MT19937", _rarray(v["key"], f"{where}.key", "uint32", (624,)), _rint(v["pos"], f"{where}.pos", 0, 624),
+            _rint(v["has_gauss"], f"{where}.has_gauss", 0, 1), _rfloat(v["cached_gaussian"], f"{where}.cached_gaussian", inf=False))
+
+
+def _same_legacy(a, b):
+    return a[1].tobytes() == np.asarray(b[1], dtype=np.uint32).tobytes() and tuple(a[2:4]) == tuple(b[2:4]) and float(a[4]) == float(b[4])
+
+
+def _rshape(shape, n, d):
+    return tuple({"n": n, "d": d}.get(e, e) for e in shape)
 
 
 # --------------------------------------------------------------------------------------------
@@ -125,14 +259,16 @@ class Optimizer(abc.ABC):
         Algorithm options (see the subclass); unknown names raise ``ConfigError``.
 
     Subclasses implement ``_setup()``, ``_ask(k) -> (k, dim)`` and ``_tell(X, f)`` (``f`` already
-    cleaned of nan) and list their mutable attributes in ``_state_attrs``.
+    cleaned of nan) and describe their mutable attributes in ``_state_spec``: ``{name: ("float64"
+    | "bool", shape)}`` for arrays (shape entries ``"n"`` = popsize, ``"d"`` = dim) or
+    ``{name: ("float", None)}`` for a float; CMA-ES overrides ``_get_algo`` / ``_set_algo``.
     """
 
     name = "base"
     min_popsize = 1
     popsize_reason = ""
     defaults: dict = {}
-    _state_attrs: tuple = ()
+    _state_spec: dict = {}
 
     def __init__(self, dim, popsize, budget, seed, **opts):
         self.dim = _check_int("dim", dim, 1)
@@ -235,8 +371,8 @@ class Optimizer(abc.ABC):
 
     # ---- state -------------------------------------------------------------------------------
     def get_state(self):
-        """A snapshot to resume from: a dict of Python scalars, lists, dicts and numpy arrays
-        (``CMAES`` adds one ``bytes`` blob). Picklable; ``state_to_json`` makes it a JSON string.
+        """A snapshot to resume from, as a JSON-able dict (see the module docstring); it shares
+        nothing with the optimizer, and ``state_to_json`` makes it a JSON string.
 
         Keys: ``format``, ``optimizer`` (registry name), ``dim``, ``popsize``, ``budget``, ``seed``,
         ``opts``, ``rng`` (``Generator.bit_generator.state``), ``n_evals``, ``iteration``,
@@ -251,39 +387,109 @@ class Optimizer(abc.ABC):
             "budget": self.budget,
             "seed": self.seed,
             "opts": copy.deepcopy(self.opts),
-            "rng": self.rng.bit_generator.state,
+            "rng": copy.deepcopy(self.rng.bit_generator.state),
             "n_evals": self._n_evals,
             "iteration": self._iteration,
-            "best_x": _copy_value(self._best_x),
-            "best_f": float(self._best_f),
-            "pending": _copy_value(self._pending),
-            "algo": {a: _copy_value(getattr(self, a)) for a in self._state_attrs},
+            "best_x": None if self._best_x is None else _jarray(self._best_x),
+            "best_f": _jfloat(self._best_f),
+            "pending": None if self._pending is None else _jarray(self._pending),
+            "algo": self._get_algo(),
         }
 
-    def set_state(self, state):
-        """Restore a ``get_state()`` snapshot (of the same optimizer kind) into this optimizer."""
-        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
-            raise ConfigError(f"not an optimizer state of format {STATE_FORMAT}")
-        if state["optimizer"] != self.name:
-            raise ConfigError(f"state is of optimizer {state['optimizer']!r}, cannot restore it into {self.name!r}")
-        self.dim, self.popsize, self.budget, self.seed = (int(state[k]) for k in ("dim", "popsize", "budget", "seed"))
-        self.opts = self._check_opts(copy.deepcopy(state["opts"]))
-        self.rng = np.random.default_rng()
-        self.rng.bit_generator.state = copy.deepcopy(state["rng"])
-        self._n_evals = int(state["n_evals"])
-        self._iteration = int(state["iteration"])
-        bx = state["best_x"]
-        self._best_x = None if bx is None else np.array(bx, dtype=float)
-        self._best_f = float(state["best_f"])
-        p = state["pending"]
-        self._pending = None if p is None else np.array(p, dtype=float).reshape(-1, self.dim)
-        for a in self._state_attrs:
-            v = state["algo"][a]
-            setattr(self, a, v.copy() if isinstance(v, np.ndarray) else copy.deepcopy(v))
-        self._after_set_state()
+    def _get_algo(self):
+        out = {}
+        for a, (kind, _shape) in self._state_spec.items():
+            v = getattr(self, a)
+            out[a] = _jfloat(v) if kind == "float" else _jarray(v)
+        return out
 
-    def _after_set_state(self):
-        """Rebuild what the saved state does not hold (a library object); nothing by default."""
+    def _parse_algo(self, algo, n, d):
+        """The checked values of ``state["algo"]`` (nothing is set yet)."""
+        _keys(algo, tuple(self._state_spec), "algo")
+        out = {}
+        for a, (kind, shape) in self._state_spec.items():
+            if kind == "float":
+                out[a] = _rfloat(algo[a], f"algo.{a}")
+            else:
+                out[a] = _rarray(algo[a], f"algo.{a}", kind, _rshape(shape, n, d))
+        return out
+
+    def _set_algo(self, parsed):
+        for a, v in parsed.items():
+            setattr(self, a, v)
+
+    def set_state(self, state, *, same_settings=False):
+        """Restore a ``get_state()`` snapshot (of the same optimizer kind) into this optimizer.
+
+        Every key, type and shape is checked first; anything else raises :class:`StateError`
+        (a ``ConfigError``) and leaves the optimizer as it was. With ``same_settings`` the state's
+        ``dim``, ``popsize``, ``budget``, ``seed`` and ``opts`` must also be this optimizer's own
+        (checked before anything is rebuilt: a resumed log cannot change them)."""
+        try:
+            if same_settings and type(state) is dict:
+                for k in ("dim", "popsize", "budget", "seed"):
+                    if type(state.get(k)) is not int or state.get(k) != getattr(self, k):
+                        raise StateError(f"its {k} {str(state.get(k))[:40]} is not this run's {getattr(self, k)}")
+                if state.get("opts") != self.opts:
+                    raise StateError("its opts are not this run's")
+            self._restore(state)
+        except StateError as exc:
+            if exc.reason.startswith("state is of optimizer"):
+                raise
+            raise StateError(exc.reason, self.name) from None
+
+    def _restore(self, state):
+        keys = ("format", "optimizer", "dim", "popsize", "budget", "seed", "opts", "rng", "n_evals", "iteration",
+                "best_x", "best_f", "pending", "algo")
+        if type(state) is not dict:
+            raise StateError(f"the state is {_kind(state)}, not a table")
+        if state.get("format") != STATE_FORMAT or type(state.get("format")) is not int:
+            raise StateError(f"format {str(state.get('format'))[:20]} is not {STATE_FORMAT}")
+        if state.get("optimizer") != self.name:
+            raise StateError(f"state is of optimizer {str(state.get('optimizer'))[:40]!r}, cannot restore it into {self.name!r}")
+        _keys(state, keys, "the state")
+        dim = _rint(state["dim"], "dim", 1, 10**6)
+        popsize = _rint(state["popsize"], "popsize", self.min_popsize, 10**7)
+        budget = _rint(state["budget"], "budget", popsize, 10**12)
+        seed = _rint(state["seed"], "seed", 0, 2**128 - 1)
+        opts = state["opts"]
+        _keys(opts, tuple(self.defaults), "opts")
+        try:
+            opts = self._check_opts(copy.deepcopy(opts))
+        except StateError:
+            raise
+        except ConfigError as exc:
+            raise StateError(f"opts: {exc}") from None
+        rng_state = _rpcg64(state["rng"], "rng")
+        iteration = _rint(state["iteration"], "iteration", 0, -(-budget // popsize))
+        n_evals = _rint(state["n_evals"], "n_evals", 0, budget)
+        if n_evals != min(iteration * popsize, budget):
+            raise StateError(f"n_evals {n_evals} does not follow from {iteration} generations of {popsize} (budget {budget})")
+        bx = state["best_x"]
+        if (bx is None) != (iteration == 0):
+            raise StateError("best_x must be null exactly before the first tell")
+        best_x = None if bx is None else _rarray(bx, "best_x", "float64", (dim,), finite=True)
+        best_f = _rfloat(state["best_f"], "best_f")
+        p = state["pending"]
+        k = min(popsize, budget - n_evals)
+        pending = None if p is None else _rarray(p, "pending", "float64", (k, dim), finite=True)
+        if pending is not None and k == 0:
+            raise StateError("pending points after the budget is used up")
+        parsed = self._parse_algo(state["algo"], popsize, dim)
+        rng = np.random.default_rng()
+        try:
+            rng.bit_generator.state = rng_state
+        except (TypeError, ValueError) as exc:
+            raise StateError(f"rng: {exc}") from None
+        saved = dict(self.__dict__)
+        self.dim, self.popsize, self.budget, self.seed, self.opts, self.rng = dim, popsize, budget, seed, opts, rng
+        self._n_evals, self._iteration, self._best_x, self._best_f, self._pending = n_evals, iteration, best_x, best_f, pending
+        try:
+            self._set_algo(parsed)
+        except BaseException:
+            self.__dict__.clear()
+            self.__dict__.update(saved)
+            raise
 
     def __repr__(self):
         return (f"{type(self).__name__}(dim={self.dim}, popsize={self.popsize}, budget={self.budget}, seed={self.seed}, "
@@ -344,7 +550,9 @@ class BatAlgorithm(Optimizer):
     min_popsize = 2
     popsize_reason = "a swarm needs at least 2 bats"
     defaults = {"fmin": 0.0, "fmax": 2.0, "alpha": 0.9, "gamma": 0.9, "A0": 1.0, "r0": 0.5, "step": 0.05, "vmax": None}
-    _state_attrs = ("positions", "velocities", "fitness", "loudness", "pulse_rate", "r0_i", "x_star", "f_star")
+    _state_spec = {"positions": ("float64", ("n", "d")), "velocities": ("float64", ("n", "d")),
+                   "fitness": ("float64", ("n",)), "loudness": ("float64", ("n",)), "pulse_rate": ("float64", ("n",)),
+                   "r0_i": ("float64", ("n",)), "x_star": ("float64", ("d",)), "f_star": ("float", None)}
 
     def _validate_opts(self, o):
         o["fmin"] = _check_real("fmin", o["fmin"], -np.inf, np.inf)
@@ -432,7 +640,8 @@ class GreyWolf(Optimizer):
     name = "gwo"
     min_popsize = 3
     popsize_reason = "it needs three leaders, alpha, beta and delta"
-    _state_attrs = ("positions", "leader_x", "leader_f", "leader_set")
+    _state_spec = {"positions": ("float64", ("n", "d")), "leader_x": ("float64", (3, "d")), "leader_f": ("float64", (3,)),
+                   "leader_set": ("bool", (3,))}
 
     def _setup(self):
         self.positions = np.zeros((self.popsize, self.dim))
@@ -515,7 +724,7 @@ class DifferentialEvolution(Optimizer):
     min_popsize = 4
     popsize_reason = "DE/rand/1 needs the target and three distinct other points"
     defaults = {"F": 0.5, "CR": 0.9}
-    _state_attrs = ("population", "fitness")
+    _state_spec = {"population": ("float64", ("n", "d")), "fitness": ("float64", ("n",))}
 
     def _validate_opts(self, o):
         F = o["F"]
@@ -570,7 +779,7 @@ class DifferentialEvolution(Optimizer):
 
 
 class _GeneratorRandn:
-    """Picklable ``randn(*shape)`` for cma's ``randn`` option, drawing from its own Generator."""
+    """``randn(*shape)`` for cma's ``randn`` option, drawing from its own Generator."""
 
     def __init__(self, seed):
         self.rng = np.random.default_rng(seed)
@@ -599,15 +808,21 @@ class CMAES(Optimizer):
     Restarts (option ``restarts=True``): when cma's own termination criteria fire (tolfun, tolx,
     flat fitness, ...) a new strategy is started from a uniform random ``x0`` with ``sigma0``.
 
-    State: ``get_state()["algo"]["es_blob"]`` is ``pickle.dumps`` of the cma object (a ``bytes``
-    blob, which ``state_to_json`` base64-encodes); unpickling it needs a compatible ``cma``.
+    State: the cma object is not stored (it can be rebuilt only by pickle, which runs code). Since
+    cma is deterministic given its ``randn`` stream and the private global state, the state holds
+    how the current strategy was started (``x0``, the ``randn`` seed, the private global state then)
+    and the costs told to it since (``told``, (generations, popsize)), and ``set_state`` rebuilds it
+    by replaying those asks and tells; it then checks that the replay reached the recorded ``randn``
+    and global generator states (and the pending points, if any), and refuses the state otherwise
+    (e.g. written by a ``cma`` that samples differently). The history grows with the generations
+    since the last restart (cma's own ``maxiter`` bounds it), and the replay costs one ask and tell
+    per generation.
     """
 
     name = "cmaes"
     min_popsize = 2
     popsize_reason = "CMA-ES needs at least 2 samples to rank"
     defaults = {"x0": 0.5, "sigma0": 0.3, "restarts": True}
-    _state_attrs = ("es_blob", "global_rng_state", "n_restarts")
 
     def _validate_opts(self, o):
         o["x0"] = _check_real("x0", o["x0"], 0.0, 1.0)
@@ -627,10 +842,18 @@ class CMAES(Optimizer):
             np.random.set_state(outside)
 
     def _new_es(self, x0):
+        """A new strategy from ``x0``, its ``randn`` seed drawn from the optimizer's generator."""
+        seed = int(self.rng.integers(2**63))
+        self._start = (np.array(x0, dtype=float), seed, self._global_state)
+        self._told = []  # the costs told to this strategy, one (popsize,) array per generation
+        self._untold_asks = 0  # a truncated last generation: asked, not told
+        return self._build_es(x0, seed)
+
+    def _build_es(self, x0, seed):
         import cma
 
-        opts = {"bounds": [0.0, 1.0], "popsize": self.popsize, "seed": np.nan,
-                "randn": _GeneratorRandn(int(self.rng.integers(2**63))),
+        self._randn = _GeneratorRandn(seed)
+        opts = {"bounds": [0.0, 1.0], "popsize": self.popsize, "seed": np.nan, "randn": self._randn,
                 "verbose": -9, "verb_disp": 0, "verb_log": 0, "verb_filenameprefix": "", "verb_append": 0}
         if self.dim == 1:  # cma 4.6 raises in _stds_into_limits for N = 1; lift the std cap there
             opts["maxstd_boundrange"] = np.inf
@@ -649,24 +872,6 @@ class CMAES(Optimizer):
         """The wrapped ``cma.CMAEvolutionStrategy``."""
         return self._es
 
-    # state: the cma object travels as pickle bytes, the private global state as a tuple
-    @property
-    def es_blob(self):
-        return pickle.dumps((self._es, self._es_pending), protocol=pickle.HIGHEST_PROTOCOL)
-
-    @es_blob.setter
-    def es_blob(self, blob):
-        self._es, self._es_pending = pickle.loads(blob)
-
-    @property
-    def global_rng_state(self):
-        s = self._global_state
-        return [s[0], s[1].copy(), int(s[2]), int(s[3]), float(s[4])]
-
-    @global_rng_state.setter
-    def global_rng_state(self, s):
-        self._global_state = (str(s[0]), np.asarray(s[1], dtype=np.uint32).copy(), int(s[2]), int(s[3]), float(s[4]))
-
     def _ask(self, k):
         with self._isolated():
             sols = self._es.ask()
@@ -676,6 +881,7 @@ class CMAES(Optimizer):
     def _tell(self, X, f):
         sols, self._es_pending = self._es_pending, None
         if X.shape[0] < self.popsize:  # truncated last generation: the budget is used up
+            self._untold_asks += 1
             return
         finite = f[np.isfinite(f)]
         worst = finite.max() if finite.size else 0.0
@@ -687,9 +893,66 @@ class CMAES(Optimizer):
         with self._isolated():
             self._es.tell(sols, [float(v) for v in fc])
             stop = self._es.stop()
+        self._told.append(fc.astype(float))
         if stop and self.opts["restarts"] and self._n_evals + X.shape[0] < self.budget:
             self.n_restarts += 1
             self._es = self._new_es(self.rng.random(self.dim))
+
+    # ---- state: how the current strategy started and what it was told; set_state replays it
+    def _get_algo(self):
+        x0, seed, g0 = self._start
+        told = np.array(self._told, dtype=float).reshape(len(self._told), self.popsize)
+        return {"n_restarts": self.n_restarts, "global_rng": _jlegacy(self._global_state),
+                "start": {"x0": _jarray(x0), "randn_seed": seed, "global_rng": _jlegacy(g0)},
+                "told": _jarray(told), "untold_asks": self._untold_asks,
+                "randn_rng": copy.deepcopy(self._randn.rng.bit_generator.state)}
+
+    def _parse_algo(self, algo, n, d):
+        _keys(algo, ("n_restarts", "global_rng", "start", "told", "untold_asks", "randn_rng"), "algo")
+        start = _keys(algo["start"], ("x0", "randn_seed", "global_rng"), "algo.start")
+        out = {"n_restarts": _rint(algo["n_restarts"], "algo.n_restarts", 0, 10**9),
+               "global_rng": _rlegacy(algo["global_rng"], "algo.global_rng"),
+               "x0": _rarray(start["x0"], "algo.start.x0", "float64", (d,), finite=True),
+               "randn_seed": _rint(start["randn_seed"], "algo.start.randn_seed", 0, 2**63 - 1),
+               "global0": _rlegacy(start["global_rng"], "algo.start.global_rng"),
+               "told": _rarray(algo["told"], "algo.told", "float64", (None, n), finite=True),
+               "untold_asks": _rint(algo["untold_asks"], "algo.untold_asks", 0, 1),
+               "randn_rng": _rpcg64(algo["randn_rng"], "algo.randn_rng")}
+        if np.any((out["x0"] < 0.0) | (out["x0"] > 1.0)):
+            raise StateError("algo.start.x0 is outside [0, 1]")
+        return out
+
+    def _set_algo(self, p):
+        if len(p["told"]) + p["untold_asks"] > self._iteration:
+            raise StateError(f"algo.told has {len(p['told'])} generations, more than the {self._iteration} told")
+        if p["untold_asks"] and self._n_evals < self.budget:
+            raise StateError("algo.untold_asks is 1 before the budget is used up")
+        self.n_restarts = p["n_restarts"]
+        self._global_state = p["global0"]
+        try:
+            es = self._build_es(p["x0"], p["randn_seed"])
+            for row in p["told"]:
+                with self._isolated():
+                    es.tell(es.ask(), [float(v) for v in row])
+                    es.stop()
+            for _ in range(p["untold_asks"]):
+                with self._isolated():
+                    es.ask()
+            sols = None
+            if self._pending is not None:
+                with self._isolated():
+                    sols = es.ask()
+        except Exception as exc:  # noqa: BLE001 - cma refusing a crafted history is a refused state
+            raise StateError(f"replaying its CMA-ES history failed ({type(exc).__name__}: {str(exc)[:80]})") from None
+        if sols is not None and np.clip(np.array(sols[:len(self._pending)], dtype=float), 0.0, 1.0).tobytes() != self._pending.tobytes():
+            raise StateError("replaying its CMA-ES history does not give its pending points (was it written with another cma version?)")
+        if not _same_legacy(self._global_state, p["global_rng"]) or self._randn.rng.bit_generator.state != p["randn_rng"]:
+            raise StateError("replaying its CMA-ES history does not reach its recorded generator states "
+                             "(was it written with another cma version?)")
+        self._es, self._es_pending = es, sols
+        self._start = (p["x0"], p["randn_seed"], p["global0"])
+        self._told = list(p["told"])
+        self._untold_asks = p["untold_asks"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -713,11 +976,21 @@ def make_optimizer(name, dim, popsize, budget, seed, **opts):
 
 
 def optimizer_from_state(state):
-    """A new optimizer resumed from a ``get_state()`` snapshot."""
-    name = state.get("optimizer") if isinstance(state, dict) else None
-    if name not in OPTIMIZERS:
-        raise ConfigError(f"state names unknown optimizer {name!r}; choose one of: {', '.join(sorted(OPTIMIZERS))}")
-    opt = OPTIMIZERS[name](state["dim"], state["popsize"], state["budget"], state["seed"], **state["opts"])
+    """A new optimizer resumed from a ``get_state()`` snapshot (checked as ``set_state`` does)."""
+    name = state.get("optimizer") if type(state) is dict else None
+    if type(name) is not str or name not in OPTIMIZERS:
+        raise StateError(f"it names unknown optimizer {str(name)[:40]!r}; the optimizers are {', '.join(sorted(OPTIMIZERS))}")
+    cls = OPTIMIZERS[name]
+    opts = state.get("opts")
+    if type(opts) is not dict or set(opts) != set(cls.defaults):
+        raise StateError(f"its opts are not the options of {name} ({', '.join(sorted(cls.defaults)) or 'none'})", name)
+    try:
+        _rint(state.get("dim"), "dim", 1, 10**6)
+        opt = cls(state["dim"], state["popsize"], state["budget"], state["seed"], **opts)
+    except StateError as exc:
+        raise StateError(exc.reason, name) from None
+    except (ConfigError, KeyError) as exc:
+        raise StateError(f"its header does not build a {name} optimizer ({exc})", name) from None
     opt.set_state(state)
     return opt
 
@@ -743,41 +1016,37 @@ def minimize(fun, dim, name, popsize, budget, seed, **opts):
 
 
 # --------------------------------------------------------------------------------------------
-# JSON encoding of states
+# JSON text of states
 
 
-def _encode(v):
-    if isinstance(v, np.ndarray):
-        return {"__ndarray__": base64.b64encode(np.ascontiguousarray(v).tobytes()).decode("ascii"),
-                "dtype": v.dtype.str, "shape": list(v.shape)}
-    if isinstance(v, bytes):
-        return {"__bytes__": base64.b64encode(v).decode("ascii")}
-    if isinstance(v, dict):
-        return {str(k): _encode(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_encode(x) for x in v]
-    if isinstance(v, np.generic):
-        return v.item()
-    return v
-
-
-def _decode(v):
-    if isinstance(v, dict):
-        if "__ndarray__" in v:
-            return np.frombuffer(base64.b64decode(v["__ndarray__"]), dtype=np.dtype(v["dtype"])).reshape(v["shape"]).copy()
-        if "__bytes__" in v:
-            return base64.b64decode(v["__bytes__"])
-        return {k: _decode(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_decode(x) for x in v]
-    return v
+def _no_constant(name):
+    raise StateError(f"the JSON has {name}, which a state never holds")
 
 
 def state_to_json(state):
-    """A JSON string of a ``get_state()`` dict (arrays and bytes base64-encoded, bit-exact)."""
-    return json.dumps(_encode(state))
+    """A JSON string of a ``get_state()`` dict (strict JSON: no NaN or Infinity literals; bit-exact)."""
+    return json.dumps(state, allow_nan=False, separators=(",", ":"), sort_keys=True)
 
 
 def state_from_json(text):
-    """The ``get_state()`` dict back from ``state_to_json``."""
-    return _decode(json.loads(text))
+    """The ``get_state()`` dict back from ``state_to_json`` (checked only as JSON: ``set_state``
+    checks the rest). Anything that is not such JSON text raises :class:`StateError`."""
+    if isinstance(text, (bytes, bytearray, memoryview)):
+        b = bytes(text)
+        if b[:1] == b"\x80":
+            raise StateError("it is a pickle (written by kneelab before states were JSON), which is never loaded")
+        try:
+            text = b.decode("utf-8")
+        except UnicodeDecodeError:
+            raise StateError("it is binary data, not JSON text") from None
+    if not isinstance(text, str):
+        raise StateError(f"it is {_kind(text)}, not JSON text")
+    try:
+        v = json.loads(text, parse_constant=_no_constant)
+    except StateError:
+        raise
+    except (ValueError, RecursionError) as exc:
+        raise StateError(f"it is not JSON ({str(exc).splitlines()[0][:80]})") from None
+    if type(v) is not dict:
+        raise StateError(f"its JSON is {_kind(v)}, not a table")
+    return v

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from .problem import COST_PARTS, Problem, fingerprint_diff, load_problem
-from .store import STORE_NAME, Store
+from .store import STORE_NAME, LogLock, Store, bad_state, read_fingerprint, read_log
 
 ALL = "all"
 MAX_SEEDS = 1000
@@ -54,6 +54,7 @@ def _check_counts(problem: Problem, budget, seeds):
             f"--budget {budget} is below one population of {problem.popsize} (tuning.popsize); "
             f"raise --budget to at least {problem.popsize} or lower tuning.popsize"
         )
+    return int(budget), int(seeds)
 
 
 def _make(name, problem, budget, seed):
@@ -69,31 +70,60 @@ def prepare(path, out_dir, optimizers="bat", budget=3000, seeds=5, resume=False)
     out = check_out_dir(out_dir)
     problem = load_problem(path)
     names = optimizer_names(optimizers)
-    _check_counts(problem, budget, seeds)
+    budget, seeds = _check_counts(problem, budget, seeds)
     for n in names:  # the optimizers' own checks (e.g. DE's smallest population), before anything is written
         _make(n, problem, budget, 0)
     fp = {**problem.fingerprint(), "optimizers": names, "budget": int(budget), "seeds": int(seeds)}
     store = out / STORE_NAME
-    resuming = False
-    if store.exists():
-        if not resume:
-            raise ConfigError(
-                f"{str(out)!r} already holds a tuning log ({STORE_NAME}); add --resume to continue it, or choose another --out"
-            )
+    return problem, names, fp, store, _check_store(out, fp, resume)
+
+
+def _check_store(out, fp, resume) -> bool:
+    """Whether ``out`` holds a log to resume: refused without ``resume``, or if it is not a log of
+    this problem. The log is read read-only, so a refused file is left as it was."""
+    store = out / STORE_NAME
+    if not store.exists():
+        return False
+    if not resume:
+        raise ConfigError(
+            f"{str(out)!r} already holds a tuning log ({STORE_NAME}); add --resume to continue it, or choose another --out"
+        )
+    old = read_fingerprint(store)
+    diff = fingerprint_diff(old, fp)
+    if diff:
+        detail = "; ".join(f"{k}: log {_short(old.get(k))} vs now {_short(fp.get(k))}" for k in diff)
+        raise ConfigError(f"--resume: the log in {str(out)!r} is of a different problem ({', '.join(diff)} differ: {detail}); "
+                          "rerun with the same file and options, or choose another --out")
+    return True
+
+
+def restore(problem: Problem, names, budget, seeds, store_path):
+    """The optimizers of every (optimizer, seed) and their generation counts, restored from the log
+    ``store_path`` (read-only; every state and evaluation row checked: ConfigError naming the
+    first that is not what this problem wrote)."""
+    from .optimizers import StateError, state_from_json
+
+    opts = {(n, s): _make(n, problem, budget, s) for n in names for s in range(seeds)}
+    gens = {k: 0 for k in opts}
+    states, counts = read_log(store_path, problem.space.dim)
+    for (o, s), (gen, blob) in sorted(states.items()):
+        if (o, s) not in opts:
+            raise bad_state(store_path, str(o)[:40], s, "no such optimizer and seed in this run")
+        opt = opts[(o, s)]
         try:
-            with Store(store, create=False) as s:
-                old = s.fingerprint()
-        except Exception as exc:  # noqa: BLE001 - any unreadable log is refused the same way
-            raise ConfigError(f"{str(store)!r} is not a readable tuning log ({exc}); remove it or choose another --out") from None
-        if old is None:
-            raise ConfigError(f"{str(store)!r} has no problem fingerprint; remove it or choose another --out")
-        diff = fingerprint_diff(old, fp)
-        if diff:
-            detail = "; ".join(f"{k}: log {_short(old.get(k))} vs now {_short(fp.get(k))}" for k in diff)
-            raise ConfigError(f"--resume: the log in {str(out)!r} is of a different problem ({', '.join(diff)} differ: {detail}); "
-                              "rerun with the same file and options, or choose another --out")
-        resuming = True
-    return problem, names, fp, store, resuming
+            opt.set_state(state_from_json(blob), same_settings=True)
+        except StateError as exc:
+            raise bad_state(store_path, o, s, exc.reason) from None
+        if gen != opt.iteration:
+            raise bad_state(store_path, o, s, f"its row says generation {gen}, its state {opt.iteration}")
+        gens[(o, s)] = gen
+    for key in sorted(set(counts) | set(opts), key=str):
+        n = opts[key].n_evals if key in opts else None
+        if counts.get(key, 0) != n:
+            o, s = key
+            raise ConfigError(f"{str(store_path)!r} is not a consistent tuning log ({counts.get(key, 0)} evaluations of "
+                              f"{str(o)[:40]} seed {s}, its state says {n}); remove it or choose another --out")
+    return opts, gens
 
 
 def _short(v, n=100) -> str:
@@ -111,32 +141,40 @@ def tune(path, out_dir, optimizers="bat", budget: int = 3000, seeds: int = 5, ba
     from ..backends import Backend
 
     problem, names, fp, store_path, resuming = prepare(path, out_dir, optimizers, budget, seeds, resume)
+    budget, seeds = fp["budget"], fp["seeds"]
     with Backend(backend, scheduler, workers=workers) as be:
         store_path.parent.mkdir(parents=True, exist_ok=True)
-        with Store(store_path, create=True) as store:
-            if not resuming:
-                store.set_meta(fp)
-            run_optimizers(problem, names, budget, seeds, be, store, progress)
-            evals = list(store.evals())
-        summary, files = finish(problem, names, budget, seeds, evals, be)
+        with LogLock(store_path.parent):
+            resuming = _check_store(store_path.parent, fp, resume)  # again, holding the lock
+            restored = restore(problem, names, budget, seeds, store_path) if resuming else None
+            with Store(store_path, create=True) as store:
+                if not resuming:
+                    store.set_meta(fp)
+                run_optimizers(problem, names, budget, seeds, be, store, progress, restored)
+                evals = list(store.evals())
+            summary, files = finish(problem, names, budget, seeds, evals, be)
+            _write(out_dir, files)
+    return summary
+
+
+def _write(out_dir, files):
     from .._io import Staged
 
     with Staged(out_dir) as st:
         for k, v in files.items():
             st.write(k, v)
         st.commit()
-    return summary
 
 
-def run_optimizers(problem: Problem, names, budget, seeds, backend, store, progress=False):
+def run_optimizers(problem: Problem, names, budget, seeds, backend, store, progress=False, restored=None):
     """Ask every unfinished (optimizer, seed), evaluate all their candidates in one batch, tell,
-    and log the generation in one transaction; until every optimizer has spent its budget."""
-    opts = {(n, s): _make(n, problem, budget, s) for n in names for s in range(seeds)}
-    gens = {k: 0 for k in opts}
-    for key, (gen, state) in store.states().items():
-        if key in opts:
-            opts[key].set_state(state)
-            gens[key] = gen
+    and log the generation in one transaction; until every optimizer has spent its budget.
+    ``restored``: :func:`restore`'s (optimizers, generations) to continue from (None: start)."""
+    if restored is None:
+        opts = {(n, s): _make(n, problem, budget, s) for n in names for s in range(seeds)}
+        gens = {k: 0 for k in opts}
+    else:
+        opts, gens = restored
     total = len(opts) * budget
     done0 = sum(o.n_evals for o in opts.values())
     bar = None
@@ -258,4 +296,4 @@ def _clean(v):
     return v
 
 
-__all__ = ["tune", "prepare", "optimizer_names", "run_optimizers", "finish"]
+__all__ = ["tune", "prepare", "optimizer_names", "restore", "run_optimizers", "finish"]
