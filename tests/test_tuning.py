@@ -607,3 +607,47 @@ def test_two_concurrent_resumes_one_is_refused(tmp_path):
     a.wait()
     assert b.returncode == 2 and "another kneelab tune is writing to" in b.stderr, b.stderr
     assert "IntegrityError" not in b.stderr and len(b.stderr.strip().splitlines()) == 1
+
+
+# ----------------------------------------------------------------------------- exact fingerprints
+def test_resume_refuses_bounds_that_differ_past_the_sixth_digit(tmp_path):
+    f = short_bc(tmp_path, duration=0.3, bounds="{ c1 = [1.0, 50.0], c2 = [1.0, 50.0] }")
+    tune(f, tmp_path / "o", optimizers="random", budget=10, seeds=1)
+    g = short_bc(tmp_path, duration=0.3, name="g.toml", bounds="{ c1 = [1.0, 50.00001], c2 = [1.0, 50.0] }")
+    with pytest.raises(ConfigError, match=r"bounds differ.*50\.00001"):
+        tune(g, tmp_path / "o", optimizers="random", budget=10, seeds=1, resume=True)
+    h = short_bc(tmp_path, duration=0.3, name="h.toml", bounds="{ c1 = [1.0, 50.0], c2 = [1.0, 50.0] }",
+                 cost="tracking = 1.0\ntorque_rate = 1.00000001e-4")
+    with pytest.raises(ConfigError, match=r"cost differ"):
+        tune(h, tmp_path / "o", optimizers="random", budget=10, seeds=1, resume=True)
+
+
+def _csv_problem(folder, knee_amp=30.0):
+    """A tuning scenario whose reference is a user's csv cycle in ``folder`` (a relative path)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    pct = np.arange(0.0, 101.0, 4.0)
+    ph = 2 * np.pi * pct / 100
+    rows = ["percent,hip_deg,knee_deg"] + [f"{float(p)!r},{float(20 * np.cos(a))!r},{float(30 + knee_amp * np.sin(a))!r}" for p, a in zip(pct, ph)]
+    (folder / "cycle.csv").write_text("\n".join(rows) + "\n")
+    text = short_bc(folder, duration=0.3).read_text()
+    head, rest = text.split("[reference]")
+    rest = rest[rest.index("\n[") + 1:]
+    p = folder / "bc.toml"
+    p.write_text(head + '[reference]\ntype = "csv"\npath = "cycle.csv"\nperiod = 1.0\n\n' + rest)
+    return p
+
+
+def test_resume_fingerprints_a_csv_reference_by_its_content(tmp_path):
+    f = _csv_problem(tmp_path / "a")
+    out = tmp_path / "o"
+    tune(f, out, optimizers="random", budget=20, seeds=1)
+    ref = (out / "evaluations.csv").read_bytes()
+    # an edited cycle (the same path) is another problem
+    _csv_problem(tmp_path / "a", knee_amp=31.0)
+    with pytest.raises(ConfigError, match=r"different problem \(scenarios differ"):
+        tune(f, out, optimizers="random", budget=20, seeds=1, resume=True)
+    # the same content in a moved folder is the same problem: it resumes (and there is nothing left to do)
+    _csv_problem(tmp_path / "a")
+    (tmp_path / "a").rename(tmp_path / "moved")
+    tune(tmp_path / "moved" / "bc.toml", out, optimizers="random", budget=20, seeds=1, resume=True)
+    assert (out / "evaluations.csv").read_bytes() == ref

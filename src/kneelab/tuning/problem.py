@@ -42,7 +42,7 @@ import numpy as np
 
 from ..backends import Job
 from ..errors import ConfigError
-from ..schema import _kind_of, _safe
+from ..schema import _kind_of, _safe, _short
 from .space import SearchSpace
 
 TUNING_KEYS = ("bounds", "cost", "popsize", "draws", "holdout", "holdout_draws", "diverged_cost")
@@ -53,10 +53,18 @@ DEFAULT_DIVERGED_COST = 1000.0
 MAX_DRAWS = 10_000
 
 
+def _finite(v) -> bool:
+    """A finite float (a TOML integer too large for a float is not: no OverflowError)."""
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:
+        return False
+
+
 def _int(t, key, default, low, high, where):
     v = t.get(key, default)
     if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
-        raise ConfigError(f"{where}.{key} = {_safe(v)} must be a whole number from {low} to {high}")
+        raise ConfigError(f"{where}.{key} = {_short(v)} must be a whole number from {low} to {high}")
     return v
 
 
@@ -148,18 +156,58 @@ class Problem:
 
     # ----------------------------------------------------------------- identity
     def fingerprint(self) -> dict:
-        """What defines the problem, as plain data: a resume must match it exactly."""
-        from ..config import scenario_to_toml
-
+        """What defines the problem, as plain data: a resume must match it exactly. Numbers are
+        exact (``repr``: ``50.00001`` is not ``50``), and a file a scenario reads (a csv reference's
+        ``path``) counts by its content (sha256 of its bytes), not its path, so an edited file is
+        another problem and a moved folder the same one."""
         return {
-            "scenarios": [hashlib.sha256(scenario_to_toml(sc).encode()).hexdigest()[:16] for _label, sc in self.training],
+            "scenarios": [scenario_digest(sc) for _label, sc in self.training],
             "controller": self.controller.type_name,
-            "bounds": [f"{c['name']} in [{c['low']:g}, {c['high']:g}] ({c['scale']})" for c in self.space.describe()],
-            "cost": ", ".join(f"{k} x {w:g}" for k, w in sorted(self.weights.items())),
+            "bounds": [f"{c['name']} in [{c['low']!r}, {c['high']!r}] ({c['scale']})" for c in self.space.describe()],
+            "cost": ", ".join(f"{k} x {w!r}" for k, w in sorted(self.weights.items())),
             "popsize": self.popsize,
             "draws": self.draws,
             "diverged_cost": self.diverged_cost,
         }
+
+
+def _file_digest(value) -> str | None:
+    """``"sha256:<hex>"`` of the bytes of the file ``value`` names, or None if it names none."""
+    try:
+        p = Path(value)
+        if not p.is_file():
+            return None
+        h = hashlib.sha256()
+        with open(p, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(chunk)
+    except (OSError, ValueError):
+        return None
+    return "sha256:" + h.hexdigest()
+
+
+def scenario_digest(sc) -> str:
+    """A short hash of everything the scenario ``sc`` simulates: its full TOML (every default
+    explicit, floats exact), with each file-valued key (a ``Text`` field naming a file, e.g. the csv
+    reference's ``path``) replaced by the sha256 of the file's bytes."""
+    import tomli_w
+
+    from ..config import _plain, scenario_to_dict
+    from ..schema import Text, spec_fields
+
+    d = scenario_to_dict(sc)
+    pairs = [(sc.controller, d.get("controller")), (sc.reference, d.get("reference")), (sc.sensors, d.get("sensors"))]
+    pairs += list(zip(sc.disturbances, d.get("disturbance", [])))
+    for comp, table in pairs:
+        if not isinstance(table, dict):
+            continue
+        for f in spec_fields(comp):
+            v = table.get(f.name)
+            if isinstance(f.metadata["spec"], Text) and isinstance(v, str):
+                digest = _file_digest(v)
+                if digest is not None:
+                    table[f.name] = digest
+    return hashlib.sha256(tomli_w.dumps(_plain(d)).encode()).hexdigest()[:16]
 
 
 def _draws(sc, n, offset, other_plants=False):
@@ -281,8 +329,8 @@ def load_problem(path) -> Problem:
         for k, v in cost_t.items():
             if k not in COST_PARTS:
                 raise ConfigError(f"{where}: unknown cost part tuning.cost.{_safe(k)}; the parts are {', '.join(COST_PARTS)}")
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ConfigError(f"{where}: tuning.cost.{k} = {_safe(v)} must be a finite weight >= 0")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v) or v < 0:
+                raise ConfigError(f"{where}: tuning.cost.{k} = {_short(v)} must be a finite weight >= 0")
             weights[k] = float(v)
         if not any(weights.values()):
             raise ConfigError(f"{where}: every tuning.cost weight is 0; give at least one part a weight > 0")
@@ -290,8 +338,8 @@ def load_problem(path) -> Problem:
     draws = _int(t, "draws", suite_seeds, 1, MAX_DRAWS, f"{where}: tuning")
     hdraws = _int(t, "holdout_draws", 10, 0, MAX_DRAWS, f"{where}: tuning")
     dc = t.get("diverged_cost", DEFAULT_DIVERGED_COST)
-    if isinstance(dc, bool) or not isinstance(dc, (int, float)) or not (math.isfinite(dc) and dc > 0):
-        raise ConfigError(f"{where}: tuning.diverged_cost = {_safe(dc)} must be a finite number > 0")
+    if isinstance(dc, bool) or not isinstance(dc, (int, float)) or not (_finite(dc) and dc > 0):
+        raise ConfigError(f"{where}: tuning.diverged_cost = {_short(dc)} must be a finite number > 0")
     hold = t.get("holdout", [])
     if not isinstance(hold, list) or not all(isinstance(f, str) for f in hold):
         raise ConfigError(f"{where}: tuning.holdout must be a list of scenario file names, e.g. [\"walk-fast.toml\"]")
