@@ -317,6 +317,15 @@ def test_cli_tune_all_optimizers_then_simulate_the_best(tmp_path):
     (("[tuning.cost]", "[tuning.cost]\nspeed = 1.0"), [], "unknown cost part"),
     (("popsize = 10", "popsize = 10\nbudget = 4"), [], "unknown key tuning.budget"),
     (("[tuning]", "[tuningx]"), [], "unknown key"),
+    (("c1 = [1.0, 50.0]", "c1 = [1e-300, 1e300]"), [], r"c1 = \[1e-300, 1e\+300\]: high / low overflows a float; narrow the range"),
+    (("c1 = [1.0, 50.0]", "c1 = [1.0, 1" + "0" * 400 + "]"), [], r"tuning.bounds.c1 = \[1.0, 10+….*too large for a float"),
+    (("torque = 0.0", "torque = 1" + "0" * 400), [], r"tuning.cost.torque = 10+… must be a finite weight"),
+    (("popsize = 10", "popsize = 10\ndiverged_cost = 1" + "0" * 400), [], r"tuning.diverged_cost = 10+… must be a finite number"),
+    (("popsize = 10", "popsize = 10\ndraws = 1" + "0" * 400), [], r"tuning.draws = 10+… must be a whole number from 1 to 10000"),
+    (("popsize = 10", "popsize = 10000\ndraws = 10000"), ["--budget", "10000"],
+     r"one generation would be 500000000 simulations .*more than the 1000000 one batch holds"),
+    (None, ["--budget", "3000000"], r"--budget 3000000 must be a whole number from 1 to 2000000"),
+    (None, ["--budget", "1000000", "--seeds", "3"], r"is 3000000 evaluations, more than the 2000000 a tuning keeps in memory"),
 ])
 def test_cli_bad_input_exit_2_and_nothing_written(tmp_path, edit, args, match):
     f = short_bc(tmp_path, duration=0.3)
@@ -651,3 +660,59 @@ def test_resume_fingerprints_a_csv_reference_by_its_content(tmp_path):
     (tmp_path / "a").rename(tmp_path / "moved")
     tune(tmp_path / "moved" / "bc.toml", out, optimizers="random", budget=20, seeds=1, resume=True)
     assert (out / "evaluations.csv").read_bytes() == ref
+
+
+# ----------------------------------------------------------------------------- up-front checks
+@pytest.mark.parametrize("ctrl, bounds, match", [
+    ("ImpedanceFSM", {"min_time_in_phase": [0.0, 100.0]},
+     r"min_time_in_phase = \[0.0, 100.0\]: the high end 100.0 is outside what impedance-fsm's min_time_in_phase accepts \(.*at most 10"),
+    ("ImpedanceFSM", {"stiffness2": [-1.0, 5.0]}, r"stiffness2 = .*must be >= 0"),
+    ("Backstepping", {"c1": [1e-300, 1e300]}, r"high / low overflows"),
+    ("AdaptiveBackstepping", {"initial_estimate1": [-1e308, 1e308]}, r"high - low overflows"),
+    ("AdaptiveBackstepping", {"gamma": [[0.0, 1.0], [-2.0, 1.0]]}, r"tuning.bounds.gamma = \[-2, 1\]: gamma must be >= 0"),
+])
+def test_space_refuses_bounds_outside_the_keys_own_range(ctrl, bounds, match):
+    with pytest.raises(ConfigError, match=match) as err:
+        SearchSpace(getattr(kneelab.controllers, ctrl)(), bounds)
+    assert "\n" not in str(err.value)
+
+
+def test_space_accepts_bounds_at_the_ends_of_the_keys_range():
+    sp = SearchSpace(kneelab.controllers.ImpedanceFSM(), {"min_time_in_phase": [0.0, 10.0], "stiffness": [0.0, 300.0]})
+    assert sp.dim == 5 and np.all(np.isfinite(sp.values(np.array([[0.0] * 5, [1.0] * 5]))))
+    sp = SearchSpace(kneelab.controllers.Backstepping(), {"c1": [1e-150, 1e150]})
+    assert np.all(np.isfinite(sp.values(np.array([[0.0], [0.5], [1.0]]))))
+
+
+@pytest.mark.parametrize("workers, match", [(0, "workers 0 must be a whole number from 1 to"), (2.5, "workers 2.5 must be"),
+                                            (True, "workers True must be"), (-3, "workers -3 must be")])
+def test_tune_refuses_bad_workers_at_once(tmp_path, workers, match):
+    f = short_bc(tmp_path, duration=0.3)
+    with pytest.raises(ConfigError, match=match):
+        tune(f, tmp_path / "o", optimizers="random", budget=10, seeds=1, backend="dask", workers=workers)
+    assert not (tmp_path / "o").exists()
+
+
+def test_tune_takes_numpy_integers_as_documented(tmp_path):
+    f = short_bc(tmp_path, duration=0.3)
+    a = tune(f, tmp_path / "a", optimizers="de", budget=np.int64(20), seeds=np.int32(2), workers=np.int64(1))
+    b = tune(f, tmp_path / "b", optimizers="de", budget=20, seeds=2)
+    assert type(a["budget"]) is int and type(a["seeds"]) is int
+    for name in ("evaluations.csv", "summary.json"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
+
+
+def test_a_run_that_fails_before_its_first_generation_leaves_no_log(tmp_path, monkeypatch):
+    from kneelab.tuning.problem import Problem
+
+    f = short_bc(tmp_path, duration=0.3)
+
+    def broken(self, V, backend, which="training"):
+        raise ConfigError("simulate_batch: a failure the up-front checks did not foresee")
+
+    monkeypatch.setattr(Problem, "evaluate", broken)
+    with pytest.raises(ConfigError, match="did not foresee"):
+        tune(f, tmp_path / "o", optimizers="random", budget=10, seeds=1)
+    assert not [p for p in (tmp_path / "o").iterdir() if p.name.startswith("tuning.sqlite")]
+    monkeypatch.undo()
+    tune(f, tmp_path / "o", optimizers="random", budget=10, seeds=1)  # a rerun is not blocked

@@ -12,6 +12,11 @@ An element that no bound names keeps the scenario's value. Each searched element
 coordinate u in [0, 1]: ``low + u (high - low)`` on a linear scale, ``low (high/low)^u`` on a
 log scale. The scale is chosen per bound: log when ``low > 0`` and ``high / low >= 10`` (gains
 spanning a decade or more), linear otherwise (e.g. an adaptation gain from 0).
+
+Both ends of a bound must be values the key itself accepts (its ``Spec``: ``min_time_in_phase``
+from 0 to 10 s, a positive gain above 0, ...), and the mapping must not overflow (``high / low`` on
+a log scale, ``high - low`` on a linear one): such bounds are refused when the file is read, not
+when the first generation runs.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConfigError
-from ..schema import Vector, _safe, spec_fields
+from ..schema import Vector, _safe, _short, spec_fields
 
 LOG_RATIO = 10.0  #: high/low from which a bound with low > 0 is searched on a log scale
 ON_BOUND = 0.01  #: a result within this fraction of the range of a bound is flagged "on a bound"
@@ -74,13 +79,39 @@ def element_names(ctrl) -> dict[str, tuple[str, int]]:
 def _pair(v, where):
     if (not isinstance(v, (list, tuple)) or len(v) != 2
             or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
-        raise ConfigError(f"{where} = {_safe(v)} must be [low, high], two numbers")
-    lo, hi = float(v[0]), float(v[1])
+        raise ConfigError(f"{where} = {_short(v)} must be [low, high], two numbers")
+    try:
+        lo, hi = float(v[0]), float(v[1])
+    except OverflowError:
+        raise ConfigError(f"{where} = {_short(v)} holds a number too large for a float; give finite bounds") from None
     if not (math.isfinite(lo) and math.isfinite(hi)):
-        raise ConfigError(f"{where} = {_safe(v)} must be finite")
+        raise ConfigError(f"{where} = {_short(v)} must be finite")
     if not lo < hi:
         raise ConfigError(f"{where} = [{lo:g}, {hi:g}]: low must be below high; swap them or widen the range")
     return lo, hi
+
+
+def _check_span(where, lo, hi, log):
+    """The mapping from [0, 1] must stay finite over the whole range (no overflow of high - low or high / low)."""
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        span = math.log(hi / lo) if log else hi - lo
+    if not math.isfinite(span) or span <= 0:
+        scale = "high / low" if log else "high - low"
+        raise ConfigError(f"{where} = [{lo!r}, {hi!r}]: {scale} overflows a float; narrow the range")
+
+
+def _check_ends(where, spec, fname, ctrl, index, lo, hi):
+    """Both ends must be values the controller's key accepts (its Spec's own range), as the batch
+    engine checks them per run: a bound outside it would fail mid-run."""
+    base = np.asarray(getattr(ctrl, fname), dtype=float).reshape(-1)
+    for end, v in (("low", lo), ("high", hi)):
+        row = base.copy()
+        row[index] = v
+        try:
+            spec.check_array(row[None, :], f"{ctrl.kind}.{fname}")
+        except ConfigError:
+            raise ConfigError(f"{where} = [{lo!r}, {hi!r}]: the {end} end {v!r} is outside what {ctrl.type_name}'s "
+                              f"{fname} accepts ({spec.describe()}{f' {spec.unit}' if spec.unit else ''}); give bounds within it") from None
 
 
 class SearchSpace:
@@ -125,9 +156,12 @@ class SearchSpace:
                     raise ConfigError(f"{where} = [{lo:g}, {hi:g}]: {fname} must be > 0; give a low bound above 0")
                 if getattr(spec, "nonnegative", False) and lo < 0:
                     raise ConfigError(f"{where} = [{lo:g}, {hi:g}]: {fname} must be >= 0; give a low bound of at least 0")
+                _check_ends(where, spec, fname, ctrl, i, lo, hi)
+                log = lo > 0 and hi / lo >= LOG_RATIO
+                _check_span(where, lo, hi, log)
                 taken[(fname, i)] = key
                 label = name if name != fname else (f"{fname}{i + 1}" if spec.size > 1 else fname)
-                coords.append(Coordinate(label, fname, i, lo, hi, lo > 0 and hi / lo >= LOG_RATIO))
+                coords.append(Coordinate(label, fname, i, lo, hi, log))
         self.coords = tuple(coords)
         self.names = tuple(c.name for c in coords)
         self.dim = len(coords)

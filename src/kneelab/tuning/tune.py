@@ -17,12 +17,16 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from ..schema import _short
 from .problem import COST_PARTS, Problem, fingerprint_diff, load_problem
 from .store import STORE_NAME, LogLock, Store, bad_state, read_fingerprint, read_log
 
 ALL = "all"
 MAX_SEEDS = 1000
-MAX_BUDGET = 10_000_000
+MAX_EVALUATIONS = 2_000_000  #: evaluations of one tuning (every one is kept in memory for the report)
+MAX_BUDGET = MAX_EVALUATIONS
+MAX_GENERATION_RUNS = 1_000_000  #: simulations in one batch call (a generation, or the report's held-out runs)
+MAX_WORKERS = 1024
 
 
 def optimizer_names(spec) -> list[str]:
@@ -45,16 +49,46 @@ def optimizer_names(spec) -> list[str]:
     return names
 
 
+def _whole(flag, v, lo, hi) -> int:
+    """``v`` as an int if it is a whole number (int or numpy integer) from lo to hi, else ConfigError."""
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
+        shown = repr(v) if isinstance(v, (int, np.integer)) else _short(v)
+        raise ConfigError(f"{flag} {shown if len(shown) <= 40 else shown[:40] + '…'} must be a whole number from {lo} to {hi}")
+    return int(v)
+
+
 def _check_counts(problem: Problem, budget, seeds):
-    for flag, v, lo, hi in (("--budget", budget, 1, MAX_BUDGET), ("--seeds", seeds, 1, MAX_SEEDS)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
-            raise ConfigError(f"{flag} {v!r} must be a whole number from {lo} to {hi}")
+    budget = _whole("--budget", budget, 1, MAX_BUDGET)
+    seeds = _whole("--seeds", seeds, 1, MAX_SEEDS)
     if budget < problem.popsize:
         raise ConfigError(
             f"--budget {budget} is below one population of {problem.popsize} (tuning.popsize); "
             f"raise --budget to at least {problem.popsize} or lower tuning.popsize"
         )
-    return int(budget), int(seeds)
+    return budget, seeds
+
+
+def _check_sizes(problem: Problem, names, budget, seeds):
+    """Refuse up front what cannot fit: too many evaluations in all, or too many simulations in one
+    batch (a generation of every optimizer and seed, or the report's held-out runs)."""
+    total = budget * seeds * len(names)
+    if total > MAX_EVALUATIONS:
+        raise ConfigError(f"--budget {budget} x --seeds {seeds} x {len(names)} optimizer(s) is {total} evaluations, more than "
+                          f"the {MAX_EVALUATIONS} a tuning keeps in memory for its report; lower --budget or --seeds, or tune fewer optimizers")
+    runs = problem.n_runs("training")
+    gen = len(names) * seeds * problem.popsize * runs
+    if gen > MAX_GENERATION_RUNS:
+        raise ConfigError(f"one generation would be {gen} simulations (tuning.popsize {problem.popsize} x {runs} runs per evaluation "
+                          f"(tuning.draws x scenarios) x {seeds} seed(s) x {len(names)} optimizer(s)), more than the "
+                          f"{MAX_GENERATION_RUNS} one batch holds in memory; lower tuning.popsize, tuning.draws or --seeds")
+    hold = 2 * problem.n_runs("holdout")
+    if hold > MAX_GENERATION_RUNS:
+        raise ConfigError(f"the report's held-out batch would be {hold} simulations, more than the {MAX_GENERATION_RUNS} one batch "
+                          "holds in memory; lower tuning.holdout_draws or give fewer holdout files")
+
+
+def _check_workers(workers) -> int:
+    return _whole("workers", workers, 1, MAX_WORKERS)
 
 
 def _make(name, problem, budget, seed):
@@ -71,6 +105,7 @@ def prepare(path, out_dir, optimizers="bat", budget=3000, seeds=5, resume=False)
     problem = load_problem(path)
     names = optimizer_names(optimizers)
     budget, seeds = _check_counts(problem, budget, seeds)
+    _check_sizes(problem, names, budget, seeds)
     for n in names:  # the optimizers' own checks (e.g. DE's smallest population), before anything is written
         _make(n, problem, budget, 0)
     fp = {**problem.fingerprint(), "optimizers": names, "budget": int(budget), "seeds": int(seeds)}
@@ -136,10 +171,14 @@ def tune(path, out_dir, optimizers="bat", budget: int = 3000, seeds: int = 5, ba
     """Tune the controller of the scenario/suite file ``path``; write the outputs into ``out_dir``.
 
     Returns the summary (also ``summary.json``). Interrupt it at any time: ``resume=True`` continues
-    from ``out_dir/tuning.sqlite`` to the same result, bit for bit.
+    from ``out_dir/tuning.sqlite`` to the same result, bit for bit. ``budget``, ``seeds`` and
+    ``workers`` (the dask ``LocalCluster``'s processes, >= 1) are whole numbers: ``int`` or a numpy
+    integer. Everything is checked before anything is written; while it runs it holds
+    ``out_dir/tuning.lock``, and a second ``tune`` into the same folder is refused.
     """
     from ..backends import Backend
 
+    workers = _check_workers(workers)
     problem, names, fp, store_path, resuming = prepare(path, out_dir, optimizers, budget, seeds, resume)
     budget, seeds = fp["budget"], fp["seeds"]
     with Backend(backend, scheduler, workers=workers) as be:
@@ -147,14 +186,30 @@ def tune(path, out_dir, optimizers="bat", budget: int = 3000, seeds: int = 5, ba
         with LogLock(store_path.parent):
             resuming = _check_store(store_path.parent, fp, resume)  # again, holding the lock
             restored = restore(problem, names, budget, seeds, store_path) if resuming else None
-            with Store(store_path, create=True) as store:
+            try:
+                with Store(store_path, create=True) as store:
+                    if not resuming:
+                        store.set_meta(fp)
+                    run_optimizers(problem, names, budget, seeds, be, store, progress, restored)
+                    evals = list(store.evals())
+            except Exception:
                 if not resuming:
-                    store.set_meta(fp)
-                run_optimizers(problem, names, budget, seeds, be, store, progress, restored)
-                evals = list(store.evals())
+                    _remove_if_empty(store_path)  # a new log without one generation would only block a rerun
+                raise
             summary, files = finish(problem, names, budget, seeds, evals, be)
             _write(out_dir, files)
     return summary
+
+
+def _remove_if_empty(store_path):
+    try:
+        with Store(store_path, create=False) as s:
+            empty = s.count() == 0
+    except Exception:  # noqa: BLE001 - leave a log that cannot even be counted as it is
+        return
+    if empty:
+        for suffix in ("", "-wal", "-shm"):
+            Path(str(store_path) + suffix).unlink(missing_ok=True)
 
 
 def _write(out_dir, files):
