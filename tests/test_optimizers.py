@@ -159,6 +159,58 @@ def test_gwo_two_improvements_in_one_generation_rank_properly():
     assert np.array_equal(opt.leader_x, np.stack([X1[1], X1[0], X0[0]]))
 
 
+def test_gwo_step_is_the_papers_update_on_a_seeded_step():
+    """One move recomputed wolf by wolf from the paper's equations (3.1)-(3.7), with the same
+    random numbers (drawn in the optimizer's documented order: r1 for the three leaders, then r2):
+    A = 2 a r1 - a, C = 2 r2, D = |C X_p - X|, X_j = X_p - A D, X(t+1) = (X_1 + X_2 + X_3) / 3."""
+    opt = GreyWolf(3, 6, 60, seed=4)
+    X0 = opt.ask()
+    opt.tell(X0, sphere3(X0))
+    X1 = opt.ask()
+    opt.tell(X1, sphere3(X1) + 0.05)
+    a = opt.a
+    assert 0 < a < 2
+    rng = np.random.default_rng()
+    rng.bit_generator.state = opt.rng.bit_generator.state
+    r1 = rng.random((3, 6, 3))
+    r2 = rng.random((3, 6, 3))
+    expect = np.empty((6, 3))
+    for i in range(6):
+        moves = []
+        for j in range(3):
+            L = opt.leader_x[j]
+            A = 2.0 * a * r1[j, i] - a
+            C = 2.0 * r2[j, i]
+            D = np.abs(C * L - opt.positions[i])
+            moves.append(L - A * D)
+        expect[i] = np.clip((moves[0] + moves[1] + moves[2]) / 3.0, 0.0, 1.0)
+    got = opt.ask()
+    assert np.allclose(got, expect, rtol=0, atol=1e-15)
+
+
+def test_gwo_c_is_uniform_on_0_2():
+    """Draw-order free: every leader at 0.5, every wolf at 0 and a = 0.5, so each coordinate moves to
+    0.5 - mean_j(A_j C_j) / 2 with A ~ U(-a, a) and C ~ U(0, 2) independent: mean 0.5 and variance
+    (1/3) (1/4) (a^2/3) E[C^2], E[C^2] = 4/3 (C = r2 would give 1/3, a quarter of it)."""
+    n, d = 400, 50
+    opt = GreyWolf(d, n, 4 * n, seed=11)  # T = 4 generations: a = 2 - 2 * 3/4 = 0.5 at t = 3
+    state = opt.get_state()
+    state.update(iteration=3, n_evals=3 * n, best_x={"dtype": "float64", "shape": [d], "data": [0.5] * d}, best_f=0.0)
+    state["algo"]["positions"]["data"] = [0.0] * (n * d)
+    state["algo"]["leader_x"]["data"] = [0.5] * (3 * d)
+    state["algo"]["leader_f"]["data"] = [0.0, 0.0, 0.0]
+    state["algo"]["leader_set"]["data"] = [True, True, True]
+    opt.set_state(state)
+    assert opt.a == 0.5
+    X = opt.ask()
+    assert np.all((X > 0.0) & (X < 1.0))  # nothing clipped
+    expected = (1 / 3) * 0.25 * (0.5**2 / 3) * (4 / 3)
+    assert abs(X.mean() - 0.5) < 0.01
+    assert X.var() == pytest.approx(expected, rel=0.1)
+    dev = np.abs(X - 0.5).max()
+    assert 0.25 < dev <= 0.5 * 2.0 * 0.5  # |A C| / 2 <= a * 2 / 2; above a * 1 / 2 only if C exceeds 1
+
+
 # ---------------------------------------------------------------------------------------------
 # bat
 
