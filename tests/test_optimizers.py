@@ -631,3 +631,50 @@ def test_cmaes_history_that_does_not_replay_is_refused():
     told[:6] = told[:6][::-1]  # the first generation's ranking reversed: another search path
     with pytest.raises(StateError, match="replaying its CMA-ES history does not"):
         make_optimizer("cmaes", 3, 6, 120, 2).set_state(state)
+
+
+def _leaves(v, path=()):
+    """Every (path, value) of a JSON value's leaves and containers."""
+    yield path, v
+    if isinstance(v, dict):
+        for k, x in v.items():
+            yield from _leaves(x, (*path, k))
+    elif isinstance(v, list):
+        for i, x in enumerate(v[:4]):
+            yield from _leaves(x, (*path, i))
+
+
+_JSON = st.recursive(st.none() | st.booleans() | st.integers(min_value=-(2**130), max_value=2**130) | st.floats()
+                     | st.text(max_size=8) | st.sampled_from(["inf", "-inf", "nan", "float64", "bool", "PCG64"]),
+                     lambda c: st.lists(c, max_size=4) | st.dictionaries(st.text(max_size=6), c, max_size=3), max_leaves=8)
+
+
+@settings(max_examples=150, deadline=None)
+@given(name=st.sampled_from(NAMES), tells=st.integers(0, 4), pick=st.integers(0, 10**6), value=_JSON)
+def test_any_edit_of_a_state_is_refused_as_a_state_error_or_resumes(name, tells, pick, value):
+    """One leaf (or table) of a valid state replaced by any JSON value: set_state raises StateError
+    (leaving the optimizer as it was) or accepts it, and then the optimizer still runs; nothing else."""
+    import copy as _copy
+
+    opt = make_optimizer(name, 2, 5, 40, 1)
+    for _ in range(tells):
+        X = opt.ask()
+        opt.tell(X, sphere3(X))
+    state = opt.get_state()
+    paths = [p for p, _ in _leaves(state) if p]
+    path = paths[pick % len(paths)]
+    bad = _copy.deepcopy(state)
+    node = bad
+    for k in path[:-1]:
+        node = node[k]
+    node[path[-1]] = value
+    target = make_optimizer(name, 2, 5, 40, 2)
+    before = state_to_json(target.get_state())
+    try:
+        target.set_state(bad)
+    except StateError:
+        assert state_to_json(target.get_state()) == before
+        return
+    while not target.done:
+        X = target.ask()
+        target.tell(X, sphere3(X))
