@@ -685,7 +685,9 @@ def test_space_accepts_bounds_at_the_ends_of_the_keys_range():
 
 
 @pytest.mark.parametrize("workers, match", [(0, "workers 0 must be a whole number from 1 to"), (2.5, "workers 2.5 must be"),
-                                            (True, "workers True must be"), (-3, "workers -3 must be")])
+                                            (True, "workers True must be"), (-3, "workers -3 must be"),
+                                            (None, "workers None must be"), ("8", "workers '8' must be"),
+                                            (object(), "workers <object object at .*> must be")])
 def test_tune_refuses_bad_workers_at_once(tmp_path, workers, match):
     f = short_bc(tmp_path, duration=0.3)
     with pytest.raises(ConfigError, match=match):

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
-from ..schema import _short
+from ..schema import _short as _shown
 from .problem import COST_PARTS, Problem, fingerprint_diff, load_problem
 from .store import STORE_NAME, LogLock, Store, bad_state, read_fingerprint, read_log
 
@@ -52,7 +52,7 @@ def optimizer_names(spec) -> list[str]:
 def _whole(flag, v, lo, hi) -> int:
     """``v`` as an int if it is a whole number (int or numpy integer) from lo to hi, else ConfigError."""
     if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
-        shown = repr(v) if isinstance(v, (int, np.integer)) else _short(v)
+        shown = repr(v) if isinstance(v, (int, np.integer)) else _shown(v)
         raise ConfigError(f"{flag} {shown if len(shown) <= 40 else shown[:40] + '…'} must be a whole number from {lo} to {hi}")
     return int(v)
 
