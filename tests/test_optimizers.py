@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from kneelab.errors import ConfigError
 from kneelab.tuning import (
     OPTIMIZERS,
+    StateError,
     BatAlgorithm,
     GreyWolf,
     make_optimizer,
@@ -156,6 +157,58 @@ def test_gwo_two_improvements_in_one_generation_rank_properly():
     opt.tell(X1, np.array([2.0, 1.0, 9.0, 9.0]))
     assert list(opt.leader_f) == [1.0, 2.0, 5.0]
     assert np.array_equal(opt.leader_x, np.stack([X1[1], X1[0], X0[0]]))
+
+
+def test_gwo_step_is_the_papers_update_on_a_seeded_step():
+    """One move recomputed wolf by wolf from the paper's equations (3.1)-(3.7), with the same
+    random numbers (drawn in the optimizer's documented order: r1 for the three leaders, then r2):
+    A = 2 a r1 - a, C = 2 r2, D = |C X_p - X|, X_j = X_p - A D, X(t+1) = (X_1 + X_2 + X_3) / 3."""
+    opt = GreyWolf(3, 6, 60, seed=4)
+    X0 = opt.ask()
+    opt.tell(X0, sphere3(X0))
+    X1 = opt.ask()
+    opt.tell(X1, sphere3(X1) + 0.05)
+    a = opt.a
+    assert 0 < a < 2
+    rng = np.random.default_rng()
+    rng.bit_generator.state = opt.rng.bit_generator.state
+    r1 = rng.random((3, 6, 3))
+    r2 = rng.random((3, 6, 3))
+    expect = np.empty((6, 3))
+    for i in range(6):
+        moves = []
+        for j in range(3):
+            L = opt.leader_x[j]
+            A = 2.0 * a * r1[j, i] - a
+            C = 2.0 * r2[j, i]
+            D = np.abs(C * L - opt.positions[i])
+            moves.append(L - A * D)
+        expect[i] = np.clip((moves[0] + moves[1] + moves[2]) / 3.0, 0.0, 1.0)
+    got = opt.ask()
+    assert np.allclose(got, expect, rtol=0, atol=1e-15)
+
+
+def test_gwo_c_is_uniform_on_0_2():
+    """Draw-order free: every leader at 0.5, every wolf at 0 and a = 0.5, so each coordinate moves to
+    0.5 - mean_j(A_j C_j) / 2 with A ~ U(-a, a) and C ~ U(0, 2) independent: mean 0.5 and variance
+    (1/3) (1/4) (a^2/3) E[C^2], E[C^2] = 4/3 (C = r2 would give 1/3, a quarter of it)."""
+    n, d = 400, 50
+    opt = GreyWolf(d, n, 4 * n, seed=11)  # T = 4 generations: a = 2 - 2 * 3/4 = 0.5 at t = 3
+    state = opt.get_state()
+    state.update(iteration=3, n_evals=3 * n, best_x={"dtype": "float64", "shape": [d], "data": [0.5] * d}, best_f=0.0)
+    state["algo"]["positions"]["data"] = [0.0] * (n * d)
+    state["algo"]["leader_x"]["data"] = [0.5] * (3 * d)
+    state["algo"]["leader_f"]["data"] = [0.0, 0.0, 0.0]
+    state["algo"]["leader_set"]["data"] = [True, True, True]
+    opt.set_state(state)
+    assert opt.a == 0.5
+    X = opt.ask()
+    assert np.all((X > 0.0) & (X < 1.0))  # nothing clipped
+    expected = (1 / 3) * 0.25 * (0.5**2 / 3) * (4 / 3)
+    assert abs(X.mean() - 0.5) < 0.01
+    assert X.var() == pytest.approx(expected, rel=0.1)
+    dev = np.abs(X - 0.5).max()
+    assert 0.25 < dev <= 0.5 * 2.0 * 0.5  # |A C| / 2 <= a * 2 / 2; above a * 1 / 2 only if C exceeds 1
 
 
 # ---------------------------------------------------------------------------------------------
@@ -484,3 +537,144 @@ def test_minimize_history(name):
 def test_minimize_rejects_wrong_cost_shape():
     with pytest.raises(ConfigError, match="shape"):
         minimize(lambda X: np.zeros((X.shape[0], 1)), 2, "de", 6, 30, 0)
+
+
+# ---------------------------------------------------------------------------------------------
+# states are JSON and untrusted
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_state_is_strict_json_and_resumes_bit_identically_after_every_tell(name):
+    import json
+
+    dim, pop, budget, seed = 3, 10, 95, 4
+    ref_asks = []
+    run(make_optimizer(name, dim, pop, budget, seed), nasty, ref_asks)
+    opt = make_optimizer(name, dim, pop, budget, seed)
+    for k in range(len(ref_asks)):
+        text = state_to_json(opt.get_state())
+        assert json.loads(text) == opt.get_state()  # plain JSON: no pickle, no NaN/Infinity literals
+        fresh = make_optimizer(name, dim, pop, budget, seed=99)
+        fresh.set_state(state_from_json(text))
+        assert state_to_json(fresh.get_state()) == text
+        X = fresh.ask()
+        assert X.tobytes() == ref_asks[k].tobytes(), k
+        Y = opt.ask()
+        opt.tell(Y, nasty(Y))
+    text = state_to_json(opt.get_state())
+    fresh = make_optimizer(name, dim, pop, budget, seed=99)
+    fresh.set_state(state_from_json(text))
+    assert fresh.done and fresh.best_x.tobytes() == opt.best_x.tobytes() and state_to_json(fresh.get_state()) == text
+
+
+def test_cmaes_resumes_across_restarts():
+    """A flat cost makes cma stop every few generations: the state after restarts replays only the
+    current strategy's history and resumes to the same asks."""
+    flat = lambda X: np.ones(X.shape[0])  # noqa: E731
+    ref_asks, ref = [], make_optimizer("cmaes", 2, 6, 300, 1)
+    run(ref, flat, ref_asks)
+    assert ref.n_restarts >= 3
+    opt = make_optimizer("cmaes", 2, 6, 300, 1)
+    restarts_seen = set()
+    for k in range(len(ref_asks)):
+        state = state_from_json(state_to_json(opt.get_state()))
+        restarts_seen.add(state["algo"]["n_restarts"])
+        assert state["algo"]["told"]["shape"][0] <= k
+        fresh = make_optimizer("cmaes", 2, 6, 300, 5)
+        fresh.set_state(state)
+        assert fresh.ask().tobytes() == ref_asks[k].tobytes(), k
+        X = opt.ask()
+        opt.tell(X, flat(X))
+    assert len(restarts_seen) >= 3
+
+
+def test_state_from_json_refuses_a_pickle_without_loading_it(tmp_path):
+    import os
+
+    class Boom:
+        def __reduce__(self):
+            return (os.system, (f"touch {tmp_path / 'marker'}",))
+
+    with pytest.raises(StateError, match="it is a pickle"):
+        state_from_json(pickle.dumps(Boom()))
+    with pytest.raises(StateError, match="not JSON"):
+        state_from_json("{'a': 1}")
+    with pytest.raises(StateError, match="NaN"):
+        state_from_json('{"a": NaN}')
+    assert not (tmp_path / "marker").exists()
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_a_refused_state_leaves_the_optimizer_as_it_was(name):
+    opt = make_optimizer(name, 2, 6, 60, 3)
+    X = opt.ask()
+    opt.tell(X, sphere3(X))
+    good = opt.get_state()
+    target = make_optimizer(name, 2, 6, 60, 8)
+    before = state_to_json(target.get_state())
+    for bad in ({**good, "best_f": "1e3"}, {**good, "iteration": True}, {**good, "rng": {"bit_generator": "MT19937"}},
+                {**good, "opts": {**good["opts"], "nope": 1}}, {**good, "format": 1}, {**good, "algo": []}, [good]):
+        with pytest.raises(StateError) as err:
+            target.set_state(bad)
+        assert isinstance(err.value, ConfigError) and "\n" not in str(err.value)
+        assert state_to_json(target.get_state()) == before
+
+
+def test_cmaes_history_that_does_not_replay_is_refused():
+    opt = make_optimizer("cmaes", 3, 6, 120, 2)
+    for _ in range(4):
+        X = opt.ask()
+        opt.tell(X, sphere3(X))
+    opt.ask()
+    state = opt.get_state()
+    told = state["algo"]["told"]["data"]
+    told[:6] = told[:6][::-1]  # the first generation's ranking reversed: another search path
+    with pytest.raises(StateError, match="replaying its CMA-ES history does not"):
+        make_optimizer("cmaes", 3, 6, 120, 2).set_state(state)
+
+
+def _leaves(v, path=()):
+    """Every (path, value) of a JSON value's leaves and containers."""
+    yield path, v
+    if isinstance(v, dict):
+        for k, x in v.items():
+            yield from _leaves(x, (*path, k))
+    elif isinstance(v, list):
+        for i, x in enumerate(v[:4]):
+            yield from _leaves(x, (*path, i))
+
+
+_JSON = st.recursive(st.none() | st.booleans() | st.integers(min_value=-(2**130), max_value=2**130) | st.floats()
+                     | st.text(max_size=8) | st.sampled_from(["inf", "-inf", "nan", "float64", "bool", "PCG64"]),
+                     lambda c: st.lists(c, max_size=4) | st.dictionaries(st.text(max_size=6), c, max_size=3), max_leaves=8)
+
+
+@settings(max_examples=150, deadline=None)
+@given(name=st.sampled_from(NAMES), tells=st.integers(0, 4), pick=st.integers(0, 10**6), value=_JSON)
+def test_any_edit_of_a_state_is_refused_as_a_state_error_or_resumes(name, tells, pick, value):
+    """One leaf (or table) of a valid state replaced by any JSON value: set_state raises StateError
+    (leaving the optimizer as it was) or accepts it, and then the optimizer still runs; nothing else."""
+    import copy as _copy
+
+    opt = make_optimizer(name, 2, 5, 40, 1)
+    for _ in range(tells):
+        X = opt.ask()
+        opt.tell(X, sphere3(X))
+    state = opt.get_state()
+    paths = [p for p, _ in _leaves(state) if p]
+    path = paths[pick % len(paths)]
+    bad = _copy.deepcopy(state)
+    node = bad
+    for k in path[:-1]:
+        node = node[k]
+    node[path[-1]] = value
+    target = make_optimizer(name, 2, 5, 40, 2)
+    before = state_to_json(target.get_state())
+    try:
+        target.set_state(bad)
+    except StateError:
+        assert state_to_json(target.get_state()) == before
+        return
+    while not target.done:
+        X = target.ask()
+        target.tell(X, sphere3(X))

@@ -17,12 +17,16 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from ..schema import _short as _shown
 from .problem import COST_PARTS, Problem, fingerprint_diff, load_problem
-from .store import STORE_NAME, Store
+from .store import STORE_NAME, LogLock, Store, bad_state, read_fingerprint, read_log
 
 ALL = "all"
 MAX_SEEDS = 1000
-MAX_BUDGET = 10_000_000
+MAX_EVALUATIONS = 2_000_000  #: evaluations of one tuning (every one is kept in memory for the report)
+MAX_BUDGET = MAX_EVALUATIONS
+MAX_GENERATION_RUNS = 1_000_000  #: simulations in one batch call (a generation, or the report's held-out runs)
+MAX_WORKERS = 1024
 
 
 def optimizer_names(spec) -> list[str]:
@@ -45,15 +49,46 @@ def optimizer_names(spec) -> list[str]:
     return names
 
 
+def _whole(flag, v, lo, hi) -> int:
+    """``v`` as an int if it is a whole number (int or numpy integer) from lo to hi, else ConfigError."""
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
+        shown = repr(v) if isinstance(v, (int, np.integer)) else _shown(v)
+        raise ConfigError(f"{flag} {shown if len(shown) <= 40 else shown[:40] + '…'} must be a whole number from {lo} to {hi}")
+    return int(v)
+
+
 def _check_counts(problem: Problem, budget, seeds):
-    for flag, v, lo, hi in (("--budget", budget, 1, MAX_BUDGET), ("--seeds", seeds, 1, MAX_SEEDS)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
-            raise ConfigError(f"{flag} {v!r} must be a whole number from {lo} to {hi}")
+    budget = _whole("--budget", budget, 1, MAX_BUDGET)
+    seeds = _whole("--seeds", seeds, 1, MAX_SEEDS)
     if budget < problem.popsize:
         raise ConfigError(
             f"--budget {budget} is below one population of {problem.popsize} (tuning.popsize); "
             f"raise --budget to at least {problem.popsize} or lower tuning.popsize"
         )
+    return budget, seeds
+
+
+def _check_sizes(problem: Problem, names, budget, seeds):
+    """Refuse up front what cannot fit: too many evaluations in all, or too many simulations in one
+    batch (a generation of every optimizer and seed, or the report's held-out runs)."""
+    total = budget * seeds * len(names)
+    if total > MAX_EVALUATIONS:
+        raise ConfigError(f"--budget {budget} x --seeds {seeds} x {len(names)} optimizer(s) is {total} evaluations, more than "
+                          f"the {MAX_EVALUATIONS} a tuning keeps in memory for its report; lower --budget or --seeds, or tune fewer optimizers")
+    runs = problem.n_runs("training")
+    gen = len(names) * seeds * problem.popsize * runs
+    if gen > MAX_GENERATION_RUNS:
+        raise ConfigError(f"one generation would be {gen} simulations (tuning.popsize {problem.popsize} x {runs} runs per evaluation "
+                          f"(tuning.draws x scenarios) x {seeds} seed(s) x {len(names)} optimizer(s)), more than the "
+                          f"{MAX_GENERATION_RUNS} one batch holds in memory; lower tuning.popsize, tuning.draws or --seeds")
+    hold = 2 * problem.n_runs("holdout")
+    if hold > MAX_GENERATION_RUNS:
+        raise ConfigError(f"the report's held-out batch would be {hold} simulations, more than the {MAX_GENERATION_RUNS} one batch "
+                          "holds in memory; lower tuning.holdout_draws or give fewer holdout files")
+
+
+def _check_workers(workers) -> int:
+    return _whole("workers", workers, 1, MAX_WORKERS)
 
 
 def _make(name, problem, budget, seed):
@@ -69,31 +104,61 @@ def prepare(path, out_dir, optimizers="bat", budget=3000, seeds=5, resume=False)
     out = check_out_dir(out_dir)
     problem = load_problem(path)
     names = optimizer_names(optimizers)
-    _check_counts(problem, budget, seeds)
+    budget, seeds = _check_counts(problem, budget, seeds)
+    _check_sizes(problem, names, budget, seeds)
     for n in names:  # the optimizers' own checks (e.g. DE's smallest population), before anything is written
         _make(n, problem, budget, 0)
     fp = {**problem.fingerprint(), "optimizers": names, "budget": int(budget), "seeds": int(seeds)}
     store = out / STORE_NAME
-    resuming = False
-    if store.exists():
-        if not resume:
-            raise ConfigError(
-                f"{str(out)!r} already holds a tuning log ({STORE_NAME}); add --resume to continue it, or choose another --out"
-            )
+    return problem, names, fp, store, _check_store(out, fp, resume)
+
+
+def _check_store(out, fp, resume) -> bool:
+    """Whether ``out`` holds a log to resume: refused without ``resume``, or if it is not a log of
+    this problem. The log is read read-only, so a refused file is left as it was."""
+    store = out / STORE_NAME
+    if not store.exists():
+        return False
+    if not resume:
+        raise ConfigError(
+            f"{str(out)!r} already holds a tuning log ({STORE_NAME}); add --resume to continue it, or choose another --out"
+        )
+    old = read_fingerprint(store)
+    diff = fingerprint_diff(old, fp)
+    if diff:
+        detail = "; ".join(f"{k}: log {_short(old.get(k))} vs now {_short(fp.get(k))}" for k in diff)
+        raise ConfigError(f"--resume: the log in {str(out)!r} is of a different problem ({', '.join(diff)} differ: {detail}); "
+                          "rerun with the same file and options, or choose another --out")
+    return True
+
+
+def restore(problem: Problem, names, budget, seeds, store_path):
+    """The optimizers of every (optimizer, seed) and their generation counts, restored from the log
+    ``store_path`` (read-only; every state and evaluation row checked: ConfigError naming the
+    first that is not what this problem wrote)."""
+    from .optimizers import StateError, state_from_json
+
+    opts = {(n, s): _make(n, problem, budget, s) for n in names for s in range(seeds)}
+    gens = {k: 0 for k in opts}
+    states, counts = read_log(store_path, problem.space.dim)
+    for (o, s), (gen, blob) in sorted(states.items()):
+        if (o, s) not in opts:
+            raise bad_state(store_path, str(o)[:40], s, "no such optimizer and seed in this run")
+        opt = opts[(o, s)]
         try:
-            with Store(store, create=False) as s:
-                old = s.fingerprint()
-        except Exception as exc:  # noqa: BLE001 - any unreadable log is refused the same way
-            raise ConfigError(f"{str(store)!r} is not a readable tuning log ({exc}); remove it or choose another --out") from None
-        if old is None:
-            raise ConfigError(f"{str(store)!r} has no problem fingerprint; remove it or choose another --out")
-        diff = fingerprint_diff(old, fp)
-        if diff:
-            detail = "; ".join(f"{k}: log {_short(old.get(k))} vs now {_short(fp.get(k))}" for k in diff)
-            raise ConfigError(f"--resume: the log in {str(out)!r} is of a different problem ({', '.join(diff)} differ: {detail}); "
-                              "rerun with the same file and options, or choose another --out")
-        resuming = True
-    return problem, names, fp, store, resuming
+            opt.set_state(state_from_json(blob), same_settings=True)
+        except StateError as exc:
+            raise bad_state(store_path, o, s, exc.reason) from None
+        if gen != opt.iteration:
+            raise bad_state(store_path, o, s, f"its row says generation {gen}, its state {opt.iteration}")
+        gens[(o, s)] = gen
+    for key in sorted(set(counts) | set(opts), key=str):
+        n = opts[key].n_evals if key in opts else None
+        if counts.get(key, 0) != n:
+            o, s = key
+            raise ConfigError(f"{str(store_path)!r} is not a consistent tuning log ({counts.get(key, 0)} evaluations of "
+                              f"{str(o)[:40]} seed {s}, its state says {n}); remove it or choose another --out")
+    return opts, gens
 
 
 def _short(v, n=100) -> str:
@@ -106,37 +171,65 @@ def tune(path, out_dir, optimizers="bat", budget: int = 3000, seeds: int = 5, ba
     """Tune the controller of the scenario/suite file ``path``; write the outputs into ``out_dir``.
 
     Returns the summary (also ``summary.json``). Interrupt it at any time: ``resume=True`` continues
-    from ``out_dir/tuning.sqlite`` to the same result, bit for bit.
+    from ``out_dir/tuning.sqlite`` to the same result, bit for bit. ``budget``, ``seeds`` and
+    ``workers`` (the dask ``LocalCluster``'s processes, >= 1) are whole numbers: ``int`` or a numpy
+    integer. Everything is checked before anything is written; while it runs it holds
+    ``out_dir/tuning.lock``, and a second ``tune`` into the same folder is refused.
     """
     from ..backends import Backend
 
+    workers = _check_workers(workers)
     problem, names, fp, store_path, resuming = prepare(path, out_dir, optimizers, budget, seeds, resume)
+    budget, seeds = fp["budget"], fp["seeds"]
     with Backend(backend, scheduler, workers=workers) as be:
         store_path.parent.mkdir(parents=True, exist_ok=True)
-        with Store(store_path, create=True) as store:
-            if not resuming:
-                store.set_meta(fp)
-            run_optimizers(problem, names, budget, seeds, be, store, progress)
-            evals = list(store.evals())
-        summary, files = finish(problem, names, budget, seeds, evals, be)
+        with LogLock(store_path.parent):
+            resuming = _check_store(store_path.parent, fp, resume)  # again, holding the lock
+            restored = restore(problem, names, budget, seeds, store_path) if resuming else None
+            try:
+                with Store(store_path, create=True) as store:
+                    if not resuming:
+                        store.set_meta(fp)
+                    run_optimizers(problem, names, budget, seeds, be, store, progress, restored)
+                    evals = list(store.evals())
+            except Exception:
+                if not resuming:
+                    _remove_if_empty(store_path)  # a new log without one generation would only block a rerun
+                raise
+            summary, files = finish(problem, names, budget, seeds, evals, be)
+            _write(out_dir, files)
+    return summary
+
+
+def _remove_if_empty(store_path):
+    try:
+        with Store(store_path, create=False) as s:
+            empty = s.count() == 0
+    except Exception:  # noqa: BLE001 - leave a log that cannot even be counted as it is
+        return
+    if empty:
+        for suffix in ("", "-wal", "-shm"):
+            Path(str(store_path) + suffix).unlink(missing_ok=True)
+
+
+def _write(out_dir, files):
     from .._io import Staged
 
     with Staged(out_dir) as st:
         for k, v in files.items():
             st.write(k, v)
         st.commit()
-    return summary
 
 
-def run_optimizers(problem: Problem, names, budget, seeds, backend, store, progress=False):
+def run_optimizers(problem: Problem, names, budget, seeds, backend, store, progress=False, restored=None):
     """Ask every unfinished (optimizer, seed), evaluate all their candidates in one batch, tell,
-    and log the generation in one transaction; until every optimizer has spent its budget."""
-    opts = {(n, s): _make(n, problem, budget, s) for n in names for s in range(seeds)}
-    gens = {k: 0 for k in opts}
-    for key, (gen, state) in store.states().items():
-        if key in opts:
-            opts[key].set_state(state)
-            gens[key] = gen
+    and log the generation in one transaction; until every optimizer has spent its budget.
+    ``restored``: :func:`restore`'s (optimizers, generations) to continue from (None: start)."""
+    if restored is None:
+        opts = {(n, s): _make(n, problem, budget, s) for n in names for s in range(seeds)}
+        gens = {k: 0 for k in opts}
+    else:
+        opts, gens = restored
     total = len(opts) * budget
     done0 = sum(o.n_evals for o in opts.values())
     bar = None
@@ -258,4 +351,4 @@ def _clean(v):
     return v
 
 
-__all__ = ["tune", "prepare", "optimizer_names", "run_optimizers", "finish"]
+__all__ = ["tune", "prepare", "optimizer_names", "restore", "run_optimizers", "finish"]
