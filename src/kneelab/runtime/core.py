@@ -75,7 +75,7 @@ class RuntimeController:
         self._pc = np.ascontiguousarray(ctrl.engine_pack(self.period), dtype=float)
         self._cs0 = np.ascontiguousarray(ctrl.initial_state(), dtype=float).ravel()
         self._pr = np.ascontiguousarray(scenario.reference.pack(), dtype=float)
-        self._sp = sup.pack(self._pc[:11], self.period)
+        self._sp = sup.pack(self._pc[:11], self.period, self.limit)
         self._mod = module_for(type(ctrl).kernel, type(scenario.reference).kernel, self.knee)
         self._tick = self._mod.tick
         self._tick_error = self._mod.tick_error

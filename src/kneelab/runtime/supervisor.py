@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from ..errors import ConfigError
 from ..model._kernels import NPACK, accel, accel_knee
 from ..schema import Component, Integer, Real, Vector, param
 
@@ -76,15 +77,38 @@ def _clip(x, lim):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _bounded(x, lim):
+    """The last operation on every torque that leaves: NaN -> 0, then within +-lim, and finite
+    even if ``lim`` is not (a packed vector written by hand)."""
+    if x != x:
+        return 0.0
+    if x > lim:
+        x = lim
+    elif x < -lim:
+        x = -lim
+    if x - x != 0.0:  # +-inf (lim infinite)
+        return 0.0
+    return x
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _damp(b, v, lim):
+    """``-b v`` within +-lim; 0 for b = 0 whatever v is (``-0 * inf`` is NaN, not 0)."""
+    if b == 0.0:
+        return 0.0
+    return _clip(-b * v, lim)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _safe(sp, v1, v2, knee):
     o1 = 0.0
     o2 = 0.0
     if not knee and math.isfinite(v1):
-        o1 = _clip(-sp[P_B1] * v1, sp[P_T1])
+        o1 = _damp(sp[P_B1], v1, sp[P_T1])
     if math.isfinite(v1) and math.isfinite(v2):
-        o2 = _clip(-sp[P_B2] * (v2 - v1), sp[P_T2])
+        o2 = _damp(sp[P_B2], v2 - v1, sp[P_T2])
     elif math.isfinite(v2) and knee:
-        o2 = _clip(-sp[P_B2] * v2, sp[P_T2])
+        o2 = _damp(sp[P_B2], v2, sp[P_T2])
     return o1, o2
 
 
@@ -159,8 +183,8 @@ def finish(sp, st, t, q1, q2, v1, v2, tau1, tau2, ctrl_ok, late, kind, joint, va
     if kind != 0 and action == HELD:  # a first stale sample: repeat the last command
         if st[S_LATCH] != 0.0:
             o1, o2 = _safe(sp, st[S_V1], st[S_V2], knee)
-            return o1, o2, 0, 0, 0.0, 0
-        return st[S_O1], st[S_O2], kind, joint, value, action
+            return _bounded(o1, sp[P_T1]), _bounded(o2, sp[P_T2]), 0, 0, 0.0, 0
+        return _bounded(st[S_O1], sp[P_T1]), _bounded(st[S_O2], sp[P_T2]), kind, joint, value, action
     logged = False
     if kind == 0 and st[S_LATCH] == 0.0:
         # 6. the controller
@@ -211,6 +235,9 @@ def finish(sp, st, t, q1, q2, v1, v2, tau1, tau2, ctrl_ok, late, kind, joint, va
         step2 = sp[P_S2] * sp[P_DT]
         o1 = 0.0 if knee else _clip(min(max(tau1, st[S_O1] - step1), st[S_O1] + step1), sp[P_T1])
         o2 = _clip(min(max(tau2, st[S_O2] - step2), st[S_O2] + step2), sp[P_T2])
+    # the output guarantee, whatever came before: finite and within the tighter torque limit
+    o1 = 0.0 if knee else _bounded(o1, sp[P_T1])
+    o2 = _bounded(o2, sp[P_T2])
     st[S_INIT] = 1.0
     if math.isfinite(t):
         st[S_T] = t
@@ -260,14 +287,19 @@ class Supervisor(Component):
     kind = "supervisor"
     type_name = "supervisor"
 
-    def pack(self, model_p: np.ndarray, control_period: float) -> np.ndarray:
-        """The kernel's parameter vector: the nominal model, then the limits (layout above)."""
+    def pack(self, model_p: np.ndarray, control_period: float, torque_limit: float = math.inf) -> np.ndarray:
+        """The kernel's parameter vector: the nominal model, then the limits (layout above).
+        ``torque_limit`` [N m] is the scenario's saturation (``[simulation] torque_limit``): the
+        kernel's torque limit per joint is the tighter of it and ``max_torque_Nm``, in every mode."""
+        lim = float(torque_limit)
+        if not lim > 0.0:
+            raise ConfigError(f"torque_limit = {torque_limit!r} must be a number > 0 [N m] (inf: no limit beyond max_torque_Nm)")
         sp = np.zeros(NSP)
         sp[:NPACK] = model_p
         sp[P_KLO:P_KHI + 1] = self.knee_limits_rad
         sp[P_TLO:P_THI + 1] = self.thigh_limits_rad
         sp[P_V1:P_V2 + 1] = self.max_velocity_rad_s
-        sp[P_T1:P_T2 + 1] = self.max_torque_Nm
+        sp[P_T1:P_T2 + 1] = np.minimum(self.max_torque_Nm, lim)
         sp[P_S1:P_S2 + 1] = self.max_torque_slew_Nm_s
         sp[P_B1:P_B2 + 1] = self.safe_damping_Nm_s_rad
         sp[P_AMAX] = self.max_acceleration_rad_s2
