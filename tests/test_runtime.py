@@ -192,11 +192,16 @@ def test_each_check_fires_and_latches_the_safe_mode(fault, expect_kind, expect_j
     if n > 1:  # the ticks before the fault: held (stale) or logged (late), not yet safe
         assert all(e[5] in (2, 3) for e in events[:-1]) and EVENT_KINDS[events[0][2]] == expect_kind
     assert s[0] != 0.0
+    after = _walk(sp, s, 5, t0=t + 10 * DT)
+    assert all(o[2] == 0 for o in after) and s[0] != 0.0
+    if expect_kind in ("nan", "spike", "drift"):
+        # the knee's own reading failed and there is no healthy redundant one: its rate is
+        # unknown, so zero knee torque (not -B2 (0 - qd1), which would follow the thigh), latched
+        assert o2 == 0.0 and after[-1][1] == 0.0
+        return
     # safe mode: passive damping of the knee's flexion rate, latched for later clean ticks
     v = (a["v1"], a["v2"]) if math.isfinite(a["v2"]) else (v1, v2)
     assert o2 == pytest.approx(float(np.clip(-4.0 * (v[1] - v[0]), -100, 100)))
-    after = _walk(sp, s, 5, t0=t + 10 * DT)
-    assert all(o[2] == 0 for o in after) and s[0] != 0.0
     assert after[-1][1] == pytest.approx(-4.0 * (0.5 - 1.0))
 
 
@@ -222,6 +227,51 @@ def test_a_stuck_encoder_is_caught_only_when_the_model_says_it_must_move():
     for k in range(500):
         out = supervise(sp, s, k * DT, 0.0, 0.0, 0.0, 0.0, math.nan, math.nan, 0.0, n2, 1, 0)
         assert out[2] == 0
+
+
+def _stuck_knee(redundant, fault="stuck"):
+    """A knee moving at 0.5 rad/s (thigh 1.0 rad/s) whose encoder freezes (its differentiated
+    velocity then reads 0) or drifts; the motor-side encoder, if any, goes on. Returns the last
+    output and the state after 10 safe-mode ticks."""
+    sp, s = _sup(stuck_ticks=10, stuck_motion_rad=0.005)
+    t0 = 50 * DT
+    for k in range(50):  # a clean walk, the motor-side encoder agreeing
+        t = k * DT
+        qa = (0.3 + t, 0.1 + 0.5 * t) if redundant else (math.nan, math.nan)
+        supervise(sp, s, t, 0.3 + t, 0.1 + 0.5 * t, 1.0, 0.5, qa[0], qa[1], 0.0, 5.0, 1, 0)
+    q2 = 0.1 + 0.5 * t0
+    fired = None
+    out = None
+    for k in range(200):
+        t = t0 + k * DT
+        true2 = 0.1 + 0.5 * t
+        r2 = q2 if fault == "stuck" else true2 + 0.3 * (t - t0)
+        v2 = 0.0 if fault == "stuck" else 0.8
+        qa = (0.3 + t, true2) if redundant else (math.nan, math.nan)
+        out = supervise(sp, s, t, 0.3 + t, r2, 1.0, v2, qa[0], qa[1], 0.0, 5.0, 1, 0)
+        if out[2] and fired is None:
+            fired = k
+        if fired is not None and k >= fired + 10:
+            break
+    from kneelab.runtime.supervisor import EVENT_KINDS
+
+    assert fired is not None and EVENT_KINDS[int(s[0])] == fault
+    return out, s
+
+
+def test_after_a_stuck_knee_encoder_the_safe_mode_damps_the_redundant_rate_not_the_stuck_one():
+    out, s = _stuck_knee(redundant=True)
+    # the true knee rate (the motor-side encoder's backward difference, 0.5 rad/s) against the
+    # thigh's 1.0: -4 (0.5 - 1.0) = 2; the stuck reading's velocity 0 would give -4 (0 - 1) = 4
+    assert out[1] == pytest.approx(-4.0 * (0.5 - 1.0), rel=1e-9)
+    # without a redundant encoder the knee's rate is unknown: zero torque, not 4
+    out, s = _stuck_knee(redundant=False)
+    assert out[1] == 0.0
+
+
+def test_after_a_drift_the_safe_mode_trusts_neither_reading_of_the_knee():
+    out, s = _stuck_knee(redundant=True, fault="drift")
+    assert out[1] == 0.0
 
 
 def test_a_first_stale_sample_is_held_not_given_to_the_controller():

@@ -203,3 +203,26 @@ def test_a_fault_object_round_trips_and_checks_its_fields():
     assert Fault(**f.to_table()) == f
     assert Fault(type="spike", time=0.5).magnitude == 0.2
     assert math.isfinite(Fault(type="nan", time=0.0).magnitude)
+
+
+def test_a_stuck_knee_encoder_is_damped_with_the_motor_side_encoders_rate():
+    """examples/faults/stuck.toml: after the knee's encoder freezes (its differentiated velocity
+    reads 0), the safe mode's knee torque is -B2 times the true knee rate, the backward difference
+    of the motor-side encoder (the simulated leg's true angle), bit for bit; the stuck reading
+    would give another torque (about -9 N m where the true rate gives about -29, in the issue)."""
+    sc = kneelab.load_scenario(FAULTS / "stuck.toml")
+    run = simulate_sil(sc)
+    first = next(e for e in run.events if e.kind == "stuck")
+    t = np.array(run.log.t)
+    x = np.array(run.log.x)
+    y = np.array(run.log.y)
+    tau = np.array(run.log.tau)
+    b2 = float(sc.supervisor.safe_damping_Nm_s_rad[1])
+    lim = min(float(sc.supervisor.max_torque_Nm[1]), sc.torque_limit)
+    k0 = int(np.searchsorted(t, first.t - 1e-12))
+    ks = np.arange(k0, min(k0 + 200, len(t)))
+    rate = (x[ks, 1] - x[ks - 1, 1]) / (t[ks] - t[ks - 1])  # the motor-side encoder's rate
+    expect = np.clip(-b2 * (rate - y[ks, 2]), -lim, lim)
+    assert np.array_equal(tau[ks, 1], expect)
+    with_stuck = np.clip(-b2 * (y[ks, 3] - y[ks, 2]), -lim, lim)  # what the frozen reading gives
+    assert np.max(np.abs(with_stuck - expect)) > 5.0  # the test can tell the two apart

@@ -26,13 +26,26 @@ or the safe mode's. Checks, in this order (the first that fires is the tick's ev
    flexion rate or the thigh's velocity beyond ``max_velocity_rad_s``.
 
 A fault latches the **safe mode** until a reset (each later kind of fault is then logged once,
-with the action "logged"): passive damping ``tau_knee = -B2 (qd2 -
-qd1)`` (and ``tau1 = -B1 qd1`` with both joints driven), within the torque limit; a joint whose
-velocity reading is not finite gets zero torque. A knee that damps rather than holds lets the
-wearer sit down instead of buckling or locking. Outside the safe mode the torque is
-slew-limited (``max_torque_slew_Nm_s`` times the control period per tick, from the last command)
-and clipped to ``max_torque_Nm``. Nothing beyond the torque limits ever leaves (tested with
-hypothesis for arbitrary controller outputs and readings).
+with the action "logged"): passive damping ``tau_knee = -B2 (qd2 - qd1)`` (and ``tau1 = -B1 qd1``
+with both joints driven), within the torque limit. The rates it damps are the joints' measured
+velocities, except for a joint whose own reading faulted (a ``nan``, ``spike``, ``stuck`` or
+``drift`` event on that joint, from then until the reset): its rate is its redundant encoder's,
+the backward difference of ``q_redundant``, when that is present and finite and the fault is not
+a drift (two readings that disagree: neither is known good); otherwise its rate is unknown. An
+unknown (or non-finite) knee rate gives zero knee torque: the only command that does not depend
+on the faulted reading and cannot push the knee (``-B2 (0 - qd1)`` would drive it along with the
+thigh). An unknown thigh rate gives ``tau1 = 0`` and, in knee-only mode, ``tau_knee = -B2 qd2``
+(the shank's own rate), zero with both joints driven. A knee that damps rather than holds lets
+the wearer sit down instead of buckling or locking. Outside the safe mode the torque is
+slew-limited (``max_torque_slew_Nm_s`` times the control period per tick, from the last command).
+
+**The output guarantee.** Every torque that leaves is finite and within the tighter of
+``max_torque_Nm`` and the scenario's ``torque_limit`` (packed with the settings, see
+:meth:`Supervisor.pack`), per joint, in every mode: the last operation on it maps NaN to 0 and
+clips. Zero damping gives zero torque whatever the velocity (``-0 * inf`` would be NaN).
+``tests/test_supervisor_props.py`` checks it with hypothesis over overflowing and non-finite
+readings and torques, zero and extreme settings and torque limits;
+``benchmarks/bench_supervisor_props.py`` runs 10,000 sequences or more.
 
 Joints are numbered as the result's columns: 1 = thigh, 2 = knee/shank.
 """
@@ -64,7 +77,10 @@ NSP = _P + 20
 # state
 S_LATCH, S_INIT, S_T, S_Q1, S_Q2, S_V1, S_V2, S_O1, S_O2 = range(9)
 S_N1, S_N2, S_PV1, S_PV2, S_D1, S_D2, S_STALE, S_MISS, S_SEEN = range(9, 18)
-NSS = 18
+# the redundant encoders: last angles, their rates (backward difference), the joints whose own
+# reading faulted (bits: 1 thigh, 2 knee) and those whose redundant reading is not trusted (a drift)
+S_QA1, S_QA2, S_RV1, S_RV2, S_FAULTED, S_DISTRUST = range(18, 24)
+NSS = 24
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -100,7 +116,17 @@ def _damp(b, v, lim):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _safe(sp, v1, v2, knee):
+def _safe(sp, st, v1, v2, knee):
+    """The safe mode's damping from the joints' rates: a joint whose own reading faulted uses its
+    redundant encoder's rate if that is healthy (present, finite, not a drift's twin), else its
+    rate is unknown (NaN): the knee then gets zero torque, not a command from the thigh alone."""
+    faulted = int(st[S_FAULTED])
+    if faulted != 0:
+        distrust = int(st[S_DISTRUST])
+        if faulted & 1:
+            v1 = math.nan if distrust & 1 else st[S_RV1]
+        if faulted & 2:
+            v2 = math.nan if distrust & 2 else st[S_RV2]
     o1 = 0.0
     o2 = 0.0
     if not knee and math.isfinite(v1):
@@ -119,6 +145,18 @@ def check_sample(sp, st, t, q1, q2, v1, v2, qa1, qa2):
     knee = sp[10] != 0.0
     init = st[S_INIT] != 0.0
     dts = t - st[S_T]
+    # the redundant encoders' rates, by backward difference over the samples that advance (NaN
+    # where a reading is absent): the safe mode's healthy reading for a joint whose own one failed
+    if not init:
+        st[S_QA1] = qa1
+        st[S_QA2] = qa2
+        st[S_RV1] = math.nan
+        st[S_RV2] = math.nan
+    elif dts > 0.0:
+        st[S_RV1] = (qa1 - st[S_QA1]) / dts
+        st[S_RV2] = (qa2 - st[S_QA2]) / dts
+        st[S_QA1] = qa1
+        st[S_QA2] = qa2
     # 1. non-finite readings
     if not (math.isfinite(q1) and math.isfinite(v1)):
         return NAN, 1, q1 if not math.isfinite(q1) else v1, 0
@@ -182,7 +220,7 @@ def finish(sp, st, t, q1, q2, v1, v2, tau1, tau2, ctrl_ok, late, kind, joint, va
     knee = sp[10] != 0.0
     if kind != 0 and action == HELD:  # a first stale sample: repeat the last command
         if st[S_LATCH] != 0.0:
-            o1, o2 = _safe(sp, st[S_V1], st[S_V2], knee)
+            o1, o2 = _safe(sp, st, st[S_V1], st[S_V2], knee)
             return _bounded(o1, sp[P_T1]), _bounded(o2, sp[P_T2]), 0, 0, 0.0, 0
         return _bounded(st[S_O1], sp[P_T1]), _bounded(st[S_O2], sp[P_T2]), kind, joint, value, action
     logged = False
@@ -215,6 +253,12 @@ def finish(sp, st, t, q1, q2, v1, v2, tau1, tau2, ctrl_ok, late, kind, joint, va
         elif not knee and abs(v1) > sp[P_V1]:
             kind, joint, value = VLIMIT, 1, v1
     action = 0
+    if joint != 0 and (kind == NAN or kind == SPIKE or kind == STUCK or kind == DRIFT):
+        # that joint's reading is not used again until a reset; after a drift neither is its twin
+        bit = 1 << (int(joint) - 1)
+        st[S_FAULTED] = float(int(st[S_FAULTED]) | bit)
+        if kind == DRIFT:
+            st[S_DISTRUST] = float(int(st[S_DISTRUST]) | bit)
     if kind != 0:
         if st[S_LATCH] == 0.0:
             st[S_LATCH] = float(kind)
@@ -229,7 +273,7 @@ def finish(sp, st, t, q1, q2, v1, v2, tau1, tau2, ctrl_ok, late, kind, joint, va
                 st[S_SEEN] = float(seen | (1 << kind))
                 action = LOGGED
     if st[S_LATCH] != 0.0:
-        o1, o2 = _safe(sp, v1, v2, knee)
+        o1, o2 = _safe(sp, st, v1, v2, knee)
     else:
         step1 = sp[P_S1] * sp[P_DT]
         step2 = sp[P_S2] * sp[P_DT]
