@@ -1,7 +1,7 @@
 """The supervisor over the walking suite: false alarms on clean walking, and detection of every
 injected fault type (software in the loop on a simulated clock).
 
-    python benchmarks/bench_faults.py [--seeds 100] [--fault-seeds 20] [--duration 9]
+    python benchmarks/bench_faults.py [--seeds 100] [--fault-seeds 20] [--duration 9] [--redundant both|on|off]
 
 The suite: the knee-only walking scenario (examples/scenarios/walk-knee-free.toml: ABC, 500 Hz,
 0.5 mrad encoder noise, 14-bit quantization, a velocity differentiated through a 40 Hz filter,
@@ -15,6 +15,10 @@ hard stops at -5 and 120 deg (``knee-stops``), behind the default supervisor.
   [2, duration - 2] s on the knee (joint 2). Printed per type: detected, the detection latency
   in ticks (max over runs) against the bound the tests use, and the knee's largest excursion
   beyond its limits after the fault (with the safe mode's passive damping only).
+* Each part runs with the motor-side encoder (``redundant_encoder = true``, the default: the
+  drift check, and the safe mode's healthy knee rate after a knee fault) and without it
+  (``false``: a stuck encoder is caught by ``stuck_ticks`` / ``stuck_motion_rad`` alone, a drift
+  not at all, and a knee fault leaves the safe mode no knee rate: zero knee torque).
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SPEEDS = ("very-slow", "slow", "free", "fast", "very-fast")
 STOPS = '\n[[disturbance]]\ntype = "knee-stops"\n'  #: the prosthesis's hard stops (docs/hardware.md)
 BOUND_TICKS = {"nan": 0, "spike": 0, "dropout": 1, "deadline-miss": 2, "controller-error": 0, "drift": 25, "stuck": 30}
+#: without the redundant encoder: a drift cannot be seen (no second reading to compare with)
+BOUND_TICKS_ALONE = dict(BOUND_TICKS, drift=None)
 
 
 def scenarios(duration):
@@ -52,17 +58,27 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=100)
     ap.add_argument("--fault-seeds", type=int, default=20)
     ap.add_argument("--duration", type=float, default=9.0)
+    ap.add_argument("--redundant", choices=("both", "on", "off"), default="both",
+                    help="with the motor-side encoder (on), without it (off), or both (default)")
     args = ap.parse_args(argv)
     if args.seeds < 0 or args.fault_seeds < 0 or args.duration < 5:
         ap.error("--seeds and --fault-seeds must be >= 0 and --duration >= 5")
-    from kneelab.runtime.faults import FAULT_TYPES, Fault
-    from kneelab.runtime.sil import simulate_sil
-
     t0 = time.perf_counter()
     scs = scenarios(args.duration)
     tick = scs["free"].control_period
     print(f"supervisor over the knee-only walking suite ({len(SPEEDS)} speeds, {args.duration:g} s, {1 / tick:g} Hz, "
           f"default supervisor); software in the loop on a simulated clock")
+    for red in {"both": (True, False), "on": (True,), "off": (False,)}[args.redundant]:
+        print(f"redundant_encoder = {'true (the motor-side encoder, the default)' if red else 'false (the joint encoder alone)'}:")
+        part({sp: sc.replace(supervisor=sc.supervisor.replace(redundant_encoder=red)) for sp, sc in scs.items()}, args, tick,
+             BOUND_TICKS if red else BOUND_TICKS_ALONE)
+    print(f"  ({time.perf_counter() - t0:.0f} s; load average {os.getloadavg()[0]:.2f})")
+
+
+def part(scs, args, tick, bounds):
+    from kneelab.runtime.faults import FAULT_TYPES, Fault
+    from kneelab.runtime.sil import simulate_sil
+
     fa = lim = runs = 0
     lim_by_speed = {}
     for sp, sc in scs.items():
@@ -101,13 +117,18 @@ def main(argv=None):
                 knee = r.q[after, 0] - r.q[after, 1]
                 beyond.append(max(0.0, float(np.max(lo - knee)), float(np.max(knee - hi))))
         worst = max(lat) if lat else float("nan")
-        ok = "ok" if det == tot and worst <= BOUND_TICKS[ft] else "MISSED"
+        bound = bounds[ft]
+        if bound is None:
+            ok = "not detectable without a second sensor" + ("" if det == 0 else f", yet {det} detected")
+            shown = f"latency max {worst:.0f} ticks ({ok})"
+        else:
+            ok = "ok" if det == tot and worst <= bound else "MISSED"
+            shown = f"latency max {worst:.0f} ticks (bound {bound}: {ok})"
         beyond = beyond or [0.0]
-        print(f"  {ft:<17} detected {det}/{tot}, latency max {worst:.0f} ticks (bound {BOUND_TICKS[ft]}: {ok}), "
+        print(f"  {ft:<17} detected {det}/{tot}, {shown}, "
               f"false alarms before it {false}; knee beyond its limits after the fault: max {max(beyond):.3f} rad, "
               f"in {sum(b > 0 for b in beyond)}/{tot} runs" + (f"; {latched} runs already in the safe mode before it, "
                                                                 "left out" if latched else ""))
-    print(f"  ({time.perf_counter() - t0:.0f} s; load average {os.getloadavg()[0]:.2f})")
 
 
 if __name__ == "__main__":

@@ -274,6 +274,18 @@ def test_after_a_drift_the_safe_mode_trusts_neither_reading_of_the_knee():
     assert out[1] == 0.0
 
 
+@pytest.mark.parametrize("redundant", [True, False])
+def test_the_redundant_encoder_setting_decides_whether_q_redundant_is_read(redundant):
+    sp, s = _sup(redundant_encoder=redundant)
+    _walk(sp, s, 50)
+    t = 50 * DT
+    q1, q2 = 0.3 + t, 0.1 + 0.5 * t
+    out = supervise(sp, s, t, q1, q2, 1.0, 0.5, q1, q2 - 0.05, 0.0, 5.0, 1, 0)  # the twins disagree by 0.05 rad
+    from kneelab.runtime.supervisor import EVENT_KINDS
+
+    assert EVENT_KINDS[out[2]] == ("drift" if redundant else "none")
+
+
 def test_a_first_stale_sample_is_held_not_given_to_the_controller():
     sc = kneelab.load_scenario(SCEN / "walk-knee-free.toml")
     ctl = RuntimeController(sc)

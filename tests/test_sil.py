@@ -226,3 +226,28 @@ def test_a_stuck_knee_encoder_is_damped_with_the_motor_side_encoders_rate():
     assert np.array_equal(tau[ks, 1], expect)
     with_stuck = np.clip(-b2 * (y[ks, 3] - y[ks, 2]), -lim, lim)  # what the frozen reading gives
     assert np.max(np.abs(with_stuck - expect)) > 5.0  # the test can tell the two apart
+
+
+def test_without_a_redundant_encoder_stuck_ticks_sets_the_detection_latency():
+    """With the motor-side encoder (the default) a stuck knee is caught by the two encoders'
+    disagreement within a few ticks, whatever stuck_ticks is; without it only the model check
+    catches it, after stuck_ticks ticks, and the safe mode then has no healthy knee rate: zero
+    knee torque."""
+    sc = kneelab.load_scenario(FAULTS / "stuck.toml")
+    tick = sc.control_period
+
+    def latency(redundant, n):
+        run = simulate_sil(sc.replace(supervisor=Supervisor(redundant_encoder=redundant, stuck_ticks=n)))
+        fm = run.fault_metrics
+        assert fm["faults_detected"] == 1 and fm["false_alarms"] == 0, run.events[:3]
+        return round(fm["detection_latency_s"][0] / tick), run
+
+    with_a, _ = latency(True, 10)
+    with_b, _ = latency(True, 40)
+    assert with_a == with_b <= 5
+    without_a, run = latency(False, 10)
+    without_b, _ = latency(False, 40)
+    assert without_a >= 9 and without_b - without_a == 30
+    first = next(e for e in run.events if e.kind == "stuck")
+    after = run.result.t >= first.t
+    assert np.all(run.result.tau[after, 1] == 0.0)

@@ -17,7 +17,10 @@ or the safe mode's. Checks, in this order (the first that fires is the tick's ev
    must have moved more than ``stuck_motion_rad``. (In knee-only mode the thigh is the wearer's:
    its model is constant velocity.)
 5. ``drift``: two measurements of one joint more than ``drift_rad`` apart; ``stuck`` when the
-   reading that disagrees has not changed since the last tick (its twin says it must move).
+   reading that disagrees has not changed since the last tick (its twin says it must move). Only
+   with ``redundant_encoder = true`` (the default) and a finite ``q_redundant``: without a second
+   encoder a stuck reading is caught by check 4 alone, after ``stuck_ticks`` ticks and
+   ``stuck_motion_rad`` of predicted motion, and a drift is not caught.
 6. ``controller-error``: the controller raised, or returned a non-finite torque.
 7. ``deadline-miss``: the watchdog reports a late tick (logged); ``deadline_misses`` in a row
    are a fault.
@@ -60,7 +63,7 @@ from numba import njit
 
 from ..errors import ConfigError
 from ..model._kernels import NPACK, accel, accel_knee
-from ..schema import Component, Integer, Real, Vector, param
+from ..schema import Component, Flag, Integer, Real, Vector, param
 
 EVENT_KINDS = ("none", "nan", "dropout", "spike", "stuck", "drift", "controller-error", "deadline-miss", "joint-limit",
                "velocity-limit")
@@ -71,8 +74,8 @@ SAFE, HELD, LOGGED = 1, 2, 3
 # packed parameters (after the nominal model, p[0:NPACK])
 _P = NPACK
 P_KLO, P_KHI, P_TLO, P_THI, P_V1, P_V2, P_T1, P_T2, P_S1, P_S2, P_B1, P_B2 = range(_P, _P + 12)
-P_AMAX, P_SPIKE, P_STUCKN, P_STUCKM, P_STALEN, P_DRIFT, P_MISSN, P_DT = range(_P + 12, _P + 20)
-NSP = _P + 20
+P_AMAX, P_SPIKE, P_STUCKN, P_STUCKM, P_STALEN, P_DRIFT, P_MISSN, P_DT, P_RED = range(_P + 12, _P + 21)
+NSP = _P + 21
 
 # state
 S_LATCH, S_INIT, S_T, S_Q1, S_Q2, S_V1, S_V2, S_O1, S_O2 = range(9)
@@ -145,6 +148,9 @@ def check_sample(sp, st, t, q1, q2, v1, v2, qa1, qa2):
     knee = sp[10] != 0.0
     init = st[S_INIT] != 0.0
     dts = t - st[S_T]
+    if sp[P_RED] == 0.0:  # redundant_encoder = false: no second reading, whatever is passed
+        qa1 = math.nan
+        qa2 = math.nan
     # the redundant encoders' rates, by backward difference over the samples that advance (NaN
     # where a reading is absent): the safe mode's healthy reading for a joint whose own one failed
     if not init:
@@ -327,6 +333,8 @@ class Supervisor(Component):
     stale_ticks: int = param(2, Integer(low=1, high=100_000), "stale samples in a row that are a dropout fault")
     drift_rad: float = param(0.02, Real(positive=True), "largest difference between two sensors of one joint [rad]")
     deadline_misses: int = param(3, Integer(low=1, high=100_000), "missed deadlines in a row that are a fault")
+    redundant_encoder: bool = param(True, Flag(), "each joint has a second angle sensor (motor-side encoder), "
+                                    "read as q_redundant (the simulated leg has one); false: q_redundant is ignored")
 
     kind = "supervisor"
     type_name = "supervisor"
@@ -354,6 +362,7 @@ class Supervisor(Component):
         sp[P_DRIFT] = self.drift_rad
         sp[P_MISSN] = self.deadline_misses
         sp[P_DT] = control_period
+        sp[P_RED] = 1.0 if self.redundant_encoder else 0.0
         return sp
 
 
