@@ -380,3 +380,117 @@ def test_knee_stops_push_the_knee_back_inside_its_range():
     free = kneelab.simulate(sc.replace(disturbances=()))
     kf = free.q[:, 0] - free.q[:, 1]
     assert kf.min() < lo - np.radians(5.0)  # without them it swings far beyond: the test can fail
+
+
+# ----------------------------------------------------------------------------- step's inputs
+def _ctl(**kw):
+    return RuntimeController(kneelab.load_scenario(SCEN / "walk-knee-free.toml"), clock=lambda: 0.0, **kw)
+
+
+@pytest.mark.parametrize("args, match", [
+    ((0.0, "12", [0.0, 0.0]), r"q = '12' must be 2 numbers"),
+    ((0.0, np.zeros(3), [0.0, 0.0]), r"q = array\(\[0., 0., 0.\]\) has 3 values"),
+    ((0.0, np.zeros((2, 1)), [0.0, 0.0]), r"has shape \(2, 1\)"),
+    ((0.0, [0.3, 0.1], [0.0, "a"]), r"qd = \[0.0, 'a'\] must be 2 real numbers"),
+    ((0.0, [True, False], [0.0, 0.0]), r"q = \[True, False\] must be 2 real numbers"),
+    ((0.0, [0.3, 0.1], [0.0, 0.0], "ab"), r"q_redundant = 'ab' must be 2 numbers"),
+    ((0.0, [0.3, 0.1], [0.0, 0.0], [1.0]), r"q_redundant = \[1.0\] has 1 values"),
+    ((0.0, 0.3, [0.0, 0.0]), r"q = 0.3 must be 2 numbers"),
+    (("0.5", [0.3, 0.1], [0.0, 0.0]), r"t = '0.5' must be a number of seconds"),
+    ((True, [0.3, 0.1], [0.0, 0.0]), r"t = True must be a number of seconds"),
+    ((math.nan, [0.3, 0.1], [0.0, 0.0]), r"t = nan must be a finite number"),
+    ((math.inf, [0.3, 0.1], [0.0, 0.0]), r"t = inf must be a finite number"),
+    ((10 ** 400, [0.3, 0.1], [0.0, 0.0]), r"too large"),
+])
+def test_step_refuses_nonsense_naming_the_value(args, match):
+    ctl = _ctl()
+    with pytest.raises(ConfigError, match=match):
+        ctl.step(*args)
+    assert ctl.events == [] and not ctl.safe_mode  # refused before the supervisor saw it
+
+
+def test_step_refuses_time_going_backwards_naming_both_times():
+    ctl = _ctl()
+    ctl.step(1.0, [0.3, 0.1], [0.0, 0.0])
+    ctl.step(1.0, [0.3, 0.1], [0.0, 0.0])  # the same time: a stale sample, the supervisor's to judge
+    assert ctl.events[-1].kind == "dropout"
+    with pytest.raises(ConfigError, match=r"t = 0.998 s is before the previous sample's t = 1.0 s"):
+        ctl.step(0.998, [0.3, 0.1], [0.0, 0.0])
+    ctl.reset()
+    ctl.step(0.0, [0.3, 0.1], [0.0, 0.0])  # a reset starts again
+
+
+def test_step_takes_the_usual_kinds_of_numbers():
+    ctl = _ctl()
+    a = ctl.step(np.float64(0.0), np.array([0.3, 0.1]), (np.float32(0.0), 0))
+    b = _ctl().step(0, [0.3, 0.1], [0.0, 0.0], np.array([0.3, 0.1]))
+    assert np.array_equal(a, b) and np.all(np.isfinite(a))
+
+
+def test_non_finite_readings_are_sensor_faults_not_input_errors():
+    ctl = _ctl()
+    tau = ctl.step(0.0, [math.nan, 0.1], [0.0, math.inf])
+    assert ctl.safe_mode and ctl.fault == "nan" and np.all(np.isfinite(tau))
+
+
+@pytest.mark.parametrize("bad", [math.nan, -0.1, math.inf, "0.5", True])
+def test_a_deadline_tolerance_that_would_disable_the_watchdog_is_refused(bad):
+    with pytest.raises(ConfigError, match="deadline_tolerance = .* must be a finite number >= 0"):
+        _ctl(deadline_tolerance=bad)
+    ctl = _ctl()
+    with pytest.raises(ConfigError, match="deadline_tolerance"):
+        ctl.tolerance = bad
+    assert ctl.tolerance == 0.5
+
+
+def _with_kernel(kernel):
+    from dataclasses import dataclass
+
+    from kneelab.controllers import Controller
+
+    @dataclass(frozen=True, eq=False)
+    class User(Controller):
+        kind = "controller"
+        type_name = "user"
+
+    User.kernel = kernel
+    sc = kneelab.load_scenario(SCEN / "walk-knee-free.toml").replace(controller=User())
+    return RuntimeController(sc, clock=lambda: 0.0)
+
+
+def test_a_kernel_that_always_raises_is_a_fault_at_the_first_tick_not_a_crash_at_construction():
+    from numba import njit
+
+    @njit
+    def always(p, s, t, y, r, Tc, lim):
+        raise ZeroDivisionError("always")
+
+    ctl = _with_kernel(always)  # the warm-up sample raised: not a crash
+    for k in range(5):
+        tau = ctl.step(k * 0.002, [0.3, 0.1], [0.0, 0.0])
+        assert np.all(np.isfinite(tau)) and ctl.safe_mode and ctl.fault == "controller-error"
+    assert [e.kind for e in ctl.events] == ["controller-error"]
+
+
+def test_a_kernel_returning_nan_is_a_controller_error():
+    from numba import njit
+
+    @njit
+    def nan_out(p, s, t, y, r, Tc, lim):
+        return 0.0, math.nan if t > 0.003 else 1.0, 0.0, 0.0
+
+    ctl = _with_kernel(nan_out)
+    assert ctl.step(0.0, [0.3, 0.1], [0.0, 0.0])[1] == 1.0
+    tau = ctl.step(0.004, [0.3, 0.1], [0.0, 0.0])
+    assert ctl.fault == "controller-error" and np.all(np.isfinite(tau))
+
+
+def test_a_kernel_numba_cannot_compile_is_refused_at_construction():
+    from numba import njit
+
+    @njit
+    def untyped(p, s, t, y, r, Tc, lim):
+        return 0.0, "a", 0.0, 0.0
+
+    with pytest.raises(ConfigError, match="does not compile"):
+        _with_kernel(untyped)

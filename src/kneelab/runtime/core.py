@@ -17,12 +17,14 @@ Every supervisor event is kept in ``events`` (time, kind, joint, value, action).
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import ConfigError
+from ..schema import _short
 from .supervisor import ACTIONS, EVENT_KINDS, S_LATCH, Supervisor, initial_state
 
 
@@ -38,14 +40,58 @@ class Event:
         return (self.t, self.kind, self.joint, self.value, self.action)
 
 
-def _as_pair(v, what):
+#: the types of a real number that step() reads without a second look (bool is not one of them)
+_REAL_TYPES = frozenset((float, int, np.float64, np.float32, np.int64, np.int32, np.int16, np.int8, np.uint64,
+                         np.uint32, np.uint16, np.uint8, np.float16))
+
+
+def _is_real(v) -> bool:
+    return isinstance(v, (numbers.Real, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+def _pair(v, what):
+    """(a, b) floats from ``v``: 2 real numbers (a list, a tuple or a (2,) array), finite or not
+    (a non-finite reading is a sensor fault, the supervisor's); anything else is a ConfigError."""
     try:
-        a = np.asarray(v, dtype=float)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{what} must be 2 numbers [thigh, knee], got {str(v)[:80]!r}") from None
-    if a.shape != (2,):
-        raise ConfigError(f"{what} must have shape (2,) [thigh, knee], got shape {a.shape}")
-    return a
+        tv = type(v)
+        if tv is np.ndarray:
+            if v.shape == (2,) and v.dtype.kind in "fiu":
+                return float(v[0]), float(v[1])
+        elif (tv is list or tv is tuple) and len(v) == 2:
+            a, b = v
+            if type(a) in _REAL_TYPES and type(b) in _REAL_TYPES:
+                return float(a), float(b)
+        return _pair_slow(v, what)
+    except OverflowError:
+        raise ConfigError(f"step: {what} = {_short(v)} holds an integer too large for a float; give 2 numbers "
+                          "[thigh, knee]") from None
+
+
+def _pair_slow(v, what):
+    if isinstance(v, (str, bytes)) or not hasattr(v, "__len__"):
+        raise ConfigError(f"step: {what} = {_short(v)} must be 2 numbers [thigh, knee] (a list, a tuple or a (2,) array)")
+    try:
+        n = len(v)
+    except TypeError:
+        n = -1
+    if n != 2:
+        raise ConfigError(f"step: {what} = {_short(v)} has {n if n >= 0 else 'no'} values; give exactly 2 numbers "
+                          "[thigh, knee]")
+    if isinstance(v, np.ndarray) and v.shape != (2,):
+        raise ConfigError(f"step: {what} = {_short(v)} has shape {v.shape}; give exactly 2 numbers [thigh, knee], shape (2,)")
+    a, b = v[0], v[1]
+    if isinstance(v, np.ndarray) and v.dtype.kind in "fiu":
+        return float(a), float(b)
+    if not (_is_real(a) and _is_real(b)):
+        raise ConfigError(f"step: {what} = {_short(v)} must be 2 real numbers [thigh, knee], not {type(a if not _is_real(a) else b).__name__}")
+    return float(a), float(b)
+
+
+def _check_tolerance(v) -> float:
+    if not _is_real(v) or not math.isfinite(float(v)) or float(v) < 0:
+        raise ConfigError(f"deadline_tolerance = {_short(v)} must be a finite number >= 0 (the share of the control period "
+                          "a tick may overrun before the watchdog calls it late; 0.5 by default)")
+    return float(v)
 
 
 class RuntimeController:
@@ -80,7 +126,7 @@ class RuntimeController:
         self._tick = self._mod.tick
         self._tick_error = self._mod.tick_error
         self.clock = clock
-        self.tolerance = float(deadline_tolerance)
+        self.tolerance = deadline_tolerance
         self.state_names = tuple(ctrl.state_names)
         self.events: list[Event] = []
         self._out = np.zeros(4)
@@ -88,10 +134,30 @@ class RuntimeController:
         # compile (or load from the cache) now, not at the first tick of a device
         self._warm()
 
+    @property
+    def tolerance(self) -> float:
+        """The share of the control period a tick may overrun before the watchdog calls it late."""
+        return self._tolerance
+
+    @tolerance.setter
+    def tolerance(self, v) -> None:
+        self._tolerance = _check_tolerance(v)
+        self._late_after = self.period * (1.0 + self._tolerance)
+
     def _warm(self):
+        from numba.core.errors import NumbaError
+
         cs, st, ev = self._cs.copy(), self._st.copy(), len(self.events)
-        self._tick(self._pc, cs, self._pr, self._sp, st, 0.0, 0.0, 0.0, 0.0, 0.0, math.nan, math.nan, self.period,
-                   self.limit, 0, self._out)
+        try:
+            self._tick(self._pc, cs, self._pr, self._sp, st, 0.0, 0.0, 0.0, 0.0, 0.0, math.nan, math.nan, self.period,
+                       self.limit, 0, self._out)
+        except NumbaError as exc:
+            lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip() and not ln.startswith(("Failed in", "During:"))]
+            first = lines[0] if lines else type(exc).__name__
+            raise ConfigError(f"controller {self.scenario.controller.type_name!r}: its kernel does not compile with numba "
+                              f"({_short(first, 200)}); check it with kneelab.check_controller") from None
+        except Exception:  # noqa: BLE001 - a kernel that raises on this made-up sample: at a tick, a fault
+            pass
         self._tick_error(self._sp, st, 0.0, 0.0, 0.0, 0.0, 0.0, 0, self._out)
         del self.events[ev:]
 
@@ -100,6 +166,7 @@ class RuntimeController:
         self._cs = self._cs0.copy()
         self._st = initial_state()
         self._last_call = None
+        self._last_t = -math.inf
         self.events = []
 
     @property
@@ -121,25 +188,43 @@ class RuntimeController:
         """The controller's own torque of the last tick (saturated; NaN when it did not run)."""
         return self._out[2:4].copy()
 
+    def _time(self, t) -> float:
+        if type(t) not in _REAL_TYPES and not _is_real(t):
+            raise ConfigError(f"step: t = {_short(t)} must be a number of seconds (a float), not {type(t).__name__}")
+        try:
+            t = float(t)
+        except OverflowError:
+            raise ConfigError(f"step: t = {_short(t)} is too large for a float; give the sample time in seconds") from None
+        if t - t != 0.0:
+            raise ConfigError(f"step: t = {t!r} must be a finite number of seconds (the sample's timestamp)")
+        if t < self._last_t:
+            raise ConfigError(f"step: t = {t!r} s is before the previous sample's t = {self._last_t!r} s; sample times must "
+                              "not go backwards (a stale sample repeats its time; reset() starts again)")
+        return t
+
     def step(self, t, q, qd, q_redundant=None, *, late: bool | None = None, event_time: float | None = None) -> np.ndarray:
         """One tick at sample time ``t`` [s]: the supervised torque (2,) [N m] (the thigh's is 0
         for a knee-only leg). ``late`` overrides the watchdog's own timing (fault injection);
         ``event_time`` is the time an event of this tick is logged at (default ``t``; a loop gives
-        its tick's time, which a stale sample's timestamp is not)."""
+        its tick's time, which a stale sample's timestamp is not).
+
+        ``t`` is a finite real number that does not decrease from call to call (equal: a stale
+        sample); ``q``, ``qd`` and ``q_redundant`` (None: absent) are 2 real numbers each [thigh,
+        knee]. Anything else is a ConfigError naming the value. A non-finite reading is not an
+        input error: it is a sensor fault, which the supervisor handles. A controller that raises
+        is a fault (``controller-error``, the safe mode), never a crash."""
         now = self.clock()
+        t = self._time(t)
+        q1, q2 = _pair(q, "q")
+        v1, v2 = _pair(qd, "qd")
+        if q_redundant is None:
+            a1 = a2 = math.nan
+        else:
+            a1, a2 = _pair(q_redundant, "q_redundant")
         if late is None:
-            late = self._last_call is not None and now - self._last_call > self.period * (1.0 + self.tolerance)
+            late = self._last_call is not None and now - self._last_call > self._late_after
         self._last_call = now
-        try:
-            q1, q2 = float(q[0]), float(q[1])
-            v1, v2 = float(qd[0]), float(qd[1])
-            if q_redundant is None:
-                a1 = a2 = math.nan
-            else:
-                a1, a2 = float(q_redundant[0]), float(q_redundant[1])
-            t = float(t)
-        except (TypeError, ValueError, IndexError):
-            raise ConfigError("step(t, q, qd): t is a number [s], q and qd two numbers each [thigh, knee]") from None
+        self._last_t = t
         out = self._out
         try:
             kind, joint, value, action = self._tick(self._pc, self._cs, self._pr, self._sp, self._st, t, q1, q2, v1, v2,
@@ -152,13 +237,18 @@ class RuntimeController:
         return np.array((out[0], out[1]))
 
     def step_error(self, t, q, qd, late: bool = False) -> np.ndarray:
-        """A tick whose controller failed (fault injection): the supervisor alone."""
-        self._last_call = self.clock()
+        """A tick whose controller failed (fault injection): the supervisor alone (its inputs
+        checked as :meth:`step`'s)."""
+        now = self.clock()
+        t = self._time(t)
+        q1, q2 = _pair(q, "q")
+        v1, v2 = _pair(qd, "qd")
+        self._last_call = now
+        self._last_t = t
         out = self._out
-        kind, joint, value, action = self._tick_error(self._sp, self._st, float(t), float(q[0]), float(q[1]), float(qd[0]),
-                                                      float(qd[1]), 1 if late else 0, out)
+        kind, joint, value, action = self._tick_error(self._sp, self._st, t, q1, q2, v1, v2, 1 if late else 0, out)
         if kind:
-            self.events.append(Event(float(t), EVENT_KINDS[kind], int(joint), float(value), ACTIONS[action]))
+            self.events.append(Event(t, EVENT_KINDS[kind], int(joint), float(value), ACTIONS[action]))
         return np.array((out[0], out[1]))
 
 
