@@ -214,9 +214,18 @@ class RuntimeController:
         input error: it is a sensor fault, which the supervisor handles. A controller that raises
         is a fault (``controller-error``, the safe mode), never a crash."""
         now = self.clock()
-        t = self._time(t)
-        q1, q2 = _pair(q, "q")
-        v1, v2 = _pair(qd, "qd")
+        # the checks, fast for the usual case (floats, lists, tuples or float arrays of 2)
+        if type(t) is not float or not self._last_t <= t < math.inf:
+            t = self._time(t)
+        try:
+            q1, q2 = q.tolist() if type(q) is np.ndarray else q
+            v1, v2 = qd.tolist() if type(qd) is np.ndarray else qd
+            fast = type(q1) is float and type(q2) is float and type(v1) is float and type(v2) is float
+        except (TypeError, ValueError):
+            fast = False
+        if not fast:
+            q1, q2 = _pair(q, "q")
+            v1, v2 = _pair(qd, "qd")
         if q_redundant is None:
             a1 = a2 = math.nan
         else:
