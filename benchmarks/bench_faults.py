@@ -13,8 +13,8 @@ hard stops at -5 and 120 deg (``knee-stops``), behind the default supervisor.
   a controller's failure, counted apart).
 * Faults: every fault type x speed x ``--fault-seeds`` runs, the fault at a seeded random time in
   [2, duration - 2] s on the knee (joint 2). Printed per type: detected, the detection latency
-  in ticks (max over runs) against the bound the tests use, and the knee's largest excursion
-  beyond its limits after the fault (with the safe mode's passive damping only).
+  in ticks (median and max over runs; the max against the bound the tests use), and the knee's
+  largest excursion beyond its limits after the fault (with the safe mode's passive damping only).
 * Each part runs with the motor-side encoder (``redundant_encoder = true``, the default: the
   drift check, and the safe mode's healthy knee rate after a knee fault) and without it
   (``false``: a stuck encoder is caught by ``stuck_ticks`` / ``stuck_motion_rad`` alone, a drift
@@ -117,13 +117,14 @@ def part(scs, args, tick, bounds):
                 knee = r.q[after, 0] - r.q[after, 1]
                 beyond.append(max(0.0, float(np.max(lo - knee)), float(np.max(knee - hi))))
         worst = max(lat) if lat else float("nan")
+        median = float(np.median(lat)) if lat else float("nan")
         bound = bounds[ft]
         if bound is None:
             ok = "not detectable without a second sensor" + ("" if det == 0 else f", yet {det} detected")
-            shown = f"latency max {worst:.0f} ticks ({ok})"
+            shown = f"latency median {median:.0f}, max {worst:.0f} ticks ({ok})"
         else:
             ok = "ok" if det == tot and worst <= bound else "MISSED"
-            shown = f"latency max {worst:.0f} ticks (bound {bound}: {ok})"
+            shown = f"latency median {median:.0f}, max {worst:.0f} ticks (bound {bound}: {ok})"
         beyond = beyond or [0.0]
         print(f"  {ft:<17} detected {det}/{tot}, {shown}, "
               f"false alarms before it {false}; knee beyond its limits after the fault: max {max(beyond):.3f} rad, "

@@ -251,3 +251,19 @@ def test_without_a_redundant_encoder_stuck_ticks_sets_the_detection_latency():
     first = next(e for e in run.events if e.kind == "stuck")
     after = run.result.t >= first.t
     assert np.all(run.result.tau[after, 1] == 0.0)
+
+
+def test_the_scenarios_torque_limit_holds_in_the_safe_mode_of_a_sil_run():
+    """examples/faults/spike.toml with [simulation] torque_limit = 1: the safe mode's damping once
+    reached the leg at 9.26 N m (clipped to max_torque_Nm = 100 only); now no tick exceeds 1 N m.
+    (With 1 N m the knee outruns its velocity limit first, then the spike is logged.)"""
+    sc = kneelab.load_scenario(FAULTS / "spike.toml")
+    run = simulate_sil(sc.replace(torque_limit=1.0))
+    assert run.events[0].action == "safe-mode" and any(e.kind == "spike" for e in run.events)
+    tau = np.array(run.log.tau)
+    assert np.all(np.isfinite(tau)) and np.max(np.abs(tau)) <= 1.0
+    t = np.array(run.log.t)
+    y = np.array(run.log.y)
+    safe = t >= run.events[0].t
+    wanted = np.abs(4.0 * (y[safe, 3] - y[safe, 2]))  # the damping the safe mode asks for
+    assert wanted.max() > 5.0 and np.max(np.abs(tau[safe, 1])) == 1.0  # it wants more: the limit binds

@@ -17,7 +17,9 @@ tick at ``time`` when ``duration = 0``):
 * ``spike``: ``magnitude`` is added to the joint's angle.
 * ``dropout``: the previous sample is delivered again, timestamp and all.
 * ``drift``: the joint's angle drifts by ``magnitude * (t - time)`` away from its redundant
-  measurement (the motor-side encoder, which the simulated leg always has).
+  measurement (the motor-side encoder, which the simulated leg always reads; the supervisor uses
+  it only with ``[supervisor] redundant_encoder = true``, the default: without it a drift cannot
+  be seen and a stuck angle is caught by ``stuck_ticks`` alone).
 * ``deadline-miss``: every tick is late (the watchdog sees the period overrun).
 * ``controller-error``: the controller raises.
 

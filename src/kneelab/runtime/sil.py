@@ -4,7 +4,8 @@ actuator interface, tick by tick, on an injected clock.
 * :class:`SimulatedLeg` is the actuator: ``read()`` gives what the sensors measure now (the
   scenario's sensor model, its noise stream), ``command(tau)`` holds a torque, ``advance()``
   integrates the leg over one control period (the engine's RK4, its disturbances, its knee-only
-  mode). It also reads a redundant angle per joint (a motor-side encoder: the true angle).
+  mode). It also reads a redundant angle per joint (a motor-side encoder: the true angle), which
+  the supervisor uses only with ``redundant_encoder = true`` (the default).
 * :func:`run_loop` is the loop a device runs: read, (inject faults), ``ctl.step``, command, wait
   for the next tick. With :class:`SimClock` it runs as fast as the machine allows; with
   :class:`WallClock` at wall-clock pace (``kneelab run --realtime``), recording when each tick
