@@ -192,11 +192,16 @@ def test_each_check_fires_and_latches_the_safe_mode(fault, expect_kind, expect_j
     if n > 1:  # the ticks before the fault: held (stale) or logged (late), not yet safe
         assert all(e[5] in (2, 3) for e in events[:-1]) and EVENT_KINDS[events[0][2]] == expect_kind
     assert s[0] != 0.0
+    after = _walk(sp, s, 5, t0=t + 10 * DT)
+    assert all(o[2] == 0 for o in after) and s[0] != 0.0
+    if expect_kind in ("nan", "spike", "drift"):
+        # the knee's own reading failed and there is no healthy redundant one: its rate is
+        # unknown, so zero knee torque (not -B2 (0 - qd1), which would follow the thigh), latched
+        assert o2 == 0.0 and after[-1][1] == 0.0
+        return
     # safe mode: passive damping of the knee's flexion rate, latched for later clean ticks
     v = (a["v1"], a["v2"]) if math.isfinite(a["v2"]) else (v1, v2)
     assert o2 == pytest.approx(float(np.clip(-4.0 * (v[1] - v[0]), -100, 100)))
-    after = _walk(sp, s, 5, t0=t + 10 * DT)
-    assert all(o[2] == 0 for o in after) and s[0] != 0.0
     assert after[-1][1] == pytest.approx(-4.0 * (0.5 - 1.0))
 
 
@@ -222,6 +227,63 @@ def test_a_stuck_encoder_is_caught_only_when_the_model_says_it_must_move():
     for k in range(500):
         out = supervise(sp, s, k * DT, 0.0, 0.0, 0.0, 0.0, math.nan, math.nan, 0.0, n2, 1, 0)
         assert out[2] == 0
+
+
+def _stuck_knee(redundant, fault="stuck"):
+    """A knee moving at 0.5 rad/s (thigh 1.0 rad/s) whose encoder freezes (its differentiated
+    velocity then reads 0) or drifts; the motor-side encoder, if any, goes on. Returns the last
+    output and the state after 10 safe-mode ticks."""
+    sp, s = _sup(stuck_ticks=10, stuck_motion_rad=0.005)
+    t0 = 50 * DT
+    for k in range(50):  # a clean walk, the motor-side encoder agreeing
+        t = k * DT
+        qa = (0.3 + t, 0.1 + 0.5 * t) if redundant else (math.nan, math.nan)
+        supervise(sp, s, t, 0.3 + t, 0.1 + 0.5 * t, 1.0, 0.5, qa[0], qa[1], 0.0, 5.0, 1, 0)
+    q2 = 0.1 + 0.5 * t0
+    fired = None
+    out = None
+    for k in range(200):
+        t = t0 + k * DT
+        true2 = 0.1 + 0.5 * t
+        r2 = q2 if fault == "stuck" else true2 + 0.3 * (t - t0)
+        v2 = 0.0 if fault == "stuck" else 0.8
+        qa = (0.3 + t, true2) if redundant else (math.nan, math.nan)
+        out = supervise(sp, s, t, 0.3 + t, r2, 1.0, v2, qa[0], qa[1], 0.0, 5.0, 1, 0)
+        if out[2] and fired is None:
+            fired = k
+        if fired is not None and k >= fired + 10:
+            break
+    from kneelab.runtime.supervisor import EVENT_KINDS
+
+    assert fired is not None and EVENT_KINDS[int(s[0])] == fault
+    return out, s
+
+
+def test_after_a_stuck_knee_encoder_the_safe_mode_damps_the_redundant_rate_not_the_stuck_one():
+    out, s = _stuck_knee(redundant=True)
+    # the true knee rate (the motor-side encoder's backward difference, 0.5 rad/s) against the
+    # thigh's 1.0: -4 (0.5 - 1.0) = 2; the stuck reading's velocity 0 would give -4 (0 - 1) = 4
+    assert out[1] == pytest.approx(-4.0 * (0.5 - 1.0), rel=1e-9)
+    # without a redundant encoder the knee's rate is unknown: zero torque, not 4
+    out, s = _stuck_knee(redundant=False)
+    assert out[1] == 0.0
+
+
+def test_after_a_drift_the_safe_mode_trusts_neither_reading_of_the_knee():
+    out, s = _stuck_knee(redundant=True, fault="drift")
+    assert out[1] == 0.0
+
+
+@pytest.mark.parametrize("redundant", [True, False])
+def test_the_redundant_encoder_setting_decides_whether_q_redundant_is_read(redundant):
+    sp, s = _sup(redundant_encoder=redundant)
+    _walk(sp, s, 50)
+    t = 50 * DT
+    q1, q2 = 0.3 + t, 0.1 + 0.5 * t
+    out = supervise(sp, s, t, q1, q2, 1.0, 0.5, q1, q2 - 0.05, 0.0, 5.0, 1, 0)  # the twins disagree by 0.05 rad
+    from kneelab.runtime.supervisor import EVENT_KINDS
+
+    assert EVENT_KINDS[out[2]] == ("drift" if redundant else "none")
 
 
 def test_a_first_stale_sample_is_held_not_given_to_the_controller():
@@ -318,3 +380,117 @@ def test_knee_stops_push_the_knee_back_inside_its_range():
     free = kneelab.simulate(sc.replace(disturbances=()))
     kf = free.q[:, 0] - free.q[:, 1]
     assert kf.min() < lo - np.radians(5.0)  # without them it swings far beyond: the test can fail
+
+
+# ----------------------------------------------------------------------------- step's inputs
+def _ctl(**kw):
+    return RuntimeController(kneelab.load_scenario(SCEN / "walk-knee-free.toml"), clock=lambda: 0.0, **kw)
+
+
+@pytest.mark.parametrize("args, match", [
+    ((0.0, "12", [0.0, 0.0]), r"q = '12' must be 2 numbers"),
+    ((0.0, np.zeros(3), [0.0, 0.0]), r"q = array\(\[0., 0., 0.\]\) has 3 values"),
+    ((0.0, np.zeros((2, 1)), [0.0, 0.0]), r"has shape \(2, 1\)"),
+    ((0.0, [0.3, 0.1], [0.0, "a"]), r"qd = \[0.0, 'a'\] must be 2 real numbers"),
+    ((0.0, [True, False], [0.0, 0.0]), r"q = \[True, False\] must be 2 real numbers"),
+    ((0.0, [0.3, 0.1], [0.0, 0.0], "ab"), r"q_redundant = 'ab' must be 2 numbers"),
+    ((0.0, [0.3, 0.1], [0.0, 0.0], [1.0]), r"q_redundant = \[1.0\] has 1 values"),
+    ((0.0, 0.3, [0.0, 0.0]), r"q = 0.3 must be 2 numbers"),
+    (("0.5", [0.3, 0.1], [0.0, 0.0]), r"t = '0.5' must be a number of seconds"),
+    ((True, [0.3, 0.1], [0.0, 0.0]), r"t = True must be a number of seconds"),
+    ((math.nan, [0.3, 0.1], [0.0, 0.0]), r"t = nan must be a finite number"),
+    ((math.inf, [0.3, 0.1], [0.0, 0.0]), r"t = inf must be a finite number"),
+    ((10 ** 400, [0.3, 0.1], [0.0, 0.0]), r"too large"),
+])
+def test_step_refuses_nonsense_naming_the_value(args, match):
+    ctl = _ctl()
+    with pytest.raises(ConfigError, match=match):
+        ctl.step(*args)
+    assert ctl.events == [] and not ctl.safe_mode  # refused before the supervisor saw it
+
+
+def test_step_refuses_time_going_backwards_naming_both_times():
+    ctl = _ctl()
+    ctl.step(1.0, [0.3, 0.1], [0.0, 0.0])
+    ctl.step(1.0, [0.3, 0.1], [0.0, 0.0])  # the same time: a stale sample, the supervisor's to judge
+    assert ctl.events[-1].kind == "dropout"
+    with pytest.raises(ConfigError, match=r"t = 0.998 s is before the previous sample's t = 1.0 s"):
+        ctl.step(0.998, [0.3, 0.1], [0.0, 0.0])
+    ctl.reset()
+    ctl.step(0.0, [0.3, 0.1], [0.0, 0.0])  # a reset starts again
+
+
+def test_step_takes_the_usual_kinds_of_numbers():
+    ctl = _ctl()
+    a = ctl.step(np.float64(0.0), np.array([0.3, 0.1]), (np.float32(0.0), 0))
+    b = _ctl().step(0, [0.3, 0.1], [0.0, 0.0], np.array([0.3, 0.1]))
+    assert np.array_equal(a, b) and np.all(np.isfinite(a))
+
+
+def test_non_finite_readings_are_sensor_faults_not_input_errors():
+    ctl = _ctl()
+    tau = ctl.step(0.0, [math.nan, 0.1], [0.0, math.inf])
+    assert ctl.safe_mode and ctl.fault == "nan" and np.all(np.isfinite(tau))
+
+
+@pytest.mark.parametrize("bad", [math.nan, -0.1, math.inf, "0.5", True])
+def test_a_deadline_tolerance_that_would_disable_the_watchdog_is_refused(bad):
+    with pytest.raises(ConfigError, match="deadline_tolerance = .* must be a finite number >= 0"):
+        _ctl(deadline_tolerance=bad)
+    ctl = _ctl()
+    with pytest.raises(ConfigError, match="deadline_tolerance"):
+        ctl.tolerance = bad
+    assert ctl.tolerance == 0.5
+
+
+def _with_kernel(kernel):
+    from dataclasses import dataclass
+
+    from kneelab.controllers import Controller
+
+    @dataclass(frozen=True, eq=False)
+    class User(Controller):
+        kind = "controller"
+        type_name = "user"
+
+    User.kernel = kernel
+    sc = kneelab.load_scenario(SCEN / "walk-knee-free.toml").replace(controller=User())
+    return RuntimeController(sc, clock=lambda: 0.0)
+
+
+def test_a_kernel_that_always_raises_is_a_fault_at_the_first_tick_not_a_crash_at_construction():
+    from numba import njit
+
+    @njit
+    def always(p, s, t, y, r, Tc, lim):
+        raise ZeroDivisionError("always")
+
+    ctl = _with_kernel(always)  # the warm-up sample raised: not a crash
+    for k in range(5):
+        tau = ctl.step(k * 0.002, [0.3, 0.1], [0.0, 0.0])
+        assert np.all(np.isfinite(tau)) and ctl.safe_mode and ctl.fault == "controller-error"
+    assert [e.kind for e in ctl.events] == ["controller-error"]
+
+
+def test_a_kernel_returning_nan_is_a_controller_error():
+    from numba import njit
+
+    @njit
+    def nan_out(p, s, t, y, r, Tc, lim):
+        return 0.0, math.nan if t > 0.003 else 1.0, 0.0, 0.0
+
+    ctl = _with_kernel(nan_out)
+    assert ctl.step(0.0, [0.3, 0.1], [0.0, 0.0])[1] == 1.0
+    tau = ctl.step(0.004, [0.3, 0.1], [0.0, 0.0])
+    assert ctl.fault == "controller-error" and np.all(np.isfinite(tau))
+
+
+def test_a_kernel_numba_cannot_compile_is_refused_at_construction():
+    from numba import njit
+
+    @njit
+    def untyped(p, s, t, y, r, Tc, lim):
+        return 0.0, "a", 0.0, 0.0
+
+    with pytest.raises(ConfigError, match="does not compile"):
+        _with_kernel(untyped)

@@ -203,3 +203,67 @@ def test_a_fault_object_round_trips_and_checks_its_fields():
     assert Fault(**f.to_table()) == f
     assert Fault(type="spike", time=0.5).magnitude == 0.2
     assert math.isfinite(Fault(type="nan", time=0.0).magnitude)
+
+
+def test_a_stuck_knee_encoder_is_damped_with_the_motor_side_encoders_rate():
+    """examples/faults/stuck.toml: after the knee's encoder freezes (its differentiated velocity
+    reads 0), the safe mode's knee torque is -B2 times the true knee rate, the backward difference
+    of the motor-side encoder (the simulated leg's true angle), bit for bit; the stuck reading
+    would give another torque (about -9 N m where the true rate gives about -29, in the issue)."""
+    sc = kneelab.load_scenario(FAULTS / "stuck.toml")
+    run = simulate_sil(sc)
+    first = next(e for e in run.events if e.kind == "stuck")
+    t = np.array(run.log.t)
+    x = np.array(run.log.x)
+    y = np.array(run.log.y)
+    tau = np.array(run.log.tau)
+    b2 = float(sc.supervisor.safe_damping_Nm_s_rad[1])
+    lim = min(float(sc.supervisor.max_torque_Nm[1]), sc.torque_limit)
+    k0 = int(np.searchsorted(t, first.t - 1e-12))
+    ks = np.arange(k0, min(k0 + 200, len(t)))
+    rate = (x[ks, 1] - x[ks - 1, 1]) / (t[ks] - t[ks - 1])  # the motor-side encoder's rate
+    expect = np.clip(-b2 * (rate - y[ks, 2]), -lim, lim)
+    assert np.array_equal(tau[ks, 1], expect)
+    with_stuck = np.clip(-b2 * (y[ks, 3] - y[ks, 2]), -lim, lim)  # what the frozen reading gives
+    assert np.max(np.abs(with_stuck - expect)) > 5.0  # the test can tell the two apart
+
+
+def test_without_a_redundant_encoder_stuck_ticks_sets_the_detection_latency():
+    """With the motor-side encoder (the default) a stuck knee is caught by the two encoders'
+    disagreement within a few ticks, whatever stuck_ticks is; without it only the model check
+    catches it, after stuck_ticks ticks, and the safe mode then has no healthy knee rate: zero
+    knee torque."""
+    sc = kneelab.load_scenario(FAULTS / "stuck.toml")
+    tick = sc.control_period
+
+    def latency(redundant, n):
+        run = simulate_sil(sc.replace(supervisor=Supervisor(redundant_encoder=redundant, stuck_ticks=n)))
+        fm = run.fault_metrics
+        assert fm["faults_detected"] == 1 and fm["false_alarms"] == 0, run.events[:3]
+        return round(fm["detection_latency_s"][0] / tick), run
+
+    with_a, _ = latency(True, 10)
+    with_b, _ = latency(True, 40)
+    assert with_a == with_b <= 5
+    without_a, run = latency(False, 10)
+    without_b, _ = latency(False, 40)
+    assert without_a >= 9 and without_b - without_a == 30
+    first = next(e for e in run.events if e.kind == "stuck")
+    after = run.result.t >= first.t
+    assert np.all(run.result.tau[after, 1] == 0.0)
+
+
+def test_the_scenarios_torque_limit_holds_in_the_safe_mode_of_a_sil_run():
+    """examples/faults/spike.toml with [simulation] torque_limit = 1: the safe mode's damping once
+    reached the leg at 9.26 N m (clipped to max_torque_Nm = 100 only); now no tick exceeds 1 N m.
+    (With 1 N m the knee outruns its velocity limit first, then the spike is logged.)"""
+    sc = kneelab.load_scenario(FAULTS / "spike.toml")
+    run = simulate_sil(sc.replace(torque_limit=1.0))
+    assert run.events[0].action == "safe-mode" and any(e.kind == "spike" for e in run.events)
+    tau = np.array(run.log.tau)
+    assert np.all(np.isfinite(tau)) and np.max(np.abs(tau)) <= 1.0
+    t = np.array(run.log.t)
+    y = np.array(run.log.y)
+    safe = t >= run.events[0].t
+    wanted = np.abs(4.0 * (y[safe, 3] - y[safe, 2]))  # the damping the safe mode asks for
+    assert wanted.max() > 5.0 and np.max(np.abs(tau[safe, 1])) == 1.0  # it wants more: the limit binds

@@ -17,8 +17,12 @@ or the safe mode's. Checks, in this order (the first that fires is the tick's ev
    must have moved more than ``stuck_motion_rad``. (In knee-only mode the thigh is the wearer's:
    its model is constant velocity.)
 5. ``drift``: two measurements of one joint more than ``drift_rad`` apart; ``stuck`` when the
-   reading that disagrees has not changed since the last tick (its twin says it must move).
-6. ``controller-error``: the controller raised, or returned a non-finite torque.
+   reading that disagrees has not changed since the last tick (its twin says it must move). Only
+   with ``redundant_encoder = true`` (the default) and a finite ``q_redundant``: without a second
+   encoder a stuck reading is caught by check 4 alone, after ``stuck_ticks`` ticks and
+   ``stuck_motion_rad`` of predicted motion, and a drift is not caught.
+6. ``controller-error``: the controller raised, or returned a non-finite torque (the tick saturates
+   an infinite one to the torque limit before this check sees it: only NaN arrives here).
 7. ``deadline-miss``: the watchdog reports a late tick (logged); ``deadline_misses`` in a row
    are a fault.
 8. ``joint-limit``: the knee's flexion ``q1 - q2`` outside ``knee_limits_rad`` (and, with both
@@ -26,13 +30,26 @@ or the safe mode's. Checks, in this order (the first that fires is the tick's ev
    flexion rate or the thigh's velocity beyond ``max_velocity_rad_s``.
 
 A fault latches the **safe mode** until a reset (each later kind of fault is then logged once,
-with the action "logged"): passive damping ``tau_knee = -B2 (qd2 -
-qd1)`` (and ``tau1 = -B1 qd1`` with both joints driven), within the torque limit; a joint whose
-velocity reading is not finite gets zero torque. A knee that damps rather than holds lets the
-wearer sit down instead of buckling or locking. Outside the safe mode the torque is
-slew-limited (``max_torque_slew_Nm_s`` times the control period per tick, from the last command)
-and clipped to ``max_torque_Nm``. Nothing beyond the torque limits ever leaves (tested with
-hypothesis for arbitrary controller outputs and readings).
+with the action "logged"): passive damping ``tau_knee = -B2 (qd2 - qd1)`` (and ``tau1 = -B1 qd1``
+with both joints driven), within the torque limit. The rates it damps are the joints' measured
+velocities, except for a joint whose own reading faulted (a ``nan``, ``spike``, ``stuck`` or
+``drift`` event on that joint, from then until the reset): its rate is its redundant encoder's,
+the backward difference of ``q_redundant``, when that is present and finite and the fault is not
+a drift (two readings that disagree: neither is known good); otherwise its rate is unknown. An
+unknown (or non-finite) knee rate gives zero knee torque: the only command that does not depend
+on the faulted reading and cannot push the knee (``-B2 (0 - qd1)`` would drive it along with the
+thigh). An unknown thigh rate gives ``tau1 = 0`` and, in knee-only mode, ``tau_knee = -B2 qd2``
+(the shank's own rate), zero with both joints driven. A knee that damps rather than holds lets
+the wearer sit down instead of buckling or locking. Outside the safe mode the torque is
+slew-limited (``max_torque_slew_Nm_s`` times the control period per tick, from the last command).
+
+**The output guarantee.** Every torque that leaves is finite and within the tighter of
+``max_torque_Nm`` and the scenario's ``torque_limit`` (packed with the settings, see
+:meth:`Supervisor.pack`), per joint, in every mode: the last operation on it maps NaN to 0 and
+clips. Zero damping gives zero torque whatever the velocity (``-0 * inf`` would be NaN).
+``tests/test_supervisor_props.py`` checks it with hypothesis over overflowing and non-finite
+readings and torques, zero and extreme settings and torque limits;
+``benchmarks/bench_supervisor_props.py`` runs 10,000 sequences or more.
 
 Joints are numbered as the result's columns: 1 = thigh, 2 = knee/shank.
 """
@@ -45,8 +62,9 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from ..errors import ConfigError
 from ..model._kernels import NPACK, accel, accel_knee
-from ..schema import Component, Integer, Real, Vector, param
+from ..schema import Component, Flag, Integer, Real, Vector, param
 
 EVENT_KINDS = ("none", "nan", "dropout", "spike", "stuck", "drift", "controller-error", "deadline-miss", "joint-limit",
                "velocity-limit")
@@ -57,13 +75,16 @@ SAFE, HELD, LOGGED = 1, 2, 3
 # packed parameters (after the nominal model, p[0:NPACK])
 _P = NPACK
 P_KLO, P_KHI, P_TLO, P_THI, P_V1, P_V2, P_T1, P_T2, P_S1, P_S2, P_B1, P_B2 = range(_P, _P + 12)
-P_AMAX, P_SPIKE, P_STUCKN, P_STUCKM, P_STALEN, P_DRIFT, P_MISSN, P_DT = range(_P + 12, _P + 20)
-NSP = _P + 20
+P_AMAX, P_SPIKE, P_STUCKN, P_STUCKM, P_STALEN, P_DRIFT, P_MISSN, P_DT, P_RED = range(_P + 12, _P + 21)
+NSP = _P + 21
 
 # state
 S_LATCH, S_INIT, S_T, S_Q1, S_Q2, S_V1, S_V2, S_O1, S_O2 = range(9)
 S_N1, S_N2, S_PV1, S_PV2, S_D1, S_D2, S_STALE, S_MISS, S_SEEN = range(9, 18)
-NSS = 18
+# the redundant encoders: last angles, their rates (backward difference), the joints whose own
+# reading faulted (bits: 1 thigh, 2 knee) and those whose redundant reading is not trusted (a drift)
+S_QA1, S_QA2, S_RV1, S_RV2, S_FAULTED, S_DISTRUST = range(18, 24)
+NSS = 24
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -76,15 +97,48 @@ def _clip(x, lim):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _safe(sp, v1, v2, knee):
+def _bounded(x, lim):
+    """The last operation on every torque that leaves: NaN -> 0, then within +-lim, and finite
+    even if ``lim`` is not (a packed vector written by hand)."""
+    if x != x:
+        return 0.0
+    if x > lim:
+        x = lim
+    elif x < -lim:
+        x = -lim
+    if x - x != 0.0:  # +-inf (lim infinite)
+        return 0.0
+    return x
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _damp(b, v, lim):
+    """``-b v`` within +-lim; 0 for b = 0 whatever v is (``-0 * inf`` is NaN, not 0)."""
+    if b == 0.0:
+        return 0.0
+    return _clip(-b * v, lim)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _safe(sp, st, v1, v2, knee):
+    """The safe mode's damping from the joints' rates: a joint whose own reading faulted uses its
+    redundant encoder's rate if that is healthy (present, finite, not a drift's twin), else its
+    rate is unknown (NaN): the knee then gets zero torque, not a command from the thigh alone."""
+    faulted = int(st[S_FAULTED])
+    if faulted != 0:
+        distrust = int(st[S_DISTRUST])
+        if faulted & 1:
+            v1 = math.nan if distrust & 1 else st[S_RV1]
+        if faulted & 2:
+            v2 = math.nan if distrust & 2 else st[S_RV2]
     o1 = 0.0
     o2 = 0.0
     if not knee and math.isfinite(v1):
-        o1 = _clip(-sp[P_B1] * v1, sp[P_T1])
+        o1 = _damp(sp[P_B1], v1, sp[P_T1])
     if math.isfinite(v1) and math.isfinite(v2):
-        o2 = _clip(-sp[P_B2] * (v2 - v1), sp[P_T2])
+        o2 = _damp(sp[P_B2], v2 - v1, sp[P_T2])
     elif math.isfinite(v2) and knee:
-        o2 = _clip(-sp[P_B2] * v2, sp[P_T2])
+        o2 = _damp(sp[P_B2], v2, sp[P_T2])
     return o1, o2
 
 
@@ -95,6 +149,21 @@ def check_sample(sp, st, t, q1, q2, v1, v2, qa1, qa2):
     knee = sp[10] != 0.0
     init = st[S_INIT] != 0.0
     dts = t - st[S_T]
+    if sp[P_RED] == 0.0:  # redundant_encoder = false: no second reading, whatever is passed
+        qa1 = math.nan
+        qa2 = math.nan
+    # the redundant encoders' rates, by backward difference over the samples that advance (NaN
+    # where a reading is absent): the safe mode's healthy reading for a joint whose own one failed
+    if not init:
+        st[S_QA1] = qa1
+        st[S_QA2] = qa2
+        st[S_RV1] = math.nan
+        st[S_RV2] = math.nan
+    elif dts > 0.0:
+        st[S_RV1] = (qa1 - st[S_QA1]) / dts
+        st[S_RV2] = (qa2 - st[S_QA2]) / dts
+        st[S_QA1] = qa1
+        st[S_QA2] = qa2
     # 1. non-finite readings
     if not (math.isfinite(q1) and math.isfinite(v1)):
         return NAN, 1, q1 if not math.isfinite(q1) else v1, 0
@@ -158,9 +227,9 @@ def finish(sp, st, t, q1, q2, v1, v2, tau1, tau2, ctrl_ok, late, kind, joint, va
     knee = sp[10] != 0.0
     if kind != 0 and action == HELD:  # a first stale sample: repeat the last command
         if st[S_LATCH] != 0.0:
-            o1, o2 = _safe(sp, st[S_V1], st[S_V2], knee)
-            return o1, o2, 0, 0, 0.0, 0
-        return st[S_O1], st[S_O2], kind, joint, value, action
+            o1, o2 = _safe(sp, st, st[S_V1], st[S_V2], knee)
+            return _bounded(o1, sp[P_T1]), _bounded(o2, sp[P_T2]), 0, 0, 0.0, 0
+        return _bounded(st[S_O1], sp[P_T1]), _bounded(st[S_O2], sp[P_T2]), kind, joint, value, action
     logged = False
     if kind == 0 and st[S_LATCH] == 0.0:
         # 6. the controller
@@ -191,6 +260,12 @@ def finish(sp, st, t, q1, q2, v1, v2, tau1, tau2, ctrl_ok, late, kind, joint, va
         elif not knee and abs(v1) > sp[P_V1]:
             kind, joint, value = VLIMIT, 1, v1
     action = 0
+    if joint != 0 and (kind == NAN or kind == SPIKE or kind == STUCK or kind == DRIFT):
+        # that joint's reading is not used again until a reset; after a drift neither is its twin
+        bit = 1 << (int(joint) - 1)
+        st[S_FAULTED] = float(int(st[S_FAULTED]) | bit)
+        if kind == DRIFT:
+            st[S_DISTRUST] = float(int(st[S_DISTRUST]) | bit)
     if kind != 0:
         if st[S_LATCH] == 0.0:
             st[S_LATCH] = float(kind)
@@ -205,12 +280,15 @@ def finish(sp, st, t, q1, q2, v1, v2, tau1, tau2, ctrl_ok, late, kind, joint, va
                 st[S_SEEN] = float(seen | (1 << kind))
                 action = LOGGED
     if st[S_LATCH] != 0.0:
-        o1, o2 = _safe(sp, v1, v2, knee)
+        o1, o2 = _safe(sp, st, v1, v2, knee)
     else:
         step1 = sp[P_S1] * sp[P_DT]
         step2 = sp[P_S2] * sp[P_DT]
         o1 = 0.0 if knee else _clip(min(max(tau1, st[S_O1] - step1), st[S_O1] + step1), sp[P_T1])
         o2 = _clip(min(max(tau2, st[S_O2] - step2), st[S_O2] + step2), sp[P_T2])
+    # the output guarantee, whatever came before: finite and within the tighter torque limit
+    o1 = 0.0 if knee else _bounded(o1, sp[P_T1])
+    o2 = _bounded(o2, sp[P_T2])
     st[S_INIT] = 1.0
     if math.isfinite(t):
         st[S_T] = t
@@ -256,18 +334,25 @@ class Supervisor(Component):
     stale_ticks: int = param(2, Integer(low=1, high=100_000), "stale samples in a row that are a dropout fault")
     drift_rad: float = param(0.02, Real(positive=True), "largest difference between two sensors of one joint [rad]")
     deadline_misses: int = param(3, Integer(low=1, high=100_000), "missed deadlines in a row that are a fault")
+    redundant_encoder: bool = param(True, Flag(), "each joint has a second angle sensor (motor-side encoder), "
+                                    "read as q_redundant (the simulated leg has one); false: q_redundant is ignored")
 
     kind = "supervisor"
     type_name = "supervisor"
 
-    def pack(self, model_p: np.ndarray, control_period: float) -> np.ndarray:
-        """The kernel's parameter vector: the nominal model, then the limits (layout above)."""
+    def pack(self, model_p: np.ndarray, control_period: float, torque_limit: float = math.inf) -> np.ndarray:
+        """The kernel's parameter vector: the nominal model, then the limits (layout above).
+        ``torque_limit`` [N m] is the scenario's saturation (``[simulation] torque_limit``): the
+        kernel's torque limit per joint is the tighter of it and ``max_torque_Nm``, in every mode."""
+        lim = float(torque_limit)
+        if not lim > 0.0:
+            raise ConfigError(f"torque_limit = {torque_limit!r} must be a number > 0 [N m] (inf: no limit beyond max_torque_Nm)")
         sp = np.zeros(NSP)
         sp[:NPACK] = model_p
         sp[P_KLO:P_KHI + 1] = self.knee_limits_rad
         sp[P_TLO:P_THI + 1] = self.thigh_limits_rad
         sp[P_V1:P_V2 + 1] = self.max_velocity_rad_s
-        sp[P_T1:P_T2 + 1] = self.max_torque_Nm
+        sp[P_T1:P_T2 + 1] = np.minimum(self.max_torque_Nm, lim)
         sp[P_S1:P_S2 + 1] = self.max_torque_slew_Nm_s
         sp[P_B1:P_B2 + 1] = self.safe_damping_Nm_s_rad
         sp[P_AMAX] = self.max_acceleration_rad_s2
@@ -278,6 +363,7 @@ class Supervisor(Component):
         sp[P_DRIFT] = self.drift_rad
         sp[P_MISSN] = self.deadline_misses
         sp[P_DT] = control_period
+        sp[P_RED] = 1.0 if self.redundant_encoder else 0.0
         return sp
 
 
