@@ -5,7 +5,7 @@ Conventions (docs/conventions.md): q = [theta1, theta2] absolute link angles fro
 """
 
 from . import controllers, disturbances, metrics, references, runtime, scenarios, schema
-from .check import check_controller
+from .check import check_component, check_controller
 from .config import load_scenario, scenario_from_dict, scenario_to_toml
 from .controllers import (
     PID,
@@ -49,6 +49,7 @@ __all__ = [
     "SlidingMode",
     "TwoLinkLeg",
     "ZeroTorque",
+    "check_component",
     "check_controller",
     "controllers",
     "disturbances",

@@ -1,8 +1,10 @@
-"""``check_controller``: the contract every controller must meet (as Gymnasium's ``check_env``).
+"""The contract every component meets (as Gymnasium's ``check_env``): :func:`check_component` for
+every kind (controller, reference, disturbance, sensors), :func:`check_controller` for the
+controllers' own checks.
 
-The test suite runs it on every registered controller; run it on your own before you trust a
-comparison. It raises :class:`~kneelab.errors.ConfigError` naming the first check that failed,
-and returns the list of checks that passed.
+The test suite runs them on every built-in; run them on your own component before you trust a
+comparison. Each raises :class:`~kneelab.errors.ConfigError` naming the first check that failed
+(one sentence naming the class and the fix), and returns the list of checks that passed.
 """
 
 from __future__ import annotations
@@ -10,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import ConfigError, SimulationError
-from .schema import REGISTRY, from_table, spec_fields, to_table
+from .schema import (KERNEL_SIGNATURES, KINDS, REGISTRY, _label, check_class, check_kernel, from_table, kernel_of,
+                     numba_first_line, spec_fields, to_table, typing_error)
 
 
 def _fail(name, what):
@@ -39,6 +42,7 @@ def check_controller(controller, scenario=None, duration: float = 0.5) -> list[s
     name = getattr(cls, "__name__", repr(cls))
     if not (isinstance(cls, type) and issubclass(cls, Controller)):
         _fail(name, "not a subclass of kneelab.Controller")
+    _contract(cls, "controller")  # the class and its kernel typed for the controller signature (check_component lists it)
     try:
         default = cls()
     except Exception as exc:  # the check reports any failure of the user's class
@@ -102,3 +106,196 @@ def check_controller(controller, scenario=None, duration: float = 0.5) -> list[s
         _fail(name, "the compiled and the interpreted engine disagree")
     passed.append("compiled and interpreted engines agree")
     return passed
+
+
+def compile_kernel(cls) -> str:
+    """Compile the kernel of the component class ``cls`` for its kind's argument types, as the
+    engine passes them (:data:`kneelab.schema.KERNEL_SIGNATURES`), and check that it returns a
+    tuple of as many float64s as the kind's kernel returns. Returns numba's return type as text;
+    a kernel that numba cannot type, or that returns something else, is a :class:`ConfigError`
+    naming the class and the fix."""
+    from numba import types as nt
+
+    sig = KERNEL_SIGNATURES[cls.kind]
+    name = _label(cls)
+    kernel = kernel_of(cls)
+    check_kernel(cls, kernel, sig.kind)
+    argtypes = sig.numba_types()
+    try:
+        kernel.compile(argtypes)
+    except Exception as exc:  # numba's error, in one sentence
+        err = typing_error(cls, exc)
+        if err is None:
+            err = ConfigError(f"the kernel of {name} does not compile for {sig.types_text()}: {type(exc).__name__}: "
+                              f"{numba_first_line(exc)}; fix the kernel (docs/architecture.md, Kernel signatures)")
+        raise err from None
+    rt = kernel.overloads[argtypes].signature.return_type
+    n = len(sig.returns)
+    items = list(rt.types) if isinstance(rt, nt.BaseTuple) else None
+    if items is None or len(items) != n:
+        got = f"{len(items)} values" if items is not None else f"a {rt}, not a tuple"
+        raise ConfigError(f"the kernel of {name} returns {got} ({rt}); a {sig.kind} kernel returns the tuple "
+                          f"({', '.join(sig.returns)}): return {n} floats")
+    bad = [i for i, t in enumerate(items) if nt.unliteral(t) != nt.float64]
+    if bad:
+        i = bad[0]
+        hint = " (write 0.0, not 0)" if isinstance(nt.unliteral(items[i]), nt.Integer) else ""
+        raise ConfigError(f"the kernel of {name} returns {sig.returns[i]} as {items[i]}, not float64; "
+                          f"return {n} floats{hint}")
+    return str(rt)
+
+
+def _contract(cls, kind: str) -> list[str]:
+    """The checks that run nothing but the compiler: the class's contract and its typed kernel."""
+    sig = KERNEL_SIGNATURES[kind]
+    check_class(cls, kind)
+    compile_kernel(cls)
+    return [f"the class is a frozen dataclass with eq=False whose fields are params, deriving from {sig.base_public}",
+            f"its kernel is {sig.text()}: it compiles for {sig.types_text()} and returns {len(sig.returns)} float64s"]
+
+
+def _kind_of_class(cls):
+    if not isinstance(cls, type):
+        return None
+    from .controllers import Controller
+    from .disturbances import Disturbance
+    from .references import Reference
+    from .sensors import Sensors
+
+    for kind, base in (("controller", Controller), ("reference", Reference), ("disturbance", Disturbance), ("sensors", Sensors)):
+        if issubclass(cls, base):
+            return kind
+    return None
+
+
+def _scenario_arg(name, scenario, duration, where="check_component"):
+    from ._validate import scalar
+    from .scenario import Scenario
+    from .schema import _short
+
+    if scenario is not None and not isinstance(scenario, Scenario):
+        hint = " (a file: kneelab.load_scenario(path); a built-in: kneelab.scenarios.get(name))" if isinstance(scenario, str) else ""
+        raise ConfigError(f"{where}({name}): scenario = {_short(scenario, 40)} is not a kneelab.Scenario{hint}; "
+                          "pass a Scenario or None (the paper's)")
+    try:
+        return scalar(duration, "duration", positive=True, high=1e4)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}({name}): {exc} [s] (the length of the default scenario's runs)") from None
+
+
+def check_component(component, scenario=None, duration: float = 0.2) -> list[str]:
+    """Check a component class or instance of any kind (controller, reference, disturbance,
+    sensors) against the contract (``docs/architecture.md``):
+
+    1. the class: a frozen dataclass with ``eq=False`` deriving from its kind's base, every field
+       made with ``kneelab.schema.param``, an ``@njit`` kernel with the kind's arguments;
+    2. the kernel compiles for the kind's argument types and returns a tuple of as many float64s
+       as the kind's kernel returns (numba's typing error in one sentence);
+    3. its defaults are valid (for a class), it is registered (not the sensors), its TOML table
+       round-trips losslessly and an unknown key is refused;
+    4. called from Python, the kernel gives finite numbers;
+    5. a short run (``scenario``, default the paper's cut to ``duration`` s, with this component in
+       its place) completes with finite numbers, and a second run gives the same bits.
+
+    A controller then gets :func:`check_controller`'s checks too (state, the batch engine, the
+    interpreted engine). Raises :class:`ConfigError` naming the first failure; returns the passed ones.
+    """
+    cls = component if isinstance(component, type) else type(component)
+    name = _label(cls)
+    kind = _kind_of_class(cls)
+    if kind is None:
+        bases = ", ".join(KERNEL_SIGNATURES[k].base_public for k in KERNEL_SIGNATURES)
+        raise ConfigError(f"check_component({name}): it is not a component class of any kind; derive it from one of {bases}")
+    duration = _scenario_arg(name, scenario, duration)
+    passed = _contract(cls, kind)
+    if kind == "controller":
+        return passed + check_controller(component, scenario, duration)
+    try:
+        obj = cls() if isinstance(component, type) else component
+    except Exception as exc:  # the check reports any failure of the user's class
+        raise ConfigError(f"check_component({name}): its defaults are not valid ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__}); "
+                          f"give every required key a default, or pass an instance: check_component({name}(...))") from None
+    if isinstance(component, type):
+        passed.append("its defaults are valid")
+    table = to_table(obj)
+    if kind in KINDS:
+        if REGISTRY[kind].get(cls.type_name) is not cls:
+            raise ConfigError(f"check_component({name}): it is not registered; decorate the class with "
+                              f"@kneelab.register({kind!r}, 'your-name')")
+        back = from_table(kind, table)
+        try:
+            from_table(kind, {**table, "no_such_key_xyz": 1})
+        except ConfigError:
+            pass
+        else:
+            raise ConfigError(f"check_component({name}): an unknown key was accepted; build its fields with kneelab.schema.param")
+    else:
+        back = cls(**{k: v for k, v in table.items() if k != "type"})
+    if back != obj or to_table(back) != table:
+        raise ConfigError(f"check_component({name}): the TOML round-trip lost data: {table} read back as {back!r}; "
+                          "give every key a Spec that writes what it reads")
+    passed.append("its TOML table round-trips losslessly" + (" and an unknown key is refused" if kind in KINDS else ""))
+    ts = np.linspace(0.0, 2.0, 9)
+    x = (0.1, -0.2, 0.3, -0.4)
+    if kind == "reference":
+        vals = [np.concatenate(obj(t)) for t in ts]
+    elif kind == "disturbance":
+        vals = [obj(t, x) for t in ts]
+    else:
+        s0 = obj.initial_state(np.array(x))
+        vals = [obj.measure(t, x, s0, 1e-3)[0] for t in ts]
+    if not np.all(np.isfinite(vals)):
+        raise ConfigError(f"check_component({name}): its kernel returned a non-finite value at some t in [0, 2] s "
+                          f"(x = {list(x)}); it must return finite numbers")
+    passed.append("its kernel, called from Python, returns finite numbers")
+    from .engine import simulate
+    from .scenarios import paper
+
+    sc = scenario if scenario is not None else paper("bc", form="vector").replace(duration=duration)
+    if kind == "reference":
+        sc = sc.replace(reference=obj)
+    elif kind == "disturbance":
+        sc = sc.replace(disturbances=(*(() if scenario is None else sc.disturbances), obj))
+    else:
+        sc = sc.replace(sensors=obj)
+    sc = sc.replace(name=f"check-{cls.type_name}")
+    r1 = simulate(sc, throw=False)
+    if not r1.success:
+        raise ConfigError(f"check_component({name}): the run with it did not complete ({r1.message}); "
+                          "its kernel must keep a stable closed loop stable, or pass a scenario in which it should run")
+    if not (np.all(np.isfinite(r1.x)) and np.all(np.isfinite(r1.tau))):
+        raise ConfigError(f"check_component({name}): the run with it logged non-finite numbers; its kernel must return finite numbers")
+    r2 = simulate(sc, throw=False)
+    if not (np.array_equal(r1.x, r2.x) and np.array_equal(r1.tau, r2.tau) and np.array_equal(r1.measured, r2.measured)
+            and np.array_equal(r1.disturbance, r2.disturbance)):
+        raise ConfigError(f"check_component({name}): two identical runs differ; its kernel must depend only on its "
+                          "arguments (and its state, and the rng it is given)")
+    passed.append("a short run with it completes with finite numbers and is deterministic")
+    return passed
+
+
+def engine_error(sc, exc):
+    """The :class:`ConfigError` to raise instead of ``exc``, a numba typing error met while the engine
+    of scenario ``sc`` compiled: the first of its components whose kernel does not compile alone
+    (:func:`compile_kernel`: one sentence naming it), else one naming them all. ``None`` for any
+    other exception (the caller re-raises it)."""
+    try:
+        from numba.core.errors import TypingError
+    except ImportError:  # pragma: no cover
+        return None
+    if not isinstance(exc, TypingError):
+        return None
+    from .engine.codegen import _own
+
+    comps = (sc.controller, sc.reference, sc.sensors, *sc.disturbances)
+    for c in comps:
+        cls = type(c)
+        if cls.kind not in KERNEL_SIGNATURES or _own(cls.kernel):
+            continue  # kneelab's own kernels are tested
+        try:
+            compile_kernel(cls)
+        except ConfigError as err:
+            return err
+    names = ", ".join(sorted({_label(type(c)) for c in comps if not _own(type(c).kernel)})) or "kneelab's own"
+    return ConfigError(f"the engine of {sc.name!r} does not compile with the kernels of {names}: {numba_first_line(exc)}; "
+                       "run kneelab.check_component on each of your components")

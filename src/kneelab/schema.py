@@ -10,15 +10,27 @@ reads. Everything else is derived from those fields, never listed by hand:
 * the packed parameter vector and its layout (:meth:`Component.pack`, :meth:`Component.layout`),
   which ``simulate_batch`` uses to vary any numeric field per run;
 * the registry (:func:`register`), the CLI's choices and the contract test
-  (:func:`kneelab.check_controller`).
+  (:func:`kneelab.check_component`, :func:`kneelab.check_controller`).
+
+A component type in a file is a registered name (``type = "pid"``), the name of an installed
+package's entry point in the group :data:`ENTRY_POINT_GROUP` (loaded when the name is first
+asked for), or a class path ``type = "package.module:Class"`` (:func:`component_class`).
+
+The contract is checked when a class registers and when its kernel is assigned
+(:func:`check_class`, :func:`check_kernel`): a frozen dataclass with ``eq=False`` whose fields are
+made with :func:`param`, and an ``@njit`` kernel taking its kind's arguments
+(:data:`KERNEL_SIGNATURES`). Each mistake is one sentence naming the class and the fix.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import difflib
+import importlib
+import inspect
 import math
 import numbers
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -113,11 +125,20 @@ def check_call(cls, args: tuple, kwargs: dict, label: str | None = None):
 class CheckedCall(type):
     """Metaclass of kneelab's frozen dataclasses (components, LegParams, Scenario): a bad call
     (unknown keyword, positional argument, missing key) is an :class:`ArgumentError` naming the key,
-    not dataclasses' raw ``TypeError``. Only explicit calls are checked (pickle and copy are not calls)."""
+    not dataclasses' raw ``TypeError``. Only explicit calls are checked (pickle and copy are not calls).
+
+    Assigning a component class's kernel after the class (``MyDist.kernel = my_kernel``, the
+    documented pattern: a kernel reads the class's layout) checks it as :func:`register` does:
+    an ``@njit`` function taking the kind's arguments (:func:`check_kernel`)."""
 
     def __call__(cls, *args, **kwargs):
         check_call(cls, args, kwargs)
         return super().__call__(*args, **kwargs)
+
+    def __setattr__(cls, name, value):
+        if name == "kernel" and value is not None and getattr(cls, "kind", None) in KERNEL_SIGNATURES:
+            check_kernel(cls, value)
+        super().__setattr__(name, value)
 
 
 def _is_number(v) -> bool:
@@ -400,6 +421,9 @@ class Component(metaclass=CheckedCall):
     kernel = None
     state_names: tuple = ()
     positional_keys: tuple = ()  #: leading fields that may be given by position (none by default)
+    #: dataclass fields that are not TOML keys on purpose (a controller's ``model``); any other
+    #: field must be made with :func:`param` (:func:`check_class`)
+    plain_fields: tuple = ()
 
     def __post_init__(self):
         where = f"{self.kind}"
@@ -445,6 +469,14 @@ class Component(metaclass=CheckedCall):
 
     __hash__ = None
 
+    def __reduce_ex__(self, protocol):
+        # a class kneelab registered when a file named it (a class path, an entry point) is not
+        # registered by importing its module: rebuild it through that name in the new process
+        name = type(self).__dict__.get("_kneelab_loaded_as")
+        if name is None:
+            return super().__reduce_ex__(protocol)
+        return (_rebuild, (self.kind, name, dict(self.__dict__)))
+
     def __repr__(self):
         def show(v):
             return repr(v.tolist()) if isinstance(v, np.ndarray) else repr(v)
@@ -478,10 +510,215 @@ class Component(metaclass=CheckedCall):
         return np.zeros(len(self.state_names))
 
 
+# -- the contract, checked early ---------------------------------------------------------------
+
+#: What each kernel argument is, by its name in :data:`KERNEL_SIGNATURES`: (words for a message,
+#: the numba type the engine passes, built by :func:`_numba_type`).
+ARGUMENTS = {
+    "p": "float64 array",  # the packed parameters
+    "s": "float64 array",  # the state, updated in place
+    "rng": "uint64 array",  # the run's random stream (kneelab.engine.rng)
+    "t": "float64",  # the time [s]
+    "y": "4-tuple of float64",  # the measured state (q1, q2, qd1, qd2)
+    "x": "4-tuple of float64",  # the true state (q1, q2, qd1, qd2)
+    "r": "6-tuple of float64",  # the reference sample
+    "T": "float64",  # the control period [s]
+    "limit": "float64",  # the torque limit [N m]
+}
+
+
+@dataclass(frozen=True)
+class KernelSignature:
+    """The kernel every component of one kind has: its arguments by name (:data:`ARGUMENTS`),
+    the floats it returns, and the base class a component of the kind derives from."""
+
+    kind: str
+    name: str  #: what docs/architecture.md calls it (ctrl, ref, dist, sense)
+    params: tuple  #: argument names, in order
+    returns: tuple  #: names of the float64s it returns
+    base: str  #: "module:Class" of the kind's base class
+    base_public: str  #: how a user names that base
+
+    def text(self) -> str:
+        """``dist(p, t, x) -> (F1, F2)``."""
+        return f"{self.name}({', '.join(self.params)}) -> ({', '.join(self.returns)})"
+
+    def types_text(self) -> str:
+        """``(p, t, x) = (float64 array, float64, 4-tuple of float64)``."""
+        return f"({', '.join(self.params)}) = ({', '.join(ARGUMENTS[a] for a in self.params)})"
+
+    def numba_types(self) -> tuple:
+        """The numba types of the arguments, as the engine passes them."""
+        return tuple(_numba_type(a) for a in self.params)
+
+    def base_class(self):
+        mod, _, attr = self.base.partition(":")
+        return getattr(importlib.import_module(mod), attr)
+
+
+def _numba_type(arg: str):
+    from numba import types as nt
+
+    return {
+        "float64 array": nt.Array(nt.float64, 1, "C"),
+        "uint64 array": nt.Array(nt.uint64, 1, "C"),
+        "float64": nt.float64,
+        "4-tuple of float64": nt.UniTuple(nt.float64, 4),
+        "6-tuple of float64": nt.UniTuple(nt.float64, 6),
+    }[ARGUMENTS[arg]]
+
+
+#: The kernel signature of each kind, declared once (docs/architecture.md, "Kernel signatures").
+KERNEL_SIGNATURES = {
+    "controller": KernelSignature("controller", "ctrl", ("p", "s", "t", "y", "r", "T", "limit"), ("tau1", "tau2", "b12", "b21"),
+                                  "kneelab.controllers.base:Controller", "kneelab.Controller"),
+    "reference": KernelSignature("reference", "ref", ("p", "t"), ("q1_d", "q2_d", "qd1_d", "qd2_d", "qdd1_d", "qdd2_d"),
+                                 "kneelab.references:Reference", "kneelab.references.Reference"),
+    "disturbance": KernelSignature("disturbance", "dist", ("p", "t", "x"), ("F1", "F2"),
+                                   "kneelab.disturbances:Disturbance", "kneelab.disturbances.Disturbance"),
+    "sensors": KernelSignature("sensors", "sense", ("p", "s", "rng", "t", "x", "T"), ("q1", "q2", "qd1", "qd2"),
+                               "kneelab.sensors:Sensors", "kneelab.Sensors"),
+}
+
+DATACLASS_FIX = "@dataclass(frozen=True, eq=False)"
+
+
+def _label(cls) -> str:
+    return getattr(cls, "__name__", None) or _short(cls, 40)
+
+
+def check_class(cls, kind: str | None = None) -> None:
+    """The contract a component class meets, checked without running anything: a subclass of its
+    kind's base, itself decorated with ``@dataclass(frozen=True, eq=False)``, every field made with
+    :func:`param` (else it is silently not a TOML key), and, if it has one, a kernel that
+    :func:`check_kernel` accepts. Raises :class:`ConfigError`: one sentence naming the class and the fix.
+    :func:`register` runs it; so does :func:`kneelab.check_component`."""
+    sig = KERNEL_SIGNATURES.get(kind or getattr(cls, "kind", None))
+    name = _label(cls)
+    if not isinstance(cls, type) or not issubclass(cls, Component):
+        base = sig.base_public if sig else "kneelab.schema.Component"
+        raise ConfigError(f"{name} is not a kneelab component class; write a class deriving from {base}, "
+                          f"decorated with {DATACLASS_FIX}")
+    if sig is not None and not issubclass(cls, sig.base_class()):
+        raise ConfigError(f"{name} is registered as a {sig.kind} but does not derive from {sig.base_public}; "
+                          f"write class {name}({sig.base_public})")
+    if "__dataclass_fields__" not in cls.__dict__:
+        raise ConfigError(f"{name} is not a dataclass: decorate it with {DATACLASS_FIX}, below @kneelab.register(...)")
+    flags = cls.__dict__.get("__dataclass_params__")
+    if flags is not None and not flags.frozen:
+        raise ConfigError(f"{name} is not frozen: decorate it with {DATACLASS_FIX} (a component is immutable, "
+                          "so that runs and workers can share it)")
+    if flags is not None and flags.eq:
+        raise ConfigError(f"{name} is a dataclass with eq=True, whose == fails on numpy array fields ('truth value "
+                          f"is ambiguous'): decorate it with {DATACLASS_FIX} (kneelab's __eq__ compares arrays)")
+    plain = set(getattr(cls, "plain_fields", ()))
+    for f in dataclasses.fields(cls):
+        if "spec" in f.metadata or not f.init or f.name.startswith("_") or f.name in plain:
+            continue
+        raise ConfigError(f"{name}.{f.name} is a plain dataclass field, so it would not be a TOML key: make it with "
+                          f"kneelab.schema.param(default, Spec, doc), e.g. {f.name}: float = param(1.0, Real(unit=\"...\"), \"what it is\")")
+    kernel = getattr(cls, "kernel", None)
+    if kernel is not None and sig is not None:
+        check_kernel(cls, kernel, sig.kind)
+
+
+def check_kernel(cls, kernel, kind: str | None = None) -> None:
+    """``kernel`` is a numba ``@njit`` function taking the arguments of ``kind``'s kernel
+    (:data:`KERNEL_SIGNATURES`), or a :class:`ConfigError` naming ``cls`` and the fix. Runs when a
+    component class registers and when its ``kernel`` is assigned; compiling it for the kind's types
+    is :func:`kneelab.check_component`'s (and the engine's)."""
+    sig = KERNEL_SIGNATURES[kind or cls.kind]
+    name = _label(cls)
+    if not _is_dispatcher(kernel):
+        raise ConfigError(f"{name}.kernel = {_short(kernel, 60)} is not a numba @njit function; decorate it with @numba.njit "
+                          f"(a {sig.kind} kernel is {sig.text()})")
+    py = kernel.py_func
+    try:
+        inspect.signature(py).bind(*sig.params)
+    except TypeError:
+        try:
+            shown = f"{py.__name__}{inspect.signature(py)}"
+        except (TypeError, ValueError):  # pragma: no cover  (a py_func without a signature)
+            shown = py.__name__
+        raise ConfigError(f"{name}.kernel {shown} does not take the {len(sig.params)} arguments of a {sig.kind} kernel; "
+                          f"write it as {sig.text()}") from None
+
+
+def _is_dispatcher(kernel) -> bool:
+    try:
+        from numba.core.registry import CPUDispatcher
+    except ImportError:  # pragma: no cover  (another numba layout)
+        return hasattr(kernel, "py_func") and hasattr(kernel, "signatures")
+    return isinstance(kernel, CPUDispatcher)
+
+
+def kernel_of(cls):
+    """The kernel of a component class, or a :class:`ConfigError` naming the class and the fix."""
+    k = getattr(cls, "kernel", None)
+    if k is None:
+        name = _label(cls)
+        raise ConfigError(f"the {cls.kind} {name} has no kernel; set {name}.kernel = <@njit function> after the class "
+                          "(docs/architecture.md, Adding a controller)")
+    return k
+
+
+def call_kernel(obj, *args):
+    """``kernel(*args)`` of ``obj``'s class from Python, checked: no kernel, a kernel numba cannot
+    type for these arguments, or one that returns the wrong number of values is a
+    :class:`ConfigError` naming the class and the fix."""
+    cls = type(obj)
+    k = kernel_of(cls)
+    try:
+        out = k(*args)
+    except Exception as exc:
+        err = typing_error(cls, exc)
+        if err is None:
+            raise
+        raise err from None
+    sig = KERNEL_SIGNATURES.get(cls.kind)
+    if sig is not None and (not isinstance(out, tuple) or len(out) != len(sig.returns)):
+        got = f"{len(out)} values" if isinstance(out, tuple) else _short(out, 40)
+        raise ConfigError(f"the kernel of {_label(cls)} returned {got}; a {sig.kind} kernel returns the tuple "
+                          f"({', '.join(sig.returns)}) of {len(sig.returns)} floats")
+    return out
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+
+
+def numba_first_line(exc) -> str:
+    """The line of a numba error that says what is wrong (after its 'Failed in ... pipeline'
+    header), with the kernel's file and line when numba gives them."""
+    lines = [_ANSI.sub("", ln).strip() for ln in str(exc).splitlines()]
+    lines = [ln for ln in lines if ln and not ln.startswith("Failed in ") and not ln.startswith("During:")]
+    what = lines[0] if lines else type(exc).__name__
+    where = next((ln for ln in lines if ln.startswith('File "')), None)
+    m = re.match(r'File "([^"]+)", line (\d+)', where or "")
+    return f"{what} ({m.group(1)}, line {m.group(2)})" if m else what
+
+
+def typing_error(cls, exc):
+    """A numba TypingError raised while compiling ``cls``'s kernel as a one-sentence
+    :class:`ConfigError`; ``None`` for any other exception."""
+    try:
+        from numba.core.errors import TypingError
+    except ImportError:  # pragma: no cover
+        return None
+    if not isinstance(exc, TypingError):
+        return None
+    sig = KERNEL_SIGNATURES.get(getattr(cls, "kind", None))
+    args = sig.types_text() if sig else "its arguments"
+    return ConfigError(f"the kernel of {_label(cls)} does not compile for {args}: {numba_first_line(exc)}; "
+                       f"fix the kernel so that numba can type it (docs/architecture.md, Kernel signatures)")
+
+
 def register(kind: str, name: str):
     """Class decorator: register a component class under ``kind`` (controller, reference,
     disturbance) and TOML ``type = name``. Registering a name twice replaces the entry (so a
-    user can re-run a script); a name of a built-in cannot be taken by a different class."""
+    user can re-run a script); a name of a built-in cannot be taken by a different class.
+
+    The class's contract is checked first (:func:`check_class`): a :class:`ConfigError` names the
+    class and the fix."""
     if kind not in REGISTRY:
         raise ConfigError(f"kind {kind!r} is unknown; use one of {', '.join(KINDS)}")
 
@@ -489,17 +726,155 @@ def register(kind: str, name: str):
         old = REGISTRY[kind].get(name)
         if old is not None and old.__module__.startswith("kneelab.") and old.__qualname__ != cls.__qualname__:
             raise ConfigError(f"{kind} type {name!r} is a built-in; register your component under another name")
-        if dataclasses.is_dataclass(cls):
-            positional = _call_info(cls)[1]
-            keys = tuple(getattr(cls, "positional_keys", ()))
-            if keys != positional[: len(keys)]:
-                raise ConfigError(f"{cls.__name__}.positional_keys = {keys!r} must be its leading fields in order, {positional[:len(keys)]!r}")
+        check_class(cls, kind)
+        positional = _call_info(cls)[1]
+        keys = tuple(getattr(cls, "positional_keys", ()))
+        if keys != positional[: len(keys)]:
+            raise ConfigError(f"{cls.__name__}.positional_keys = {keys!r} must be its leading fields in order, {positional[:len(keys)]!r}")
         cls.kind = kind
         cls.type_name = name
         REGISTRY[kind][name] = cls
         return cls
 
     return deco
+
+
+# -- plugins: a class path or an installed package's entry point --------------------------------
+
+#: The entry-point group of installed packages' components: each entry point's name is a TOML type
+#: name, its value ``"package.module:Class"`` (a registered class, or a component class that is
+#: registered under that name when it is first loaded).
+ENTRY_POINT_GROUP = "kneelab.components"
+
+_PATH = re.compile(r"^[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*$")
+
+
+def _entry_points() -> dict:
+    """The installed entry points of :data:`ENTRY_POINT_GROUP`, by name (read afresh: cheap, and
+    only on a name that is not registered)."""
+    from importlib.metadata import entry_points
+
+    out = {}
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        out.setdefault(ep.name, ep)
+    return out
+
+
+def _first_line(exc, limit: int = 120) -> str:
+    """The first line of an exception's message, cut to ``limit`` characters (and '…')."""
+    lines = str(exc).strip().splitlines()
+    s = lines[0] if lines else ""
+    return s if len(s) <= limit else s[:limit] + "…"
+
+
+def _import_path(path: str, where: str):
+    """The object that ``"package.module:Attr"`` names, or a one-line :class:`ConfigError`."""
+    if not _PATH.match(path):
+        raise ConfigError(f"{where} = {_short(path)} is not a class path; write 'package.module:Class'")
+    mod_name, _, attr = path.partition(":")
+    try:
+        module = importlib.import_module(mod_name)
+    except ModuleNotFoundError as exc:
+        missing = exc.name or mod_name
+        if mod_name == missing or mod_name.startswith(missing + "."):
+            raise ConfigError(f"{where} = {path!r}: module {mod_name!r} is not found; install the package that provides it "
+                              "or add its folder to PYTHONPATH") from None
+        raise ConfigError(f"{where} = {path!r}: importing module {mod_name!r} failed, it needs the module {missing!r}; "
+                          "install it") from exc
+    except Exception as exc:  # the user's module fails on import: say so in one line
+        raise ConfigError(f"{where} = {path!r}: importing module {mod_name!r} failed with {type(exc).__name__}: "
+                          f"{_first_line(exc)}; fix that module") from exc
+    obj = module
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            names = [n for n in dir(obj) if not n.startswith("_")]
+            raise ConfigError(f"{where} = {path!r}: module {mod_name!r} has no attribute {attr!r}{closest(part, names)}; "
+                              "name a class defined in it")
+        obj = getattr(obj, part)
+    return obj
+
+
+def _accept(kind: str, obj, where: str, what: str, name: str):
+    """``obj`` (loaded from ``what``: a class path or an entry point) as a component class of
+    ``kind``: a registered class of that kind, or a component class of that kind, which is then
+    registered under ``name``. Else a one-line :class:`ConfigError`."""
+    sig = KERNEL_SIGNATURES[kind]
+    if not isinstance(obj, type) or not issubclass(obj, Component):
+        got = f"the class {obj.__name__}" if isinstance(obj, type) else _short(obj, 40)
+        raise ConfigError(f"{where} = {what}: {got} is not a kneelab component; name a class deriving from "
+                          f"{sig.base_public}, decorated with {DATACLASS_FIX}")
+    own = obj.kind if obj.kind in KERNEL_SIGNATURES else None
+    if own != kind:
+        fix = f"name a {kind} class (deriving from {sig.base_public})"
+        if own in KINDS:
+            fix = f"use it as a {own} ({'[[disturbance]]' if own == 'disturbance' else '[' + own + ']'}) or {fix}"
+        raise ConfigError(f"{where} = {what}: {obj.__name__} is a {own or 'component of no kind'}, not a {kind}; {fix}")
+    registered = REGISTRY[kind].get(obj.type_name) is obj
+    if not registered:
+        register(kind, name)(obj)  # its contract is checked here
+        type.__setattr__(obj, "_kneelab_loaded_as", name)  # so that a pickle rebuilds it in a fresh process
+    elif name not in REGISTRY[kind]:
+        REGISTRY[kind][name] = obj  # an entry point or path naming a class registered under another name
+    if not obj.__module__.startswith("kneelab."):  # to_table writes a user's class as the file named it
+        type.__setattr__(obj, "_kneelab_written_as", name)
+    return obj
+
+
+def _from_entry_point(kind: str, name: str, ep, where: str):
+    what = f"{name!r} (entry point {ep.value!r} of {ep.dist.name if getattr(ep, 'dist', None) else 'a package'})"
+    try:
+        obj = ep.load()
+    except Exception as exc:  # a broken plugin: one line naming it
+        raise ConfigError(f"{where} = {what} does not load: {type(exc).__name__}: "
+                          f"{_first_line(exc)}; fix or reinstall that package") from exc
+    return _accept(kind, obj, where, what, name)
+
+
+def _installed(kind: str) -> list[str]:
+    """The entry-point names of ``kind`` not registered yet (each loaded; one that fails is left out)."""
+    out = []
+    for name, ep in _entry_points().items():
+        if name in REGISTRY[kind]:
+            continue
+        try:
+            obj = ep.load()
+        except Exception:  # listed only: the one asked for reports its failure
+            continue
+        if isinstance(obj, type) and issubclass(obj, Component) and obj.kind == kind:
+            out.append(name)
+    return out
+
+
+def component_class(kind: str, t, where: str | None = None):
+    """The component class of ``kind`` that a file's ``type = t`` names: a registered name; else an
+    installed package's entry point of that name (group :data:`ENTRY_POINT_GROUP`, loaded now);
+    or a class path ``"package.module:Class"`` (imported now). A class that is not registered yet
+    is registered under the name the file used (its contract is checked then). Anything else is a
+    one-line :class:`ConfigError` naming ``where`` (default ``"<kind>.type"``) and the fix."""
+    where = where or f"{kind}.type"
+    registry = REGISTRY[kind]
+    if isinstance(t, str):
+        cls = registry.get(t)
+        if cls is not None:
+            return cls
+        if ":" in t:
+            return _accept(kind, _import_path(t, where), where, repr(t), t)
+        ep = _entry_points().get(t)
+        if ep is not None:
+            return _from_entry_point(kind, t, ep, where)
+    installed = _installed(kind)  # loading these may register more (a module that registers its classes)
+    names = [*registry, *(n for n in installed if n not in registry)]
+    raise ConfigError(f"{where} = {_short(t)} is unknown; use one of {', '.join(map(repr, names))}"
+                      f"{closest(t, names)}, or a class path 'package.module:Class'")
+
+
+def _rebuild(kind: str, name: str, state: dict):
+    """Unpickle a component whose class kneelab registered when a file named it (a class path or
+    an entry point): load and register that class in this process too, then restore the object."""
+    cls = component_class(kind, name, f"unpickling a {kind}: type")
+    obj = object.__new__(cls)
+    obj.__dict__.update(state)
+    return obj
 
 
 def types(kind: str) -> list[str]:
@@ -524,16 +899,15 @@ def _kind_of(v) -> str:
 
 
 def from_table(kind: str, table, where: str | None = None, default_type: str | None = None, extra: dict | None = None):
-    """Build a registered component from its TOML table (``type`` + its fields)."""
+    """Build a component from its TOML table (``type`` + its fields); ``type`` is a registered
+    name, an installed entry point's name or ``"package.module:Class"`` (:func:`component_class`)."""
     where = where or kind
     _check_table(table, where)
     registry = REGISTRY[kind]
     t = table.get("type", default_type)
     if t is None:
         raise ConfigError(f"[{where}] needs a type; use one of {', '.join(map(repr, registry))}")
-    if not isinstance(t, str) or t not in registry:
-        raise ConfigError(f"{where}.type = {_short(t)} is unknown; use one of {', '.join(map(repr, registry))}")
-    cls = registry[t]
+    cls = component_class(kind, t, f"{where}.type")
     allowed = {f.name for f in spec_fields(cls)}
     for key in table:
         if key != "type" and key not in allowed:
@@ -553,8 +927,9 @@ def from_table(kind: str, table, where: str | None = None, default_type: str | N
 
 
 def to_table(obj) -> dict:
-    """The TOML table of a component: ``type`` and every field, defaults made explicit."""
-    out = {"type": obj.type_name}
+    """The TOML table of a component: ``type`` and every field, defaults made explicit. A class
+    loaded from a file by a class path or an entry point's name is written with that name."""
+    out = {"type": type(obj).__dict__.get("_kneelab_written_as", obj.type_name)}
     for f in spec_fields(obj):
         v = getattr(obj, f.name)
         if v is None:

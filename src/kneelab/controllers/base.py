@@ -36,7 +36,7 @@ from numba import njit
 
 from ..errors import ConfigError
 from ..model import TwoLinkLeg
-from ..schema import Component, register
+from ..schema import Component, call_kernel, register
 
 
 class ControlOutput(NamedTuple):
@@ -53,6 +53,7 @@ class Controller(Component):
     model: TwoLinkLeg | None = field(default=None, repr=False, kw_only=True)
 
     kind = "controller"
+    plain_fields = ("model",)  #: the nominal model is the scenario's [model], not a key of [controller]
 
     #: Names of the constants the controller derives from its fields and the control period, once
     #: per run (:meth:`derive`); :meth:`engine_pack` appends them after the fields. None by default.
@@ -124,8 +125,7 @@ class Controller(Component):
         if s.size != len(self.state_names) or len(r) != 6 or len(yy) != 4:
             raise ConfigError(f"step(): state must have {len(self.state_names)} values ({', '.join(self.state_names) or 'none'}), "
                               f"got {s.size}; y 4 values, got {len(yy)}; ref 6 values, got {len(r)}")
-        out = type(self).kernel(self.engine_pack(period), s, float(t), yy, r,
-                                float(period), float(torque_limit))
+        out = call_kernel(self, self.engine_pack(period), s, float(t), yy, r, float(period), float(torque_limit))
         B = None if out[2] == 0.0 and out[3] == 0.0 else np.array([[0.0, out[2]], [out[3], 0.0]])
         return ControlOutput(np.array(out[:2]), s, B)
 

@@ -13,12 +13,16 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..schema import REGISTRY, Component, Real, Vector, from_table, param, register
+from ..schema import REGISTRY, Component, Real, Vector, call_kernel, from_table, param, register
 
 TWO_PI = 2.0 * math.pi
 
 
 class Disturbance(Component):
+    """Base of the disturbances: ``__call__(t, x)`` evaluates the kernel."""
+
+    kind = "disturbance"
+
     def __call__(self, t, x):
         """The load F (2,) [N m] at time ``t`` [s] and state ``x = [q1, q2, qd1, qd2]`` (4 finite real numbers)."""
         from .._validate import time, vector
@@ -26,7 +30,7 @@ class Disturbance(Component):
         where = f"disturbance {self.type_name!r}"
         t = time(t, f"{where}: t")
         x = tuple(float(v) for v in vector(x, f"{where}: x", 4, "q1, q2, qd1, qd2", "rad and rad/s"))
-        return np.array(type(self).kernel(self.pack(), t, x))
+        return np.array(call_kernel(self, self.pack(), t, x))
 
 
 @njit(cache=True, error_model="numpy")

@@ -47,7 +47,7 @@ def _check_scenario(scenario):
 def _kernel(component, what):
     k = getattr(type(component), "kernel", None)
     if k is None:
-        raise ConfigError(f"the {what} {type(component).__name__} has no kernel; set the class attribute kernel = <@njit function>")
+        raise ConfigError(f"the {what} {type(component).__name__} has no kernel; set {type(component).__name__}.kernel = <@njit function>")
     return k
 
 
@@ -128,7 +128,15 @@ def _engine(sc, compiled: bool = True):
     class_kernels = tuple(type(c).kernel for c in _components(sc))
     kernels = _kernels(sc)  # a missing or non-numba kernel is reported before anything else
     p = _packed(sc)
-    mod = codegen.build(*kernels, knee=p.knee, nsub1=p.nsub1, signature=(lambda: _run_signature(sc, p)) if compiled else None)
+    try:
+        mod = codegen.build(*kernels, knee=p.knee, nsub1=p.nsub1, signature=(lambda: _run_signature(sc, p)) if compiled else None)
+    except Exception as exc:  # a kernel numba cannot type: one sentence naming its component (kneelab.check)
+        from ..check import engine_error
+
+        err = engine_error(sc, exc)
+        if err is None:
+            raise
+        raise err from None
     p.engine = (mod, compiled, class_kernels)  # one assignment: another thread sees the old or the new
     return p, mod
 

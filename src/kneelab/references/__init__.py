@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import ConfigError
-from ..schema import MAX_ANGLE, REGISTRY, Component, Real, Vector, _show, from_table, param, register
+from ..schema import MAX_ANGLE, REGISTRY, Component, Real, Vector, _show, call_kernel, from_table, param, register
 
 TWO_PI = 2.0 * math.pi
 
@@ -28,11 +28,13 @@ class RefSample(NamedTuple):
 class Reference(Component):
     """Base of the references: ``__call__(t)`` evaluates the kernel."""
 
+    kind = "reference"
+
     def __call__(self, t: float) -> RefSample:
         """The desired motion at time ``t`` [s] (a finite real number; bool, complex and NaN are refused)."""
         from .._validate import time
 
-        r = type(self).kernel(self.pack(), time(t, f"reference {self.type_name!r}: t"))
+        r = call_kernel(self, self.pack(), time(t, f"reference {self.type_name!r}: t"))
         return RefSample(np.array(r[0:2]), np.array(r[2:4]), np.array(r[4:6]))
 
 
