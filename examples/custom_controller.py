@@ -7,6 +7,13 @@ one numba kernel. Registered, it runs on the compiled engine and in the parallel
 speed, `type = "pd-gravity"` works in scenario files, and `kneelab.check_controller` checks it
 against the same contract as the built-ins. The comparison is honest: every controller keeps the
 nominal model while the simulated shank is 20 % heavier (`plant`), so no one sees the truth.
+
+The kernel is assigned after the class because it reads the class's layout; the assignment is
+checked (an @njit function of the controller signature's 7 arguments), as `register` checks the
+class (a frozen dataclass with eq=False, every field made with `param`). From a file in another
+process, name the class by its path (`type = "mypackage.controllers:GravityCompPD"`) or ship it
+in a package with an entry point in the group `kneelab.components`; `kneelab.check_component`
+checks a reference, a disturbance or a sensor model the same way.
 """
 
 import time

@@ -14,6 +14,8 @@ import textwrap
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import kneelab
 from kneelab import ConfigError
@@ -399,14 +401,29 @@ def test_a_kernel_of_the_wrong_arity_is_one_sentence_not_a_70_line_typing_error(
     assert Arity(value=(3.0, 4.0))(0.0, [0, 0, 0, 0]).tolist() == [3.0, 4.0]
 
 
-@pytest.mark.parametrize("kind,base,n", [("controller", kneelab.Controller, 7), ("reference", Reference, 2),
-                                         ("sensors", kneelab.Sensors, 6)])
-def test_each_kind_checks_its_own_arity(kind, base, n):
+BASES = {"controller": kneelab.Controller, "reference": Reference, "disturbance": Disturbance, "sensors": kneelab.Sensors}
+ARITY = {"controller": 7, "reference": 2, "disturbance": 3, "sensors": 6}  # docs/architecture.md, Kernel signatures
+
+
+@settings(max_examples=40, deadline=None)
+@given(kind=st.sampled_from(sorted(BASES)), n=st.integers(0, 9), defaults=st.integers(0, 3))
+def test_a_kernel_is_taken_exactly_when_it_can_be_called_with_its_kinds_arguments(kind, n, defaults):
+    """n parameters, the last ``defaults`` of them with defaults: callable with the kind's arguments
+    exactly when n - defaults <= arity <= n."""
+    defaults = min(defaults, n)
+    params = [f"a{i}" for i in range(n - defaults)] + [f"a{i}=0.0" for i in range(n - defaults, n)]
     ns = {}
-    exec(f"def k({', '.join(f'a{i}' for i in range(n + 1))}):\n    return 0.0\n", ns)
-    cls = dataclass(frozen=True, eq=False)(type(f"Test{kind.title()}", (base,), {}))
-    with pytest.raises(ConfigError, match=rf"does not take the {n} arguments of a {kind} kernel"):
-        cls.kernel = njit(ns["k"])
+    exec(f"def k({', '.join(params)}):\n    return 0.0\n", ns)
+    kernel = njit(ns["k"])
+    cls = dataclass(frozen=True, eq=False)(type(f"Test{kind.title()}", (BASES[kind],), {}))
+    if n - defaults <= ARITY[kind] <= n:
+        cls.kernel = kernel
+        assert cls.kernel is kernel
+    else:
+        with pytest.raises(ConfigError, match=rf"^Test{kind.title()}\.kernel k\(.*\) does not take the {ARITY[kind]} arguments "
+                                              rf"of a {kind} kernel; write it as "):
+            cls.kernel = kernel
+        assert cls.kernel is not kernel
 
 
 def test_a_missing_kernel_at_use_time_names_the_class_and_the_assignment():
@@ -486,6 +503,19 @@ def test_a_controller_kernel_with_three_values_is_named_by_step():
     with pytest.raises(ConfigError, match=r"^the kernel of ThreeTorques returned 3 values; a controller kernel returns the tuple "
                                           r"\(tau1, tau2, b12, b21\)"):
         cls(model=kneelab.TwoLinkLeg()).step(0.0, (0, 0, 0, 0), (0,) * 6, (), 1e-3)
+
+
+def test_check_controller_gives_the_typing_error_in_one_sentence_too():
+    @njit
+    def untypable(p, s, t, y, r, Tc, lim):
+        return y.foo, 0.0, 0.0, 0.0
+
+    cls = kneelab.register("controller", "test-untypable")(dataclass(frozen=True, eq=False)(type("Untypable", (kneelab.Controller,), {})))
+    cls.kernel = untypable
+    with pytest.raises(ConfigError, match=r"^the kernel of Untypable does not compile for \(p, s, t, y, r, T, limit\) = "
+                                          r"\(float64 array, float64 array, float64, 4-tuple of float64, 6-tuple of float64, "
+                                          r"float64, float64\): Unknown attribute 'foo'"):
+        kneelab.check_controller(cls)
 
 
 def test_a_kernel_returning_integers_is_told_to_return_floats():
