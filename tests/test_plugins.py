@@ -568,3 +568,30 @@ def test_check_component_passes_on_every_builtin_of_every_kind(kind, name, tmp_p
 def test_check_component_passes_on_noisy_sensors():
     passed = kneelab.check_component(kneelab.Sensors(position_noise=1e-3, velocity="measured", velocity_noise=1e-2))
     assert passed[-1] == "a short run with it completes with finite numbers and is deterministic"
+
+
+def _call_arity(source, name):
+    """The number of top-level arguments of the first call ``name(...)`` in ``source``."""
+    i = source.index(name + "(") + len(name) + 1
+    depth, n = 0, 1
+    while depth >= 0:
+        c = source[i]
+        depth += c in "([{"
+        depth -= c in ")]}"
+        n += c == "," and depth == 0
+        i += 1
+    return n
+
+
+def test_the_declared_signatures_are_the_ones_the_engine_calls():
+    """KERNEL_SIGNATURES (what register() and check_component check) against the loop's calls."""
+    from kneelab.engine import codegen, template
+    from kneelab.schema import KERNEL_SIGNATURES
+
+    src = template.SOURCE
+    assert _call_arity(src, "CTRL") == len(KERNEL_SIGNATURES["controller"].params)
+    assert _call_arity(src, "REF") == len(KERNEL_SIGNATURES["reference"].params)
+    assert _call_arity(src, "SENS") == len(KERNEL_SIGNATURES["sensors"].params)
+    dist = codegen._expand_dist("    f1, f2 = DIST(t, x1, x2, v1, v2)", 1)
+    assert _call_arity(dist, "D0") == len(KERNEL_SIGNATURES["disturbance"].params)
+    assert "t1, t2, b12, b21 = CTRL(" in src and "y1, y2, y3, y4 = SENS(" in src and "dist_a, dist_b = D0(" in dist

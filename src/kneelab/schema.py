@@ -512,8 +512,8 @@ class Component(metaclass=CheckedCall):
 
 # -- the contract, checked early ---------------------------------------------------------------
 
-#: What each kernel argument is, by its name in :data:`KERNEL_SIGNATURES`: (words for a message,
-#: the numba type the engine passes, built by :func:`_numba_type`).
+#: What each kernel argument is, by its name in :data:`KERNEL_SIGNATURES`, in the words of the
+#: messages; :func:`_numba_type` turns the words into the numba type the engine passes.
 ARGUMENTS = {
     "p": "float64 array",  # the packed parameters
     "s": "float64 array",  # the state, updated in place
