@@ -809,14 +809,14 @@ def _accept(kind: str, obj, where: str, what: str, name: str):
         if own in KINDS:
             fix = f"use it as a {own} ({'[[disturbance]]' if own == 'disturbance' else '[' + own + ']'}) or {fix}"
         raise ConfigError(f"{where} = {what}: {obj.__name__} is a {own or 'component of no kind'}, not a {kind}; {fix}")
-    registered = REGISTRY[kind].get(obj.type_name) is obj
-    if not registered:
+    if REGISTRY[kind].get(obj.type_name) is not obj:
         register(kind, name)(obj)  # its contract is checked here
         type.__setattr__(obj, "_kneelab_loaded_as", name)  # so that a pickle rebuilds it in a fresh process
-    elif name not in REGISTRY[kind]:
-        REGISTRY[kind][name] = obj  # an entry point or path naming a class registered under another name
-    if not obj.__module__.startswith("kneelab."):  # to_table writes a user's class as the file named it
-        type.__setattr__(obj, "_kneelab_written_as", name)
+    if obj.__module__.startswith("kneelab."):
+        return obj  # a built-in named by its path: nothing to remember
+    if ":" not in name and name not in REGISTRY[kind]:
+        REGISTRY[kind][name] = obj  # an entry point naming a class its module registers under another name
+    type.__setattr__(obj, "_kneelab_written_as", name)  # to_table writes a user's class as the file named it
     return obj
 
 
