@@ -11,7 +11,7 @@ from ._validate import scalar
 from .errors import ConfigError
 from .model import TwoLinkLeg
 from .references import Sine
-from .schema import MAX_ANGLE, ArgumentError, CheckedCall, _short, closest
+from .schema import MAX_ANGLE, ArgumentError, CheckedCall, _short, closest, kernel_of
 from .sensors import Sensors
 
 #: integration steps a run may take: a day of simulated time at 10 kHz is 8.6e8; 1e9 steps take
@@ -142,6 +142,8 @@ class Scenario(metaclass=CheckedCall):
             "is not a kneelab Disturbance instance (e.g. kneelab.disturbances.Constant(1.0))"))
         if not isinstance(self.sensors, Sensors):
             raise ConfigError(f"sensors must be a kneelab.Sensors, got {type(self.sensors).__name__}")
+        for comp in (ctrl, self.reference, *self.disturbances, self.sensors):
+            kernel_of(type(comp))  # a component without a kernel: named now, not when the run starts
         object.__setattr__(self, "duration", scalar(self.duration, "simulation.duration", positive=True, high=1e9))
         object.__setattr__(self, "dt", scalar(self.dt, "simulation.dt", positive=True, high=1.0))
         steps = self.duration / self.dt

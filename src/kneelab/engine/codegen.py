@@ -68,6 +68,7 @@ from numba.core.compiler import Compiler as _Compiler
 
 from ..errors import ConfigError
 from ..model._kernels import NPACK
+from ..contract import own_kernel
 from . import template
 
 #: kernels by key, read by the generated modules at import
@@ -191,10 +192,7 @@ def _fast_supported() -> bool:
     return hasattr(CPUTargetOptions, "_nrt")
 
 
-def _own(kernel) -> bool:
-    """Whether ``kernel`` is kneelab's own (it and everything it calls are kneelab's)."""
-    mod = getattr(getattr(kernel, "py_func", None), "__module__", None) or ""
-    return mod == "kneelab" or mod.startswith("kneelab.")
+_own = own_kernel  #: kneelab.contract.own_kernel
 
 
 #: numba options of a kernel that compiling it as part of ``run`` keeps as they are (``run``
