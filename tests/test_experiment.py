@@ -146,3 +146,16 @@ def test_scenario_module_imports_nothing_from_what_wraps_it():
         elif isinstance(node, ast.Import):
             mods.update(a.name for a in node.names)
     assert not {m for m in mods if "runtime" in m or "uncertainty" in m or "experiment" in m}, mods
+
+
+def test_a_tuning_fingerprint_sees_the_uncertainty_of_the_experiment(tmp_path):
+    """The plant draws belong to the Experiment, not the Scenario: a resume must still see a
+    changed spread."""
+    from kneelab.tuning.problem import load_problem
+
+    src = (ROOT / "examples" / "tuning" / "paper-bc.toml").read_text()
+    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
+    a.write_text(src)
+    b.write_text(src.replace("m1 = 0.2", "m1 = 0.3"))
+    fa, fb = load_problem(a).fingerprint(), load_problem(b).fingerprint()
+    assert fa["scenarios"] != fb["scenarios"] and fa["bounds"] == fb["bounds"]

@@ -434,9 +434,8 @@ def test_a_missing_kernel_at_use_time_names_the_class_and_the_assignment():
     class NoKernel(Disturbance):
         value: np.ndarray = param(1.0, Vector(), "load")
 
-    sc = kneelab.scenarios.paper("bc").replace(duration=0.01, disturbances=(NoKernel(),))
     with pytest.raises(ConfigError, match=r"NoKernel has no kernel; set NoKernel\.kernel = <@njit function>"):
-        kneelab.simulate(sc)
+        kneelab.scenarios.paper("bc").replace(duration=0.01, disturbances=(NoKernel(),))  # named when the run is built
     with pytest.raises(ConfigError, match=r"NoKernel has no kernel; set NoKernel\.kernel = <@njit function>"):
         NoKernel()(0.0, [0, 0, 0, 0])
 

@@ -494,3 +494,20 @@ def test_a_kernel_numba_cannot_compile_is_refused_at_construction():
 
     with pytest.raises(ConfigError, match="does not compile"):
         _with_kernel(untyped)
+
+
+@pytest.mark.parametrize("bad", [math.inf, -math.inf])
+def test_a_kernel_returning_an_infinite_torque_is_a_controller_error_not_full_torque(bad):
+    """An infinite command is a broken controller, not a request for the limit: the tick does not
+    clip it into +-torque_limit (which would pass as a valid command) but raises the fault."""
+    from numba import njit
+
+    @njit
+    def inf_out(p, s, t, y, r, Tc, lim):
+        return 0.0, bad if t > 0.003 else 1.0, 0.0, 0.0
+
+    ctl = _with_kernel(inf_out)
+    assert ctl.step(0.0, [0.3, 0.1], [0.0, 0.0])[1] == 1.0
+    tau = ctl.step(0.004, [0.3, 0.1], [0.0, 0.0])
+    assert ctl.fault == "controller-error" and ctl.safe_mode and np.all(np.isfinite(tau))
+    assert abs(tau[1]) < ctl.limit

@@ -210,7 +210,7 @@ def test_a_stuck_knee_encoder_is_damped_with_the_motor_side_encoders_rate():
     reads 0), the safe mode's knee torque is -B2 times the true knee rate, the backward difference
     of the motor-side encoder (the simulated leg's true angle), bit for bit; the stuck reading
     would give another torque (about -9 N m where the true rate gives about -29, in the issue)."""
-    sc = kneelab.load_scenario(FAULTS / "stuck.toml")
+    sc = kneelab.load_experiment(FAULTS / "stuck.toml")
     run = simulate_sil(sc)
     first = next(e for e in run.events if e.kind == "stuck")
     t = np.array(run.log.t)
@@ -233,7 +233,7 @@ def test_without_a_redundant_encoder_stuck_ticks_sets_the_detection_latency():
     disagreement within a few ticks, whatever stuck_ticks is; without it only the model check
     catches it, after stuck_ticks ticks, and the safe mode then has no healthy knee rate: zero
     knee torque."""
-    sc = kneelab.load_scenario(FAULTS / "stuck.toml")
+    sc = kneelab.load_experiment(FAULTS / "stuck.toml")
     tick = sc.control_period
 
     def latency(redundant, n):
@@ -257,7 +257,7 @@ def test_the_scenarios_torque_limit_holds_in_the_safe_mode_of_a_sil_run():
     """examples/faults/spike.toml with [simulation] torque_limit = 1: the safe mode's damping once
     reached the leg at 9.26 N m (clipped to max_torque_Nm = 100 only); now no tick exceeds 1 N m.
     (With 1 N m the knee outruns its velocity limit first, then the spike is logged.)"""
-    sc = kneelab.load_scenario(FAULTS / "spike.toml")
+    sc = kneelab.load_experiment(FAULTS / "spike.toml")
     run = simulate_sil(sc.replace(torque_limit=1.0))
     assert run.events[0].action == "safe-mode" and any(e.kind == "spike" for e in run.events)
     tau = np.array(run.log.tau)

@@ -212,8 +212,13 @@ test_no_torque_beyond_the_tighter_limit_or_non_finite_leaves_step = step_propert
 def test_zero_damping_and_an_overflowing_velocity_give_zero_not_nan():
     ctl = RuntimeController(_scenario(True), supervisor=Supervisor(safe_damping_Nm_s_rad=0.0))
     tau = ctl.step(0.0, [0.1, 0.0], [-1e308, 1e308])
-    assert ctl.safe_mode and ctl.fault == "velocity-limit"
+    # the controller's command to these readings is infinite: a controller error (checked before the
+    # velocity limit, docs/hardware.md), never clipped into a valid-looking +-limit
+    assert ctl.safe_mode and ctl.fault == "controller-error"
     assert tau.tolist() == [0.0, 0.0]
+    ctl = RuntimeController(_scenario(True), supervisor=Supervisor(safe_damping_Nm_s_rad=0.0))
+    tau = ctl.step(0.0, [0.1, 0.0], [-1e3, 1e3])  # finite but beyond max_velocity: the limit
+    assert ctl.safe_mode and ctl.fault == "velocity-limit" and tau.tolist() == [0.0, 0.0]
 
 
 def test_the_safe_mode_holds_the_scenarios_torque_limit():

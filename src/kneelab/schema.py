@@ -634,7 +634,7 @@ def check_kernel(cls, kernel, kind: str | None = None) -> None:
     if not _is_dispatcher(kernel):
         raise ConfigError(f"{name}.kernel = {_short(kernel, 60)} is not a numba @njit function; decorate it with @numba.njit "
                           f"(a {sig.kind} kernel is {sig.text()})")
-    py = kernel.py_func
+    py = getattr(kernel, "py_func", kernel)
     try:
         inspect.signature(py).bind(*sig.params)
     except TypeError:
@@ -647,6 +647,12 @@ def check_kernel(cls, kernel, kind: str | None = None) -> None:
 
 
 def _is_dispatcher(kernel) -> bool:
+    """An ``@njit`` function (under ``NUMBA_DISABLE_JIT=1``, where ``@njit`` returns the function
+    itself, a plain function: every engine then runs as Python)."""
+    from numba.core import config as numba_config
+
+    if numba_config.DISABLE_JIT:
+        return inspect.isfunction(kernel) or hasattr(kernel, "py_func")
     try:
         from numba.core.registry import CPUDispatcher
     except ImportError:  # pragma: no cover  (another numba layout)

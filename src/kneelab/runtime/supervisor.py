@@ -21,8 +21,8 @@ or the safe mode's. Checks, in this order (the first that fires is the tick's ev
    with ``redundant_encoder = true`` (the default) and a finite ``q_redundant``: without a second
    encoder a stuck reading is caught by check 4 alone, after ``stuck_ticks`` ticks and
    ``stuck_motion_rad`` of predicted motion, and a drift is not caught.
-6. ``controller-error``: the controller raised, or returned a non-finite torque (the tick saturates
-   an infinite one to the torque limit before this check sees it: only NaN arrives here).
+6. ``controller-error``: the controller raised, or returned a non-finite torque (the tick passes
+   NaN or +-inf on as NaN, never clipped into a valid-looking +-torque limit).
 7. ``deadline-miss``: the watchdog reports a late tick (logged); ``deadline_misses`` in a row
    are a fault.
 8. ``joint-limit``: the knee's flexion ``q1 - q2`` outside ``knee_limits_rad`` (and, with both

@@ -46,12 +46,14 @@ def tick(pc, cs, pr, sp, st, t, y1, y2, y3, y4, qa1, qa2, Tc, lim, late, out):
     if kind == 0 and st[0] == 0.0:
         r = REF(pr, t)
         t1, t2, b12, b21 = CTRL(pc, cs, t, (y1, y2, y3, y4), r, Tc, lim)
+        # a non-finite command (NaN or +-inf) is a broken controller: NaN, which the supervisor
+        # takes as a controller error, never clipped into a valid-looking +-lim
         if KNEE:
             n1 = 0.0
-            n2 = clip(t2, lim)
+            n2 = clip(t2, lim) if math.isfinite(t2) else np.nan
         else:
-            n1 = clip(t1, lim)
-            n2 = clip(t2, lim)
+            n1 = clip(t1, lim) if math.isfinite(t1) else np.nan
+            n2 = clip(t2, lim) if math.isfinite(t2) else np.nan
     out[2] = n1
     out[3] = n2
     o1, o2, kind, joint, value, action = finish(sp, st, t, y1, y2, y3, y4, n1, n2, 1, late, kind, joint, value, action)
