@@ -1,13 +1,19 @@
 """The walking issue's campaign benchmark: 6 controllers x 7 scenarios x 100 Monte Carlo plants of
 10 s at 1 kHz (4,200 runs) through ``kneelab compare``, on both cores; target under 30 s.
 
-    python benchmarks/bench_compare.py [--seeds 100]
+    python benchmarks/bench_compare.py [--seeds 100] [--check]
 
 Prints the campaign's wall time (the batches alone, and the whole command with its figures) and
 the per-run time as a ratio to the C loop of bench_engine.py (one BC run, measured in this process).
+
+``--check`` times nothing (what the tests run): the campaign's batches once, then ``kneelab compare``
+once, and every run of its runs.csv must be the batches' run of that controller, scenario and seed
+(the same metrics to the bit); it prints the runs and the rows that agree (a difference is a
+MISMATCH) and exits 1 if any did not.
 """
 
 import argparse
+import json
 import sys
 import tempfile
 import time
@@ -45,10 +51,35 @@ def suite_files(tmp: Path, seeds: int) -> Path:
     return suite
 
 
+def check(suite: Path, out: Path) -> int:
+    """The campaign once through the batches and once through kneelab compare: each of compare's
+    runs.csv rows must be the batches' run (the same metrics to the bit). Returns the mismatches."""
+    name, scenarios, seeds, controllers, unc = cmp.load_suite(suite)
+    jobs, meta = cmp.plan(scenarios, seeds, controllers, unc)
+    n = sum(j.n for j in jobs)
+    with cmp.Backend("local") as be:
+        results = be.run(jobs)
+    mine, _ = cmp.runs_rows(results, meta)
+    theirs = kneelab.compare.compare(suite, out)["runs"]
+    written = (out / "runs.csv").read_text().splitlines()
+    same = sum(json.dumps(a) == json.dumps(b) for a, b in zip(mine, theirs))  # NaN-aware, floats to the bit
+    bad = n - same + abs(len(theirs) - n) + abs(len(written) - 1 - n)
+    print("kneelab compare, agreement only (--check: nothing is timed)")
+    print(f"  runs                                   {n}")
+    print(f"  compare's runs.csv vs the batches      {same}/{n} runs the same, {len(written) - 1} rows written"
+          + ("  MISMATCH" if bad else ""))
+    return bad
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=100)
+    ap.add_argument("--check", action="store_true", help="the campaign once through the batches and once through compare, "
+                    "checked to agree, nothing timed (the tests' mode)")
     args = ap.parse_args(argv)
+    if args.check:
+        with tempfile.TemporaryDirectory() as d:
+            return int(check(suite_files(Path(d), args.seeds), Path(d) / "out") > 0)
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         suite = suite_files(tmp, args.seeds)
@@ -80,4 +111,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

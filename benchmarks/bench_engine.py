@@ -1,6 +1,6 @@
 """Engine speed as ratios against a plain C loop run in the same process (never a timed test).
 
-    python benchmarks/bench_engine.py [--rounds 60] [--quick]
+    python benchmarks/bench_engine.py [--rounds 60] [--quick] [--check]
 
 The baseline is benchmarks/c/loop.c: the engine's loop (src/kneelab/engine/template.py) for one
 10 s run at 1 kHz (RK4 at dt = 1 ms, controller sampled every step with zero-order hold,
@@ -32,6 +32,11 @@ spread's shape); with 60 rounds (the default) it was 1-4 points wide here. Print
 * the Python-interpreted engine and scipy's solve_ivp (RK45, rtol 1e-8, continuous controller
   in the right-hand side) / C, for context, over a few rounds;
 * start-up: the first simulate() in a fresh process whose cache is warm.
+
+``--check`` runs the agreement checks alone, once each, and times nothing (what the tests run): BC's
+C loop against simulate() (final state, logs) and simulate_batch (metrics), then every controller's
+twin against simulate(), perfect and noisy, one line each ("C twin vs simulate(): ..."; a difference
+is a MISMATCH, a controller without a twin says so); the exit code is 1 if any check failed.
 """
 
 from __future__ import annotations
@@ -358,12 +363,45 @@ def startup():
     return out  # [fill run, warm run]
 
 
+def check(c, sc):
+    """The agreement checks of a timing run, once each and untimed: BC's C loop against simulate()
+    and simulate_batch, then every registered controller's twin (perfect and NOISY sensors) against
+    simulate(). Prints one line per check; returns the number of mismatches."""
+    from kneelab.controllers import CONTROLLERS
+
+    dx, dm, dl = agreement(c, sc)
+    bad = int(not (max(dx, dl) <= 1e-9 and dm <= 1e-9))
+    print("kneelab vs plain C (cc -O2, benchmarks/c/loop.c), agreement only (--check: nothing is timed)")
+    print(f"  BC in C vs kneelab, max differences: final state {dx:.1e}, metrics {dm:.1e} (relative, simulate and "
+          f"simulate_batch), logs {dl:.1e}" + ("  MISMATCH: the C loop is not the same run" if bad else ""))
+    for name, cls in CONTROLLERS.items():
+        if name == "none":
+            continue
+        twin = C_TWINS.get(name)
+        for noisy in (False, True):
+            keys = NOISY_KEYS.get(name, {}) if noisy else {}
+            shown = "".join(f" ({k} {v:g})" for k, v in keys.items())
+            label = f"C twin vs simulate(): {name}{shown}" + (" + sensor noise" if noisy else "")
+            if twin is None:
+                print(f"  {label:<60} (no C twin in loop.c)")
+                continue
+            ex, em = agreement_twin(c, sc.replace(controller=cls(**keys)), twin, noisy)
+            ok = ex <= 1e-9 and em <= 1e-9
+            bad += int(not ok)
+            print(f"  {label:<60} final state {ex:.1e}, metrics {em:.1e}" + ("" if ok else "  MISMATCH with its C twin"))
+    return bad
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=60, help="alternating rounds per ratio (default 60)")
     ap.add_argument("--quick", action="store_true", help="3 rounds, batches of 8, 1 s context runs (a smoke test)")
     ap.add_argument("--batch", type=int, default=64, help="runs per simulate_batch call (default 64)")
+    ap.add_argument("--check", action="store_true", help="the agreement checks alone, once each, nothing timed (the tests' mode)")
     args = ap.parse_args(argv)
+    if args.check:
+        with tempfile.TemporaryDirectory() as d:
+            return int(check(CLoop(d), bc_scenario()) > 0)
     rounds = 3 if args.quick else args.rounds
     if rounds < 1 or args.batch < 1:
         ap.error("--rounds and --batch must be at least 1")
@@ -463,4 +501,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
