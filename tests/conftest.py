@@ -1,3 +1,5 @@
+import signal
+
 import numpy as np
 import pytest
 from hypothesis import settings
@@ -6,6 +8,36 @@ import kneelab
 
 settings.register_profile("ci", max_examples=60, deadline=None)
 settings.load_profile("ci")
+
+
+def pytest_addoption(parser):
+    parser.addoption("--runslow", action="store_true", help="also run the tests marked slow (the long campaigns; CI runs them)")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked slow are skipped unless asked for: --runslow, or a -m expression naming slow
+    (`pytest -m slow` runs the slow set alone, as .ci/run does after the default run)."""
+    if config.getoption("--runslow") or "slow" in (config.getoption("-m") or ""):
+        return
+    skip = pytest.mark.skip(reason="slow: run with --runslow or pytest -m slow (CI runs them)")
+    for item in items:
+        if item.get_closest_marker("slow") is not None:
+            item.add_marker(skip)
+
+
+_SIGNALS = [getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n)]
+
+
+@pytest.fixture(autouse=True)
+def _signal_handlers_put_back():
+    """Many tests call kneelab.cli.main() in this process; it installs SIGTERM/SIGHUP handlers for
+    the command and puts the old ones back. Whatever a test does, the next one starts with the
+    handlers this one started with."""
+    before = {s: signal.getsignal(s) for s in _SIGNALS}
+    yield
+    for s, h in before.items():
+        if signal.getsignal(s) is not h and h is not None:
+            signal.signal(s, h)
 
 
 @pytest.fixture(scope="session")

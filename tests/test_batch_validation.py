@@ -91,7 +91,7 @@ def test_a_batch_seed_gives_the_run_of_that_scenario_seed():
         assert b.rms_error[i].tobytes() == r.stats["rms_error"].tobytes()
 
 
-@pytest.mark.parametrize("n", [26, 30])
+@pytest.mark.parametrize("n", [26, pytest.param(30, marks=pytest.mark.slow)])  # each n compiles its own engine
 def test_any_number_of_disturbance_terms(n):
     """26 or more [[disturbance]] tables once made the generated loop call an inlined helper with
     more than 30 arguments, which CPython passes as *args and numba cannot inline."""
