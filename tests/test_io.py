@@ -21,10 +21,6 @@ ROOT = Path(__file__).resolve().parents[1]
 PAPER_BC = ROOT / "examples" / "scenarios" / "paper-bc.toml"
 
 
-def cli(*args):
-    return subprocess.run([sys.executable, "-m", "kneelab.cli", *args], capture_output=True, text=True, timeout=300)
-
-
 def test_metrics_json_is_strict_after_a_non_finite_divergence(tmp_path, capsys):
     p = tmp_path / "nan.toml"
     p.write_text("[controller]\ntype = 'backstepping'\n[[disturbance]]\ntype = 'step'\nvalue = 1e308\ntime = 0.5\n"
@@ -83,8 +79,8 @@ def test_a_killed_runs_temporary_folder_is_removed_by_the_next_run(tmp_path, cap
 def test_ctrl_c_exits_130_on_one_line_and_writes_nothing(tmp_path):
     p = tmp_path / "long.toml"
     p.write_text("[controller]\ntype = 'backstepping'\n[simulation]\nduration = 100000.0\nlog_every = 10000\n")
-    warm = cli("simulate", str(PAPER_BC), "--out", str(tmp_path / "warm"))  # engine compiled and cached
-    assert warm.returncode == 0
+    # the engine compiled and cached (in this process: the cache on disk is what the child reads)
+    assert main(["simulate", str(PAPER_BC), "--out", str(tmp_path / "warm"), "--quiet"]) == 0
     out = tmp_path / "o"
     proc = subprocess.Popen([sys.executable, "-m", "kneelab.cli", "simulate", str(p), "--out", str(out), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -4,6 +4,8 @@ input is refused before anything runs."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import math
 import subprocess
@@ -16,6 +18,7 @@ import pytest
 import kneelab
 from kneelab.runtime import Supervisor
 from kneelab.runtime.faults import Fault
+from kneelab.cli import main
 from kneelab.runtime.sil import SimClock, simulate_sil
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,6 +31,17 @@ TRANSPARENT = Supervisor(knee_limits_rad=[-100, 100], thigh_limits_rad=[-100, 10
 #: detection bound per fault type, in ticks after the fault's start (the supervisor's settings:
 #: stale_ticks = 2, deadline_misses = 3; a stuck encoder needs stuck_ticks = 10 and enough motion)
 BOUND_TICKS = {"nan": 0, "spike": 0, "dropout": 1, "deadline-miss": 2, "controller-error": 0, "drift": 25, "stuck": 30}
+
+
+def _kneelab(*argv):
+    """`kneelab ARGV...` in this process: (exit code, stdout, stderr); argparse's exit is the code."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main([*map(str, argv)])
+        except SystemExit as exc:
+            code = exc.code
+    return code, out.getvalue(), err.getvalue()
 
 
 @pytest.mark.parametrize("name", ["walk-knee-free", "paper-abc-vector", "walk-free"])
@@ -104,9 +118,8 @@ def test_clean_walking_at_every_speed_raises_no_false_alarm(tmp_path):
 
 
 def test_kneelab_simulate_of_a_fault_scenario_writes_events_and_metrics(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "kneelab", "simulate", str(FAULTS / "spike.toml"), "--out", str(tmp_path / "o"),
-                        "--quiet"], capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
+    code, _, err = _kneelab("simulate", FAULTS / "spike.toml", "--out", tmp_path / "o", "--quiet")
+    assert code == 0, err
     ev = (tmp_path / "o" / "events.csv").read_text().splitlines()
     assert ev[0] == "t,kind,joint,value,action"
     t, kind, joint, value, action = ev[1].split(",")
@@ -160,9 +173,8 @@ def test_the_simulated_clock_runs_faster_than_real_time(tmp_path):
 def test_bad_faults_are_refused_exit_2_nothing_written(tmp_path, fault, match):
     p = tmp_path / "f.toml"
     p.write_text((SCEN / "walk-knee-free.toml").read_text() + f"\n[[fault]]\n{fault}\n")
-    r = subprocess.run([sys.executable, "-m", "kneelab", "simulate", str(p), "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True)
-    assert r.returncode == 2 and match in r.stderr and "Traceback" not in r.stderr, r.stderr
+    code, _, err = _kneelab("simulate", p, "--out", tmp_path / "o")
+    assert code == 2 and match in err and "Traceback" not in err, err
     assert not (tmp_path / "o").exists()
 
 
@@ -173,9 +185,8 @@ def test_bad_faults_are_refused_exit_2_nothing_written(tmp_path, fault, match):
     (["--duration", "-1"], "duration"),
 ])
 def test_run_refuses_bad_rates_before_the_run(tmp_path, args, match):
-    r = subprocess.run([sys.executable, "-m", "kneelab", "run", str(SCEN / "walk-knee-free.toml"), "--out", str(tmp_path / "o"),
-                        *args], capture_output=True, text=True)
-    assert r.returncode == 2 and match in r.stderr and "Traceback" not in r.stderr, r.stderr
+    code, _, err = _kneelab("run", SCEN / "walk-knee-free.toml", "--out", tmp_path / "o", *args)
+    assert code == 2 and match in err and "Traceback" not in err, err
     assert not (tmp_path / "o").exists()
 
 
@@ -193,8 +204,8 @@ def test_a_rate_the_machine_cannot_hold_is_refused(monkeypatch):
 def test_limits_with_low_above_high_are_refused(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text((SCEN / "walk-knee-free.toml").read_text() + "\n[supervisor]\nknee_limits_rad = [1.0, 0.5]\n")
-    r = subprocess.run([sys.executable, "-m", "kneelab", "run", str(p), "--out", str(tmp_path / "o")], capture_output=True, text=True)
-    assert r.returncode == 2 and "low < high" in r.stderr
+    code, _, err = _kneelab("run", p, "--out", tmp_path / "o")
+    assert code == 2 and "low < high" in err
     assert not (tmp_path / "o").exists()
 
 

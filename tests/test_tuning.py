@@ -3,6 +3,8 @@ the problem's fingerprint, the dask backend, and the CLI's refusals."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import re
 import signal
 import sqlite3
@@ -290,8 +292,17 @@ def test_a_narrow_box_flags_the_bound_in_the_report(tmp_path):
 
 
 # ----------------------------------------------------------------------------- the command line
-def _cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "kneelab", *map(str, args)], capture_output=True, text=True, cwd=cwd)
+def _cli(*args):
+    """`kneelab ARGS...` in this process, read as a finished process (returncode, stdout, stderr)."""
+    from kneelab.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main([*map(str, args)])
+        except SystemExit as exc:  # argparse's exit
+            code = exc.code
+    return subprocess.CompletedProcess(["kneelab", *map(str, args)], code, out.getvalue(), err.getvalue())
 
 
 def test_cli_tune_all_optimizers_then_simulate_the_best(tmp_path):
