@@ -62,7 +62,7 @@ def check(suite: Path, out: Path) -> int:
     mine, _ = cmp.runs_rows(results, meta)
     theirs = kneelab.compare.compare(suite, out)["runs"]
     written = (out / "runs.csv").read_text().splitlines()
-    same = sum(json.dumps(a) == json.dumps(b) for a, b in zip(mine, theirs))  # NaN-aware, floats to the bit
+    same = sum(json.dumps(a) == json.dumps(b) for a, b in zip(mine, theirs, strict=False))  # NaN-aware, floats to the bit; lengths below
     bad = n - same + abs(len(theirs) - n) + abs(len(written) - 1 - n)
     print("kneelab compare, agreement only (--check: nothing is timed)")
     print(f"  runs                                   {n}")
