@@ -28,7 +28,14 @@ def test_bench_engine_check_every_c_twin_agrees(capsys):
     assert code == 0, out
     # every C twin was checked against kneelab (bit for bit), and agreed
     assert "BC in C vs kneelab" in out and "MISMATCH" not in out, out
-    assert out.count("C twin vs simulate(): ") == 14 and "no C twin" not in out, out
+    # every built-in controller has its twin, perfect and noisy (controllers that other tests register
+    # in this process have none: their lines say so)
+    from kneelab.controllers import CONTROLLERS
+
+    builtin = {n for n, c in CONTROLLERS.items() if n != "none" and c.__module__.startswith("kneelab.")}
+    lines = [x.split("C twin vs simulate(): ", 1)[1] for x in out.splitlines() if "C twin vs simulate(): " in x]
+    mine = [x for x in lines if x.split()[0] in builtin]
+    assert len(builtin) == 7 and len(mine) == 14 and all("final state" in x and "no C twin" not in x for x in mine), out
 
 
 @pytest.mark.slow  # the campaign compiles 18 batch engines of its own; tests/test_compare.py runs compare's checks by default
