@@ -113,7 +113,12 @@ def test_the_paper_suite_runs(tmp_path, capsys):
     np.testing.assert_allclose(float(abc["rms_q2_deg_p50"]), np.degrees(5.0719e-5), rtol=1e-3)
 
 
-@pytest.mark.parametrize("suite", sorted((ROOT / "examples" / "suites").glob("*.toml")), ids=lambda p: p.stem)
+#: the longest campaign (4 controllers x 2 knee scenarios x 10 plants, its own 200 Hz engines) runs in the slow set
+SUITES = [pytest.param(p, marks=pytest.mark.slow) if p.stem == "knee-200hz" else p
+          for p in sorted((ROOT / "examples" / "suites").glob("*.toml"))]
+
+
+@pytest.mark.parametrize("suite", SUITES, ids=lambda p: p.stem)
 def test_every_example_suite_runs(suite, tmp_path, capsys):
     name, scenarios, seeds, controllers, unc = load_suite(suite)
     assert main(["compare", str(suite), "--out", str(tmp_path / "o"), "--quiet"]) == 0
