@@ -32,12 +32,21 @@ import math
 from dataclasses import dataclass
 
 from ..errors import ConfigError
-from ..schema import _kind_of, _safe
+from ..schema import _kind_of, _safe, _short
 
 FAULT_TYPES = ("nan", "stuck", "spike", "dropout", "drift", "deadline-miss", "controller-error")
 FAULT_KEYS = ("type", "joint", "time", "duration", "magnitude")
-NEEDS_JOINT = ("nan", "stuck", "spike", "drift")
+NEEDS_JOINT = ("nan", "stuck", "spike", "drift")  #: the types that act on one joint's reading
+HAS_MAGNITUDE = ("spike", "drift")  #: the types with a size
 DEFAULT_MAGNITUDE = {"spike": 0.2, "drift": 0.5}  #: rad, rad/s
+
+
+def _finite(v) -> bool:
+    """A finite real number (an integer too large for a float is not one)."""
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
 
 
 @dataclass(frozen=True)
@@ -55,12 +64,12 @@ class Fault:
             raise ConfigError(f"fault.joint = {_safe(self.joint)} does not exist; use 1 (thigh) or 2 (knee/shank)")
         for key in ("time", "duration"):
             v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ConfigError(f"fault.{key} = {_safe(v)} must be a finite number of seconds >= 0")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v) or v < 0:
+                raise ConfigError(f"fault.{key} = {_short(v, 40)} must be a finite number of seconds >= 0")
             object.__setattr__(self, key, float(v))
         m = self.magnitude if self.magnitude is not None else DEFAULT_MAGNITUDE.get(self.type, 0.0)
-        if isinstance(m, bool) or not isinstance(m, (int, float)) or not math.isfinite(m):
-            raise ConfigError(f"fault.magnitude = {_safe(self.magnitude)} must be a finite number (rad, or rad/s for a drift)")
+        if isinstance(m, bool) or not isinstance(m, (int, float)) or not _finite(m):
+            raise ConfigError(f"fault.magnitude = {_short(self.magnitude, 40)} must be a finite number (rad, or rad/s for a drift)")
         if self.type in ("spike", "drift") and m == 0:
             raise ConfigError(f"fault.magnitude = 0 makes a {self.type} fault do nothing; give a non-zero magnitude")
         object.__setattr__(self, "magnitude", float(m))
@@ -73,7 +82,14 @@ class Fault:
         return self.time <= t < self.time + tick
 
     def to_table(self) -> dict:
-        return {"type": self.type, "joint": self.joint, "time": self.time, "duration": self.duration, "magnitude": self.magnitude}
+        """The ``[[fault]]`` table: ``joint`` and ``magnitude`` only for the types that use them."""
+        out = {"type": self.type}
+        if self.type in NEEDS_JOINT:
+            out["joint"] = self.joint
+        out.update(time=self.time, duration=self.duration)
+        if self.type in HAS_MAGNITUDE:
+            out["magnitude"] = self.magnitude
+        return out
 
 
 def faults_from_tables(tables, duration: float, where: str = "fault") -> tuple[Fault, ...]:
@@ -92,6 +108,13 @@ def faults_from_tables(tables, duration: float, where: str = "fault") -> tuple[F
                 raise ConfigError(f"unknown key {w}.{_safe(k)}; allowed keys: {', '.join(FAULT_KEYS)}")
         if "type" not in t or "time" not in t:
             raise ConfigError(f"{w} needs type and time, e.g. type = \"spike\", time = 2.0")
+        ftype = t["type"]
+        if isinstance(ftype, str) and ftype in FAULT_TYPES:
+            if "joint" in t and ftype not in NEEDS_JOINT:
+                raise ConfigError(f"{w}.joint: a {ftype} fault is not on one joint's reading (joint is for "
+                                  f"{', '.join(NEEDS_JOINT)}); remove it")
+            if "magnitude" in t and ftype not in HAS_MAGNITUDE:
+                raise ConfigError(f"{w}.magnitude: a {ftype} fault has no size (magnitude is for {', '.join(HAS_MAGNITUDE)}); remove it")
         try:
             f = Fault(**t)
         except ConfigError as exc:

@@ -196,7 +196,7 @@ def _ticks(ctl, leg, n, period, clock, inj, log, progress):
 def check_rate(rate: float, scenario) -> float:
     """The control period of ``--rate`` Hz, refused when it is not a multiple of the scenario's dt
     or when this machine cannot hold it (a tick's work measured here, before the run)."""
-    if not (isinstance(rate, (int, float)) and math.isfinite(rate) and 0 < rate <= 20_000):
+    if isinstance(rate, bool) or not (isinstance(rate, (int, float)) and 1 <= rate <= 20_000):
         raise ConfigError(f"--rate {rate!r} must be a number of Hz from 1 to 20000")
     period = 1.0 / rate
     steps = period / scenario.dt
