@@ -188,9 +188,10 @@ def check_component(component, scenario=None, duration: float = 0.2) -> list[str
         back = from_table(kind, table)
         try:
             from_table(kind, {**table, "no_such_key_xyz": 1})
+            refused = False
         except ConfigError:
-            pass
-        else:
+            refused = True
+        if not refused:
             raise ConfigError(f"check_component({name}): an unknown key was accepted; build its fields with kneelab.schema.param")
     else:
         back = cls(**{k: v for k, v in table.items() if k != "type"})

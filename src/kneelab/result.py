@@ -20,6 +20,16 @@ _FIELDS = LOG_FIELDS + ("success", "message", "engine", "state_names", "stats", 
                         "scenario")
 
 
+def _metric(name: str, doc: str, scalar: bool = False):
+    """A Result property reading one metric of ``stats`` (the name BatchResult gives it)."""
+    def get(self):
+        v = self.stats[name]
+        return float(v) if scalar else np.array(v)
+
+    get.__doc__ = doc
+    return property(get)
+
+
 class Result:
     """Arrays are time-first: ``t`` (N,), the others (N, 2) unless said; with
     ``[simulation] log_every = k`` they hold every k-th sample.
@@ -103,35 +113,12 @@ class Result:
         return self.q - self.q_ref
 
     # the metrics over every sample, by the names BatchResult gives them (kneelab.metrics reads the same)
-    @property
-    def rms_error(self) -> np.ndarray:
-        """(2,) RMS of q - q_ref over every sample [rad]."""
-        return np.array(self.stats["rms_error"])
-
-    @property
-    def max_abs_error(self) -> np.ndarray:
-        """(2,) largest |q - q_ref| [rad]."""
-        return np.array(self.stats["max_abs_error"])
-
-    @property
-    def rms_torque(self) -> np.ndarray:
-        """(2,) RMS of the applied torque [N m]."""
-        return np.array(self.stats["rms_torque"])
-
-    @property
-    def rms_torque_rate(self) -> np.ndarray:
-        """(2,) RMS of the torque's rate over control samples [N m/s]."""
-        return np.array(self.stats["rms_torque_rate"])
-
-    @property
-    def saturated_fraction(self) -> np.ndarray:
-        """(2,) share of samples with the torque at its limit."""
-        return np.array(self.stats["saturated_fraction"])
-
-    @property
-    def rms_knee_error(self) -> float:
-        """RMS of the knee angle's (q1 - q2) error [rad]."""
-        return float(self.stats["rms_knee_error"])
+    rms_error = _metric("rms_error", "(2,) RMS of q - q_ref over every sample [rad].")
+    max_abs_error = _metric("max_abs_error", "(2,) largest |q - q_ref| [rad].")
+    rms_torque = _metric("rms_torque", "(2,) RMS of the applied torque [N m].")
+    rms_torque_rate = _metric("rms_torque_rate", "(2,) RMS of the torque's rate over control samples [N m/s].")
+    saturated_fraction = _metric("saturated_fraction", "(2,) share of samples with the torque at its limit.")
+    rms_knee_error = _metric("rms_knee_error", "RMS of the knee angle's (q1 - q2) error [rad].", scalar=True)
 
     def state(self, name: str) -> np.ndarray:
         """One named column of the controller's state, e.g. ``result.state("Fhat1")``."""

@@ -164,13 +164,12 @@ class RuntimeController:
         try:
             self._tick(self._pc, cs, self._pr, self._sp, st, 0.0, 0.0, 0.0, 0.0, 0.0, math.nan, math.nan, self.period,
                        self.limit, 0, self._out)
-        except NumbaError as exc:
-            lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip() and not ln.startswith(("Failed in", "During:"))]
-            first = lines[0] if lines else type(exc).__name__
-            raise ConfigError(f"controller {self.scenario.controller.type_name!r}: its kernel does not compile with numba "
-                              f"({_short(first, 200)}); check it with kneelab.check_controller") from None
-        except Exception:  # noqa: BLE001 - a kernel that raises on this made-up sample: at a tick, a fault
-            pass
+        except Exception as exc:  # noqa: BLE001 - a kernel that raises on this made-up sample: a fault at a tick, not here
+            if isinstance(exc, NumbaError):
+                lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip() and not ln.startswith(("Failed in", "During:"))]
+                first = lines[0] if lines else type(exc).__name__
+                raise ConfigError(f"controller {self.scenario.controller.type_name!r}: its kernel does not compile with numba "
+                                  f"({_short(first, 200)}); check it with kneelab.check_controller") from None
         self._tick_error(self._sp, st, 0.0, 0.0, 0.0, 0.0, 0.0, 0, self._out)
         del self.events[ev:]
 
