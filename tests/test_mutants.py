@@ -86,3 +86,37 @@ def test_compare_summary_percentiles_are_the_runs_percentiles(tmp_path):
     assert float(summary["rms_q1_deg_p50"]) == pytest.approx(np.percentile(x, 50), rel=1e-5)  # the CSVs hold 6 digits
     assert float(summary["rms_q1_deg_p95"]) == pytest.approx(np.percentile(x, 95), rel=1e-5)
     assert float(summary["rms_q1_deg_p95"]) > float(summary["rms_q1_deg_p50"])
+
+
+def test_knee_only_rk4_takes_the_wearer_load_at_each_stage_time():
+    """Kills the knee-only step's last RK4 stage taking the stance load at ``t + h`` instead of
+    ``t + dt`` (``engine/template.py``): one RK4 step of the shank's equation written here in numpy
+    (M22 qdd2 = tau2 - F2(t) - n2 - M12 qdd1, the thigh on the reference), from each logged state
+    with the logged knee torque and the load evaluated at the stage times, gives the next logged
+    knee state to round-off. Shifting one stage's load time by h moves it by about dt h |dF/dt| / M22."""
+    from kneelab.disturbances.gait_moment import gait_moment_kernel
+
+    sc = kneelab.load_scenario(ROOT / "examples/scenarios/walk-knee-free.toml").replace(duration=1.0)
+    r = kneelab.simulate(sc)
+    plant, dt = sc.true_plant, sc.dt
+    (load,) = sc.disturbances
+    pl, ref, pr = load.pack(), type(sc.reference).kernel, sc.reference.pack()
+
+    def f(t, z, tau2):
+        rq = np.asarray(ref(pr, t), dtype=float)
+        q, qd = np.array([rq[0], z[0]]), np.array([rq[2], z[1]])
+        M, n = plant.mass_matrix(q), plant.bias(q, qd)
+        F2 = gait_moment_kernel.py_func(pl, t, None)[1]
+        return np.array([z[1], (tau2 - F2 - n[1] - M[1, 0] * rq[4]) / M[1, 1]])
+
+    moving = 0
+    for k in range(0, len(r.t) - 1, 5):
+        t, z, tau2 = r.t[k], np.array([r.q[k, 1], r.qd[k, 1]]), r.tau[k, 1]
+        k1 = f(t, z, tau2)
+        k2 = f(t + dt / 2, z + dt / 2 * k1, tau2)
+        k3 = f(t + dt / 2, z + dt / 2 * k2, tau2)
+        k4 = f(t + dt, z + dt * k3, tau2)
+        z1 = z + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        assert np.max(np.abs(z1 - [r.q[k + 1, 1], r.qd[k + 1, 1]])) < 1e-11, (k, t)
+        moving += gait_moment_kernel.py_func(pl, t + dt, None)[1] != gait_moment_kernel.py_func(pl, t + dt / 2, None)[1]
+    assert moving > 50  # the load changes within a step on most of the stance: a shifted stage would show
