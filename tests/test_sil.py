@@ -55,7 +55,11 @@ def test_the_loop_on_the_simulated_leg_is_the_engines_run_bit_for_bit(name):
     assert np.array_equal(s.q, r.q[ks]) and np.array_equal(s.qd, r.qd[ks])
     j = [1] if sc.model.actuated == "knee" else [0, 1]
     assert np.array_equal(s.tau[:, j], r.tau[ks][:, j])
-    assert np.array_equal(s.measured, r.measured[ks])
+    if sc.model.actuated == "knee":  # the wearer's hip torque is logged in tau1 by both engines
+        assert np.all(np.isfinite(s.tau[:, 0])) and np.ptp(s.tau[:, 0]) > 1.0
+        np.testing.assert_allclose(s.tau[:, 0], r.tau[ks][:, 0], rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(s.rms_torque, np.sqrt(np.mean(s.tau ** 2, axis=0)), rtol=1e-12)
+    assert np.array_equal(s.measured, r.measured[ks]) and np.array_equal(s.disturbance, r.disturbance[ks])
     assert np.array_equal(s.controller_state, r.controller_state[ks]) and s.state_names == r.state_names
     assert run.events == [] and s.success
 

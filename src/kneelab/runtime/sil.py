@@ -112,6 +112,14 @@ class SimulatedLeg:
         self.u[0] = 0.0 if self.knee else float(tau[0])
         self.u[1] = float(tau[1])
 
+    def load(self):
+        """The disturbance (2,) on the leg now (the load a step from here would start with; the
+        step itself is taken on a copy of the state and dropped)."""
+        f = np.zeros(2)
+        self._mod.advance(self._pp, self._pr, *self._pds, self.x.copy(), self.u[0], self.u[1], self.k, self.dt, 1,
+                          self.vmax, f)
+        return f
+
     def advance(self) -> bool:
         """One control period with the held torque; False (and ``failed`` = (t, state)) if the
         leg's state diverged."""
@@ -158,7 +166,7 @@ def run_loop(ctl, leg, duration: float, clock=None, faults=(), progress=None) ->
     finally:
         if paused:
             gc.enable()
-    log.f.append(leg.f.copy())
+    log.f.append(leg.load())  # the load at the last tick (each advance gave the one at its first step)
     return log
 
 
@@ -225,6 +233,21 @@ def _stats(t, q, ref, tau, period, lim, knee):
     }
 
 
+def _hip_torques(pp, x, qdd1, tau2, f):
+    """The hip torque the wearer supplies for the prescribed thigh motion at each logged state
+    (M11 qdd1 + M12 qdd2 + n1 + F1, with the knee's qdd2 under the applied torque tau2 - F2), the
+    compiled engine's formula (``model._kernels.hip_torque``); a non-finite torque gives NaN."""
+    from ..model._kernels import accel_knee, hip_torque
+
+    out = np.full(len(x), np.nan)
+    for i in range(len(x)):
+        if np.isfinite(tau2[i]):
+            x1, x2, v1, v2 = x[i]
+            a2 = accel_knee(pp, x1, x2, v1, v2, tau2[i] - f[i, 1], qdd1[i])
+            out[i] = hip_torque(pp, x1, x2, v1, v2, qdd1[i], a2, f[i, 0])
+    return out
+
+
 def result_of(scenario, log: LoopLog, ctl, leg, faults=()):
     """A :class:`kneelab.Result` of the loop's ticks (one row per tick), with ``events`` and the
     fault metrics in ``extra``."""
@@ -234,12 +257,13 @@ def result_of(scenario, log: LoopLog, ctl, leg, faults=()):
     t = np.array(log.t)
     x = np.array(log.x).reshape(-1, 4)
     kern, pr = type(scenario.reference).kernel, scenario.reference.pack()
-    ref = np.array([kern(pr, float(tk))[:4] for tk in t]).reshape(-1, 4)
+    ref6 = np.array([kern(pr, float(tk))[:6] for tk in t]).reshape(-1, 6)
+    ref = ref6[:, :4]
     tau = np.array(log.tau).reshape(-1, 2)
-    if leg.knee:
-        tau = tau.copy()
-        tau[:, 0] = np.nan  # the wearer's hip torque is not computed tick by tick
     f = np.array(log.f[: len(t)]).reshape(-1, 2)
+    if leg.knee:  # the wearer's hip torque at each tick, as the compiled engine logs it in tau1
+        tau = tau.copy()
+        tau[:, 0] = _hip_torques(leg._pp, x, ref6[:, 4], tau[:, 1], f)
     ok = leg.failed is None
     msg = f"completed {scenario.duration:g} s (tick by tick, {1 / leg.period:g} Hz)" if ok else (
         f"diverged at t = {leg.failed[0]:.6g} s, state {leg.failed[1].tolist()}")
