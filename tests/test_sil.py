@@ -205,6 +205,71 @@ def test_a_rate_the_machine_cannot_hold_is_refused(monkeypatch):
         sil.preflight(sc)
 
 
+class _LateWakeClock(SimClock):
+    """Simulated time whose sleep wakes ``over`` seconds late on every other deadline."""
+
+    def __init__(self, over):
+        super().__init__()
+        self.over, self.n = over, 0
+
+    def sleep_until(self, t):
+        self.n += 1
+        super().sleep_until(t + (self.over if self.n % 2 else 0.0))
+
+
+def test_a_rate_whose_wake_up_latency_the_machine_cannot_hold_is_refused():
+    """The work alone fits the period; a sleep that wakes 0.7 periods late on every other tick
+    makes every other tick after the first late for the watchdog: refused, naming the cause. 0.3 periods late is not
+    a missed deadline (the tolerance is 0.5) and passes."""
+    from kneelab.errors import ConfigError
+    from kneelab.runtime import sil
+
+    sc = kneelab.load_scenario(SCEN / "walk-knee-free.toml")
+    with pytest.raises(ConfigError, match=r"cannot hold 500 Hz: in a paced trial of 200 ticks, 99 \(50 %\) started more"):
+        sil.preflight(sc, clock=_LateWakeClock(0.7 * sc.control_period))
+    assert sil.preflight(sc, clock=_LateWakeClock(0.3 * sc.control_period))["paced_late_share"] == 0.0
+
+
+def test_missed_deadlines_are_one_count_the_watchdogs():
+    """A tick woken 0.7 periods late is a missed deadline, counted once: in the timing, as a
+    deadline-miss event, and not as a false alarm of a sensor check."""
+    sc = kneelab.load_scenario(SCEN / "walk-knee-free.toml").replace(duration=1.0)
+
+    class Clock(SimClock):
+        n = 0
+
+        def sleep_until(self, t):
+            self.n += 1
+            super().sleep_until(t + (0.7 * sc.control_period if self.n in (100, 200, 300) else 0.0))
+
+    run = simulate_sil(sc, clock=Clock())
+    misses = [e for e in run.events if e.kind == "deadline-miss"]
+    assert run.timing()["missed_deadlines"] == 3 == len(misses) == len(run.events)
+    assert [round(e.t / sc.control_period) for e in misses] == [99, 199, 299] and {e.action for e in misses} == {"logged"}
+    assert run.fault_metrics["false_alarms"] == 0
+
+
+def test_a_replay_on_the_samples_timestamps_sees_no_deadline_miss():
+    """``clock=None``: the watchdog reads the samples' timestamps, so a replay faster than real time
+    is on time; a sample 2 periods after the one before is late."""
+    from kneelab.runtime import RuntimeController
+
+    sc = kneelab.load_scenario(SCEN / "walk-knee-free.toml")
+    ctl = RuntimeController(sc, clock=None)
+    kern, pr = type(sc.reference).kernel, sc.reference.pack()
+
+    def sample(t):  # the leg on its reference: no sensor check fires
+        r = kern(pr, t)
+        return t, [r[0], r[1]], [r[2], r[3]]
+
+    T = sc.control_period
+    for k in range(50):
+        ctl.step(*sample(k * T))
+    assert ctl.missed_deadlines == 0 and ctl.events == []
+    ctl.step(*sample(52 * T))
+    assert ctl.missed_deadlines == 1 and [e.kind for e in ctl.events] == ["deadline-miss"]
+
+
 def test_limits_with_low_above_high_are_refused(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text((SCEN / "walk-knee-free.toml").read_text() + "\n[supervisor]\nknee_limits_rad = [1.0, 0.5]\n")

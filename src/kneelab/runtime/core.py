@@ -8,8 +8,13 @@ The controller is the simulator's compiled kernel, with its reference and nomina
 state (an adaptive estimate, an integrator) lives in the object; ``reset()`` restores it and
 clears the supervisor's latch. ``step`` also takes ``q_redundant`` (a second measurement of the
 joints, NaN where absent) for the drift check. The watchdog compares the time between calls with
-the control period (a tick that overruns makes the next call late), on an injected clock
-(``clock``, default ``time.monotonic``): the same object runs against a simulated clock in tests.
+the control period (a tick that overruns makes the next call late): a call more than
+``(1 + deadline_tolerance)`` control periods after the one before is late, and
+``missed_deadlines`` counts those ticks (the one count ``kneelab run`` prints and writes). The
+clock is injected (``clock``, default ``time.monotonic``): the same object runs against a
+simulated clock in tests. ``clock=None`` reads the samples' own timestamps ``t`` as the clock:
+use it to replay logged data through ``step`` faster than real time, where a wall clock would
+call every tick early or late at random.
 
 Every supervisor event is kept in ``events`` (time, kind, joint, value, action).
 """
@@ -180,6 +185,7 @@ class RuntimeController:
         self._last_call = None
         self._last_t = -math.inf
         self.events = []
+        self.missed_deadlines = 0  #: ticks the watchdog called late (or a fault injection made late)
 
     @property
     def controller_state(self) -> np.ndarray:
@@ -225,7 +231,7 @@ class RuntimeController:
         knee]. Anything else is a ConfigError naming the value. A non-finite reading is not an
         input error: it is a sensor fault, which the supervisor handles. A controller that raises
         is a fault (``controller-error``, the safe mode), never a crash."""
-        now = self.clock()
+        now = self.clock() if self.clock is not None else None
         # the checks, fast for the usual case (floats, lists, tuples or float arrays of 2)
         if type(t) is not float or not self._last_t <= t < math.inf:
             t = self._time(t)
@@ -242,8 +248,12 @@ class RuntimeController:
             a1 = a2 = math.nan
         else:
             a1, a2 = _pair(q_redundant, "q_redundant")
+        if now is None:  # simulated time: the sample's timestamp
+            now = t
         if late is None:
             late = self._last_call is not None and now - self._last_call > self._late_after
+        if late:
+            self.missed_deadlines += 1
         self._last_call = now
         self._last_t = t
         out = self._out
@@ -260,11 +270,13 @@ class RuntimeController:
     def step_error(self, t, q, qd, late: bool = False) -> np.ndarray:
         """A tick whose controller failed (fault injection): the supervisor alone (its inputs
         checked as :meth:`step`'s)."""
-        now = self.clock()
+        now = self.clock() if self.clock is not None else None
         t = self._time(t)
         q1, q2 = _pair(q, "q")
         v1, v2 = _pair(qd, "qd")
-        self._last_call = now
+        if late:
+            self.missed_deadlines += 1
+        self._last_call = t if now is None else now
         self._last_t = t
         out = self._out
         kind, joint, value, action = self._tick_error(self._sp, self._st, t, q1, q2, v1, v2, 1 if late else 0, out)

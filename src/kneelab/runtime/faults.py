@@ -175,7 +175,9 @@ LIMIT_KINDS = ("joint-limit", "velocity-limit")  #: events about the joints' mot
 def score(faults, events, tick: float) -> dict:
     """``faults_injected``, ``faults_detected``, ``detection_latency_s`` (one per fault, None when
     it was not detected: the first event of the fault's kind at or after its time),
-    ``false_alarms`` (events of a fault check, not a limit, before the first fault began) and
+    ``false_alarms`` (events of a sensor or controller check, before the first fault began: a
+    limit is the joints' motion, and a late tick is the loop's timing, counted once as
+    ``missed_deadlines`` in the run's timing) and
     ``limit_events`` (joint- or velocity-limit events before the first fault: the joint really was
     beyond its range or too fast, as measured; a controller's failure, not a sensor's)."""
     lat = []
@@ -197,6 +199,6 @@ def score(faults, events, tick: float) -> dict:
         "faults_injected": len(faults),
         "faults_detected": sum(x is not None for x in lat),
         "detection_latency_s": lat,
-        "false_alarms": sum(1 for e in before if e.kind not in LIMIT_KINDS),
+        "false_alarms": sum(1 for e in before if e.kind not in LIMIT_KINDS and e.kind != "deadline-miss"),
         "limit_events": sum(1 for e in before if e.kind in LIMIT_KINDS),
     }

@@ -285,6 +285,7 @@ class SilRun:
     log: LoopLog
     period: float
     realtime: bool
+    missed_deadlines: int = 0  #: ticks the watchdog called late: the one count of missed deadlines
 
     def events_csv(self) -> str:
         lines = ["t,kind,joint,value,action"]
@@ -293,11 +294,14 @@ class SilRun:
         return "\n".join(lines) + "\n"
 
     def timing(self) -> dict:
-        """Loop-period jitter (how late each tick started) p50/p99/max [s], missed deadlines, and
-        the loop's CPU share (its work over the wall time)."""
+        """Loop-period jitter (how late each tick started) p50/p99/max [s], missed deadlines (the
+        ticks the supervisor's watchdog called late, by its one threshold: more than ``(1 +
+        deadline_tolerance)`` periods after the tick before; each is a ``deadline-miss`` event in
+        ``events``, unless another event took that tick's place), and the loop's CPU share (its
+        work over the wall time)."""
         late = np.asarray(self.log.start)
         work = np.asarray(self.log.work)
-        missed = int(np.sum(late + work > self.period))
+        missed = int(self.missed_deadlines)
         total = len(late) * self.period
         return {
             "ticks": len(late), "period_s": self.period, "realtime": self.realtime,
@@ -359,16 +363,24 @@ def simulate_sil(scenario, *, supervisor=None, faults=None, realtime: bool = Fal
         if bar is not None:
             bar.close()
     result, fm = result_of(sc, log, ctl, leg, faults)
-    return SilRun(result, list(ctl.events), fm, log, leg.period, realtime)
+    return SilRun(result, list(ctl.events), fm, log, leg.period, realtime, ctl.missed_deadlines)
 
 
 PREFLIGHT_TICKS = 200
 PREFLIGHT_SHARE = 0.8  #: a tick's work (p99) may take at most this share of the period
+PREFLIGHT_SECONDS = 0.25  #: the paced trial's length (at least PREFLIGHT_TICKS ticks)
+PREFLIGHT_LATE_SHARE = 0.2  #: the share of the paced trial's ticks the watchdog may call late
 
 
-def preflight(scenario, supervisor=None) -> dict:
-    """Time ``PREFLIGHT_TICKS`` ticks of the loop's work on a simulated clock; refuse (ConfigError)
-    a control rate whose period this machine cannot hold: p99 work above 80 % of the period."""
+def preflight(scenario, supervisor=None, clock=None) -> dict:
+    """Refuse (ConfigError) a control rate this machine cannot hold, before a real-time run, in two
+    trials: ``PREFLIGHT_TICKS`` ticks of the loop's work back to back (its p99 above
+    ``PREFLIGHT_SHARE`` of the period is refused), then the loop paced by the wall clock (``clock``,
+    default a :class:`WallClock`) for ``PREFLIGHT_SECONDS``, which sees what the work alone does not:
+    the wake-up latency of the sleep and the scheduler's stalls. More than ``PREFLIGHT_LATE_SHARE``
+    of its ticks called late by the watchdog (its one threshold) is refused."""
+    import gc
+
     from .core import RuntimeController, unpack
 
     sc, supervisor, _faults = unpack(scenario, supervisor)
@@ -389,4 +401,30 @@ def preflight(scenario, supervisor=None) -> dict:
             f"this machine cannot hold {1 / period:g} Hz: one tick (read, control, command, integrate) takes "
             f"{p99 * 1e6:.0f} us (p99 of {len(real)}) here and the period is {period * 1e6:.0f} us; lower --rate"
         )
-    return {"tick_p99_s": p99, "tick_p50_s": float(np.median(real))}
+    clock = clock if clock is not None else WallClock()
+    m = max(PREFLIGHT_TICKS, int(PREFLIGHT_SECONDS / period))
+    leg.reset()
+    ctl.reset()
+    ctl.clock = clock
+    paused = gc.isenabled()
+    if paused:
+        gc.disable()
+    try:
+        t0 = clock()
+        for i in range(m):
+            clock.sleep_until(t0 + i * period)
+            t, q, qd, qa = leg.read()
+            leg.command(ctl.step(t, q, qd, qa))
+            if not leg.advance():
+                leg.reset()
+    finally:
+        if paused:
+            gc.enable()
+    late = ctl.missed_deadlines
+    if late > PREFLIGHT_LATE_SHARE * m:
+        raise ConfigError(
+            f"this machine cannot hold {1 / period:g} Hz: in a paced trial of {m} ticks, {late} "
+            f"({100 * late / m:.0f} %) started more than {1 + ctl.tolerance:g} periods after the tick before "
+            f"(the sleep's wake-up latency and the scheduler's stalls, not the tick's work); lower --rate"
+        )
+    return {"tick_p99_s": p99, "tick_p50_s": float(np.median(real)), "paced_late_share": late / m}
