@@ -729,3 +729,30 @@ def test_a_run_that_fails_before_its_first_generation_leaves_no_log(tmp_path, mo
     assert not [p for p in (tmp_path / "o").iterdir() if p.name.startswith("tuning.sqlite")]
     monkeypatch.undo()
     tune(f, tmp_path / "o", optimizers="random", budget=10, seeds=1)  # a rerun is not blocked
+
+
+def test_a_suite_of_several_training_scenarios_writes_the_tuned_gains_on_each(tmp_path):
+    """best.toml is the first training scenario (and says so); best-<label>.toml holds each of
+    them with the tuned gains: simulated, their tracking parts average to the logged cost's."""
+    base = (ROOT / "examples/scenarios/paper-bc.toml").read_text().replace("duration = 10.0", "duration = 0.5")
+    (tmp_path / "a.toml").write_text(base)
+    (tmp_path / "b.toml").write_text(base.replace("[simulation]", "[simulation]\ninitial_state = [0.2, -0.1, 0.0, 0.0]"))
+    suite = tmp_path / "suite.toml"
+    suite.write_text('[suite]\nscenarios = ["a.toml", "b.toml"]\n[[controller]]\ntype = "backstepping"\n'
+                     '[tuning]\nbounds = { c1 = [1.0, 50.0], c2 = [1.0, 50.0], c3 = [1.0, 50.0], c4 = [1.0, 50.0] }\npopsize = 6\n')
+    out = tune(suite, tmp_path / "o", optimizers="random", budget=6, seeds=1)
+    o = tmp_path / "o"
+    gains = tuple(out["best"]["gains"][k] for k in ("c1", "c2", "c3", "c4"))
+    tracks = []
+    for label, q0 in (("a", (0.0, 0.0)), ("b", (0.2, -0.1))):  # a starts on its reference
+        sc = kneelab.load_scenario(o / f"best-{label}.toml")
+        assert tuple(np.asarray(sc.controller.gains).tolist()) == gains
+        r = kneelab.simulate(sc)
+        assert r.q[0] == pytest.approx(q0, abs=1e-12)
+        tracks.append(float(np.sum(_rms(r.q - r.q_ref))))
+    assert np.mean(tracks) == pytest.approx(out["training"]["tracking"][0], rel=1e-9)
+    assert tracks[0] != pytest.approx(tracks[1], rel=1e-3)  # two different runs, not one written twice
+    best = (o / "best.toml").read_text()
+    assert "the first of 2 training scenarios (a)" in best and "best-a.toml, best-b.toml" in best
+    assert (o / "best.toml").read_text().split("\n", 2)[2] == (o / "best-a.toml").read_text().split("\n", 2)[2]
+    assert "`best-<scenario>.toml`: on each of the 2 (a, b)" in (o / "report.md").read_text()

@@ -108,7 +108,10 @@ def report_md(summary: dict, problem) -> str:
           "hand-tuned gains measures the bounds, not the optimizer. Weigh torque rate and saturation, add plant "
           "draws and sensor noise, and read the on-bound flags above.", "",
           "## Files", "",
-          "- `best.toml`: the best gains as a scenario (`kneelab simulate best.toml --out DIR`)",
+          "- `best.toml`: the best gains as a scenario (`kneelab simulate best.toml --out DIR`)"
+          + ("" if len(problem.training) == 1 else
+             f" on the first training scenario; `best-<scenario>.toml`: on each of the {len(problem.training)} "
+             f"({', '.join(lb for lb, _ in problem.training)})"),
           "- `evaluations.csv`: every evaluation (optimizer, seed, index, generation, gains, cost and its parts)",
           "- `convergence.csv`, `convergence.png`: best cost against evaluations, median and range over seeds",
           "- `summary.json`: these numbers; `tuning.sqlite`: the log that `--resume` continues", ""]

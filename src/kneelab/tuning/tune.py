@@ -315,12 +315,18 @@ def finish(problem: Problem, names, budget, seeds, evals, backend):
     V = np.vstack([bx, start])
     train = problem.evaluate(V, backend, "training")
     hold = problem.evaluate(V, backend, "holdout") if problem.n_runs("holdout") else None
-    sc0 = problem.training[0][1]
-    best_sc = sc0.replace(controller=space.controller(bx), name=f"{sc0.name}-tuned")
-    files["best.toml"] = (
-        f"# kneelab tune: the best gains of {names if len(names) > 1 else names[0]} over {seeds} seed(s), "
-        f"budget {budget}; cost {bc:.6g} (start: {train['cost'][1]:.6g})\n" + scenario_to_toml(best_sc)
-    )
+    head = (f"# kneelab tune: the best gains of {names if len(names) > 1 else names[0]} over {seeds} seed(s), "
+            f"budget {budget}; cost {bc:.6g} (start: {train['cost'][1]:.6g})\n")
+    tuned = space.controller(bx)
+    for i, (label, sc) in enumerate(problem.training):
+        text = scenario_to_toml(sc.replace(controller=tuned, name=f"{sc.name}-tuned"))
+        if i == 0:
+            more = "" if len(problem.training) == 1 else (
+                f"# the first of {len(problem.training)} training scenarios ({label}); each of them with these gains: "
+                + ", ".join(best_file(lb) for lb, _ in problem.training) + "\n")
+            files["best.toml"] = head + more + text
+        if len(problem.training) > 1:
+            files[best_file(label)] = head + f"# training scenario {label}\n" + text
     summary = {
         "problem": problem.path, "controller": problem.controller.type_name, "optimizers": names, "budget": budget,
         "seeds": seeds, "popsize": problem.popsize, "runs_per_evaluation": problem.n_runs("training"),
@@ -338,6 +344,12 @@ def finish(problem: Problem, names, budget, seeds, evals, backend):
     files["convergence.png"] = convergence_figure(curves)
     files["summary.json"] = json.dumps(_clean(summary), indent=2, allow_nan=False) + "\n"
     return summary, files
+
+
+def best_file(label: str) -> str:
+    """The file of a training scenario with the tuned gains, for a suite of several:
+    ``best-<label>.toml`` (a "/" in the label, from scenarios that share a file stem, as "--")."""
+    return f"best-{label.replace('/', '--')}.toml"
 
 
 def _clean(v):
