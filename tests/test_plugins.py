@@ -596,3 +596,47 @@ def test_the_declared_signatures_are_the_ones_the_engine_calls():
     dist = codegen._expand_dist("    f1, f2 = DIST(t, x1, x2, v1, v2)", 1)
     assert _call_arity(dist, "D0") == len(KERNEL_SIGNATURES["disturbance"].params)
     assert "t1, t2, b12, b21 = CTRL(" in src and "y1, y2, y3, y4 = SENS(" in src and "dist_a, dist_b = D0(" in dist
+
+
+def _ctrl_class(name, kernel):
+    cls = dataclass(frozen=True, eq=False)(type(name, (kneelab.Controller,), {
+        "state_names": ("a",), "initial_state": lambda self: np.zeros(1)}))
+    kneelab.register("controller", f"test-{name.lower()}")(cls)
+    cls.kernel = kernel
+    return cls
+
+
+@njit
+def _writes_out_of_bounds(p, s, t, y, r, Tc, lim):
+    for i in range(1000):  # compiled, this overwrites the heap: the process would crash
+        s[i + 10_000] = 1e300
+    return 0.0, 0.0, 0.0, 0.0
+
+
+@njit
+def _raises_later(p, s, t, y, r, Tc, lim):
+    if t > 0.2:
+        raise ValueError("gain schedule out of range")
+    return -50.0 * (y[0] - r[0]) - 5.0 * y[2], -50.0 * (y[1] - r[1]) - 5.0 * y[3], 0.0, 0.0
+
+
+@njit
+def _dist_out_of_bounds(p, t, x):
+    return p[0] + p[5000], 0.0
+
+
+def test_check_controller_catches_an_out_of_bounds_kernel_before_compiled_code_runs_it():
+    """Run in this process: were the compiled kernel called first, the process would crash."""
+    cls = _ctrl_class("OutOfBounds", _writes_out_of_bounds)
+    with pytest.raises(ConfigError, match=r"^check_controller\(OutOfBounds\): its kernel raised IndexError: index 10000 is "
+                                          r"out of bounds .* \(at test_plugins.py:\d+\) in the interpreted engine"):
+        kneelab.check_controller(cls)
+    with pytest.raises(ConfigError, match=r"^check_component\(Dist_oob\): its kernel raised IndexError"):
+        kneelab.check_component(_dist_class("Dist_oob", _dist_out_of_bounds))
+
+
+def test_a_kernel_that_raises_in_a_compiled_run_is_one_config_error_of_the_check():
+    cls = _ctrl_class("RaisesLater", _raises_later)
+    with pytest.raises(ConfigError, match=r"^check_controller\(RaisesLater\): its kernel raised ValueError: gain schedule out of "
+                                          r"range in a compiled run; run it with kneelab.simulate\(scenario, engine='python'\)"):
+        kneelab.check_controller(cls)

@@ -9,6 +9,8 @@ comparison. Each raises :class:`~kneelab.errors.ConfigError` naming the first ch
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 
 from .contract import compile_kernel, engine_error  # noqa: F401  (kneelab.check.compile_kernel, as before)
@@ -26,7 +28,9 @@ def check_controller(controller, scenario=None, duration: float = 0.5) -> list[s
     1. its defaults are valid (the class builds with no arguments);
     2. it is registered, and its TOML table round-trips losslessly;
     3. an unknown key is refused with a ConfigError;
-    4. its state is a float64 vector as long as ``state_names``, and its kernel keeps it so;
+    4. a short run on the interpreted engine (Python checks every index) raises nothing, before
+       any compiled code runs the kernel; its state is a float64 vector as long as
+       ``state_names``, and its kernel keeps it so;
     5. its kernel returns four finite numbers;
     6. a run is deterministic (the same bits twice) and the batch engine gives the same metrics;
     7. the compiled and the interpreted engine agree (same kernel, same loop).
@@ -80,32 +84,69 @@ def check_controller(controller, scenario=None, duration: float = 0.5) -> list[s
     sc = scenario if scenario is not None else paper("bc").replace(duration=duration)
     sc = sc.replace(controller=ctrl, name=f"check-{cls.type_name}")
     c = sc.controller
+    rp = _interpreted_first(f"check_controller({name})", sc)
     s0 = np.asarray(c.initial_state())
     if s0.dtype != np.float64 or s0.ndim != 1 or s0.shape[0] != len(cls.state_names):
         _fail(name, f"initial_state() must be a float64 vector of len(state_names) = {len(cls.state_names)}, got {s0.dtype} {s0.shape}")
-    out = c.step(0.0, sc.x0(), sc.reference(0.0), s0, sc.control_period, sc.torque_limit)
+    with _compiled(f"check_controller({name})"):
+        out = c.step(0.0, sc.x0(), sc.reference(0.0), s0, sc.control_period, sc.torque_limit)
     if out.state.shape != s0.shape:
         _fail(name, f"the kernel changed the state's shape from {s0.shape} to {out.state.shape}")
     if not np.all(np.isfinite(out.tau)):
         _fail(name, f"the kernel returned a non-finite torque {out.tau} at t = 0")
     passed.append("state shape and dtype are right; the kernel returns finite numbers")
-    try:
+    with _compiled(f"check_controller({name})"):
         r1 = simulate(sc, throw=False)
         r2 = simulate(sc, throw=False)
-    except SimulationError as exc:  # pragma: no cover  (throw=False records it)
-        _fail(name, str(exc))
+        b = simulate_batch(sc, seeds=[sc.seed])
+        rc = simulate(sc.replace(duration=min(sc.duration, 0.05)), throw=False)
     if not (np.array_equal(r1.x, r2.x) and np.array_equal(r1.tau, r2.tau) and np.array_equal(r1.controller_state, r2.controller_state)):
         _fail(name, "two identical runs differ: the kernel must depend only on its arguments and state")
-    b = simulate_batch(sc, seeds=[sc.seed])
     if r1.success != bool(b.success[0]) or (r1.success and not np.array_equal(b.rms_error[0], r1.stats["rms_error"])):
         _fail(name, "the batch engine's run differs from simulate()'s")
     passed.append("runs are deterministic and the batch agrees")
-    rp = simulate(sc.replace(duration=min(sc.duration, 0.05)), engine="python", throw=False)
-    rc = simulate(sc.replace(duration=min(sc.duration, 0.05)), throw=False)
     if rp.x.shape != rc.x.shape or not np.allclose(rp.x, rc.x, rtol=0, atol=1e-9):
         _fail(name, "the compiled and the interpreted engine disagree")
     passed.append("compiled and interpreted engines agree")
     return passed
+
+
+def _said(exc) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text[:117] + '...' if len(text) > 120 else text}" if text else type(exc).__name__
+
+
+@contextlib.contextmanager
+def _compiled(where: str):
+    """A kernel that raises inside a compiled run is one ConfigError naming it."""
+    try:
+        yield
+    except (ConfigError, SimulationError):
+        raise
+    except Exception as exc:  # the check reports any failure of the user's kernel
+        cause = exc.__cause__ or exc.__context__ if isinstance(exc, SystemError) else exc
+        raise ConfigError(f"{where}: its kernel raised {_said(cause or exc)} in a compiled run; run it with "
+                          "kneelab.simulate(scenario, engine='python') to step into it, and fix the kernel") from None
+
+
+def _interpreted_first(where: str, sc):
+    """A short run (0.05 s at most) on the interpreted engine, before anything compiled runs the
+    kernel: Python checks every index, so a kernel that writes out of bounds (in compiled code a
+    corruption of memory or a crash of the process) or raises is one ConfigError here."""
+    from .engine import simulate
+
+    try:
+        return simulate(sc.replace(duration=min(sc.duration, 0.05)), engine="python", throw=False)
+    except ConfigError:
+        raise
+    except Exception as exc:  # the check reports any failure of the user's kernel
+        frame = exc.__traceback__
+        while frame is not None and frame.tb_next is not None:
+            frame = frame.tb_next
+        at = "" if frame is None else f" (at {frame.tb_frame.f_code.co_filename.rsplit('/', 1)[-1]}:{frame.tb_lineno})"
+        raise ConfigError(f"{where}: its kernel raised {_said(exc)}{at} in the "
+                          "interpreted engine, which checks array bounds (compiled, an index out of bounds corrupts "
+                          "memory); fix the kernel") from None
 
 
 def _contract(cls, kind: str) -> list[str]:
@@ -156,7 +197,8 @@ def check_component(component, scenario=None, duration: float = 0.2) -> list[str
        as the kind's kernel returns (numba's typing error in one sentence);
     3. its defaults are valid (for a class), it is registered (not the sensors), its TOML table
        round-trips losslessly and an unknown key is refused;
-    4. called from Python, the kernel gives finite numbers;
+    4. a short run on the interpreted engine (bounds checked) raises nothing, before any compiled
+       code runs the kernel; called from Python, the kernel gives finite numbers;
     5. a short run (``scenario``, default the paper's cut to ``duration`` s, with this component in
        its place) completes with finite numbers, and a second run gives the same bits.
 
@@ -199,6 +241,18 @@ def check_component(component, scenario=None, duration: float = 0.2) -> list[str
         raise ConfigError(f"check_component({name}): the TOML round-trip lost data: {table} read back as {back!r}; "
                           "give every key a Spec that writes what it reads")
     passed.append("its TOML table round-trips losslessly" + (" and an unknown key is refused" if kind in KINDS else ""))
+    from .scenarios import paper
+
+    sc = scenario if scenario is not None else paper("bc", form="vector").replace(duration=duration)
+    if kind == "reference":
+        sc = sc.replace(reference=obj)
+    elif kind == "disturbance":
+        sc = sc.replace(disturbances=(*(() if scenario is None else sc.disturbances), obj))
+    else:
+        sc = sc.replace(sensors=obj)
+    sc = sc.replace(name=f"check-{cls.type_name}")
+    _interpreted_first(f"check_component({name})", sc)
+    passed.append("a short run on the interpreted engine (bounds checked) raises nothing")
     ts = np.linspace(0.0, 2.0, 9)
     x = (0.1, -0.2, 0.3, -0.4)
     if kind == "reference":
@@ -213,23 +267,15 @@ def check_component(component, scenario=None, duration: float = 0.2) -> list[str
                           f"(x = {list(x)}); it must return finite numbers")
     passed.append("its kernel, called from Python, returns finite numbers")
     from .engine import simulate
-    from .scenarios import paper
 
-    sc = scenario if scenario is not None else paper("bc", form="vector").replace(duration=duration)
-    if kind == "reference":
-        sc = sc.replace(reference=obj)
-    elif kind == "disturbance":
-        sc = sc.replace(disturbances=(*(() if scenario is None else sc.disturbances), obj))
-    else:
-        sc = sc.replace(sensors=obj)
-    sc = sc.replace(name=f"check-{cls.type_name}")
-    r1 = simulate(sc, throw=False)
+    with _compiled(f"check_component({name})"):
+        r1 = simulate(sc, throw=False)
+        r2 = simulate(sc, throw=False)
     if not r1.success:
         raise ConfigError(f"check_component({name}): the run with it did not complete ({r1.message}); "
                           "its kernel must keep a stable closed loop stable, or pass a scenario in which it should run")
     if not (np.all(np.isfinite(r1.x)) and np.all(np.isfinite(r1.tau))):
         raise ConfigError(f"check_component({name}): the run with it logged non-finite numbers; its kernel must return finite numbers")
-    r2 = simulate(sc, throw=False)
     if not (np.array_equal(r1.x, r2.x) and np.array_equal(r1.tau, r2.tau) and np.array_equal(r1.measured, r2.measured)
             and np.array_equal(r1.disturbance, r2.disturbance)):
         raise ConfigError(f"check_component({name}): two identical runs differ; its kernel must depend only on its "
