@@ -227,3 +227,17 @@ def test_toml_round_trip_and_bad_values():
         ImpedanceFSM(damping=[1, -2, 3, 4])
     with pytest.raises(kneelab.ConfigError, match="loaded_thigh_rate"):
         ImpedanceFSM(loaded_thigh_rate=-0.5)
+
+
+def test_the_logged_phase_is_one_control_sample_behind_the_phase_of_tau(walk):
+    """As the docstring says: row k logs the phase its sample started from, and its tau is the law
+    of row k+1's phase; at every transition the law of the logged (old) phase gives another tau."""
+    ph = walk.state("phase").astype(int)
+    y = walk.measured
+    phi, phid = y[:, 0] - y[:, 1], y[:, 2] - y[:, 3]
+    law = lambda k, i: -(K[k] * (EQ[k] - phi[i]) - B[k] * phid[i])  # noqa: E731
+    rows = np.flatnonzero(ph[1:] != ph[:-1])
+    assert len(rows) >= 4 * STRIDES - 2
+    for i in rows:
+        assert walk.tau[i, 1] == pytest.approx(law(ph[i + 1], i), rel=1e-12, abs=1e-12)
+        assert abs(walk.tau[i, 1] - law(ph[i], i)) > 1e-3

@@ -118,6 +118,11 @@ the wearer's; ``warnings()`` says so). The tests and the intended use are knee-o
 
 State: ``phase`` (0, 1, 2, 3 as above; 0 at t = 0, heel strike of a gait reference) and
 ``phase_start`` [s], the time the current phase was entered. At most one transition per sample.
+A sample first takes its transition, then computes tau in the new phase, so the logged ``phase``
+column (``Result.controller_state``: the state *in force* at the row, the one the sample started
+from, as for every controller) is one control sample behind the phase that produced that row's
+tau at a transition: the phase of row k's tau is row k+1's ``phase`` (the next control sample's
+row when the control period is longer than dt), as for BSMC's ``Fhat`` columns.
 """
 
 from __future__ import annotations
