@@ -143,3 +143,25 @@ def test_same_seed_same_bits_other_seed_other_words():
     a, b = _normals(rng.stream(5), 1000), _normals(rng.stream(5), 1000)
     assert a.tobytes() == b.tobytes()
     assert not np.array_equal(a, _normals(rng.stream(6), 1000))
+
+
+def test_every_monte_carlo_set_takes_its_run_seeds_from_the_one_child_sequence(tmp_path):
+    """simulate_batch's default seeds, kneelab compare's and kneelab tune's training and held-out
+    seeds are the words of SeedSequence(scenario.seed) (kneelab.seeds.child_seeds), and the first
+    words do not depend on how many are drawn."""
+    import kneelab
+    from kneelab import seeds
+    from kneelab.compare import plan
+    from kneelab.tuning.problem import _draws
+
+    ref = np.random.SeedSequence(7).generate_state(6, np.uint32).astype(np.int64)
+    np.testing.assert_array_equal(seeds.child_seeds(7, 6), ref)
+    np.testing.assert_array_equal(seeds.child_seeds(7, 2, offset=4), ref[4:])
+    np.testing.assert_array_equal(seeds.child_seeds(7, 3), ref[:3])
+    assert seeds.seed32(7) == int(ref[0])
+    sc = kneelab.scenarios.paper("bc").replace(sensors=kneelab.Sensors(position_noise=1e-4), seed=7, duration=0.05)
+    b = kneelab.simulate_batch(sc, params={"gains": np.full((3, 4), 9.0)})
+    np.testing.assert_array_equal(b.seeds, ref[:3])
+    jobs, _meta = plan([("s", kneelab.Experiment(sc))], 4, [("bc", sc.controller)], None)
+    np.testing.assert_array_equal(jobs[0].seeds, ref[:4])
+    np.testing.assert_array_equal(_draws(kneelab.Experiment(sc), 2, 3)[1], ref[3:5])

@@ -32,6 +32,7 @@ from .experiment import refuse_wrappers
 from .errors import ConfigError
 from .model._kernels import PLANT_KEYS
 from .schema import _kind_of, _safe, _short, from_table
+from .seeds import child_seeds
 from .uncertainty import Uncertainty
 
 SUITE_TOP = ("suite", "controller", "uncertainty")
@@ -149,7 +150,7 @@ def plan(scenarios, seeds, controllers, unc):
     for slabel, sc in scenarios:
         u = unc if unc is not None else sc.uncertainty
         plants = u.draw(sc.model, seeds) if u is not None else {}
-        noise = np.random.SeedSequence(sc.seed).generate_state(seeds, np.uint32).astype(np.int64)
+        noise = child_seeds(sc.seed, seeds)
         for clabel, ctrl in controllers:
             s2 = sc.replace(controller=ctrl).scenario
             jobs.append(Job(s2, plant=plants, seeds=noise))

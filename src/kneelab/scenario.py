@@ -11,6 +11,7 @@ from ._validate import scalar
 from .errors import ConfigError
 from .model import TwoLinkLeg
 from .references import Sine
+from .seeds import seed32  # noqa: F401  (kneelab.scenario.seed32, as before)
 from .schema import MAX_ANGLE, ArgumentError, CheckedCall, _short, closest, kernel_of
 from .sensors import Sensors
 
@@ -47,12 +48,6 @@ def _human_bytes(b: float) -> str:
         if b >= n:
             return f"{b / n:.3g} {unit}"
     return f"{b:.0f} bytes"
-
-
-def seed32(seed: int) -> int:
-    """The 32-bit seed of the random stream the sensors draw from (:mod:`kneelab.engine.rng`), for
-    integer ``seed``."""
-    return int(np.random.SeedSequence(int(seed)).generate_state(1, np.uint32)[0])
 
 
 def tuple_of(value, cls, key: str, example: str, not_one: str) -> tuple:

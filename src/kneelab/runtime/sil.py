@@ -67,7 +67,7 @@ class SimulatedLeg:
 
     def __init__(self, scenario):
         from ..engine import _engine, _packed
-        from ..scenario import seed32
+        from ..seeds import seed32
 
         self.scenario = sc = scenario
         p = _packed(sc)

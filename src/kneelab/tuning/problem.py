@@ -43,6 +43,7 @@ import numpy as np
 from ..backends import Job
 from ..errors import ConfigError
 from ..schema import _kind_of, _safe, _short
+from ..seeds import child_seeds
 from .space import SearchSpace
 
 TUNING_KEYS = ("bounds", "cost", "popsize", "draws", "holdout", "holdout_draws", "diverged_cost")
@@ -212,8 +213,8 @@ def scenario_digest(sc) -> str:
 
 def _draws(sc, n, offset, other_plants=False):
     """(plants {key: (n,)}, seeds (n,)) for n Monte Carlo runs of ``sc``: the plants drawn from its
-    uncertainty (none: its own plant) and the sensor seeds ``SeedSequence(sc.seed)``'s child words
-    ``offset .. offset + n - 1`` (the same convention as ``kneelab compare``)."""
+    uncertainty (none: its own plant) and the sensor seeds ``kneelab.seeds.child_seeds(sc.seed, n, offset)``
+    (the same convention as ``kneelab compare``)."""
     u = sc.uncertainty
     plants = {}
     if u is not None and n > 0:
@@ -221,7 +222,7 @@ def _draws(sc, n, offset, other_plants=False):
             u = replace(u, seed=u.seed + 1)
         plants = u.draw(sc.model, n)
     if sc.sensors.random:
-        seeds = np.random.SeedSequence(sc.seed).generate_state(offset + n, np.uint32).astype(np.int64)[offset:]
+        seeds = child_seeds(sc.seed, n, offset)
     else:
         seeds = np.full(n, sc.seed, dtype=np.int64)
     return plants, seeds
