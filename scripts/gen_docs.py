@@ -22,7 +22,7 @@ def blocks() -> list[tuple[str, str, object]]:
     from kneelab.tuning.space import bound_names_table
 
     return [
-        ("docs/scenario-files.md", "keys", kneelab.schema.markdown_tables),
+        ("docs/scenario-files.md", "keys", kneelab.keydocs.markdown_tables),
         ("docs/hardware.md", "supervisor-keys", keys_table),
         ("docs/tuning.md", "bound-names", bound_names_table),
     ]

@@ -203,7 +203,7 @@ def test_absurd_duration_is_refused_before_allocating(tmp_path, capsys):
 def test_the_key_tables_in_the_docs_are_generated_from_the_registry():
     text = (ROOT / "docs" / "scenario-files.md").read_text()
     section = text.split("<!-- keys -->\n", 1)[1].split("<!-- /keys -->", 1)[0]
-    assert section == kneelab.schema.markdown_tables(), "regenerate with kneelab.schema.markdown_tables()"
+    assert section == kneelab.keydocs.markdown_tables(), "regenerate with kneelab.keydocs.markdown_tables()"
 
 
 def test_ctrl_c_while_kneelab_is_still_importing_is_one_line_exit_130():

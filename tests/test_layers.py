@@ -14,13 +14,35 @@ ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "src" / "kneelab"
 
 #: circles that remain, each a sorted tuple of modules, with what removes it
-KNOWN = {
-    ("kneelab.config", "kneelab.experiment", "kneelab.runtime.core", "kneelab.runtime.sil"):
-        "config builds Supervisor and Fault (runtime/) for [supervisor] and [[fault]], and runtime.load reads a "
-        "file through config: moving those two data classes below runtime/ removes it",
-    ("kneelab.schema", "kneelab.sensors"):
-        "schema.markdown_tables documents [sensors]: registering the sensors as a kind removes it",
-}
+KNOWN: dict = {}  #: none left: the last two were removed by kneelab.keydocs and the runtime facade
+
+#: the layers of docs/architecture.md, bottom up: a module imports only from its own line or those
+#: above it (a package's modules are placed by prefix; the longest prefix wins)
+LAYERS = [
+    ("kneelab.errors", "kneelab.layout", "kneelab.cliutil", "kneelab.seeds", "kneelab.model._kernels",
+     "kneelab.engine.rng", "kneelab._io", "kneelab.report.figures"),
+    ("kneelab.schema", "kneelab._validate", "kneelab.contract", "kneelab.model", "kneelab.kernels"),
+    ("kneelab.controllers", "kneelab.references", "kneelab.disturbances", "kneelab.sensors"),
+    ("kneelab.scenario", "kneelab.result", "kneelab.metrics"),
+    ("kneelab.scenarios", "kneelab.keydocs"),
+    ("kneelab.engine",),
+    ("kneelab.runtime.core", "kneelab.runtime.sil", "kneelab.runtime.tick", "kneelab.runtime.supervisor",
+     "kneelab.runtime.faults", "kneelab.uncertainty", "kneelab.backends", "kneelab.paper"),
+    ("kneelab.experiment", "kneelab.config"),
+    ("kneelab.runtime", "kneelab.compare", "kneelab.tuning", "kneelab.stability", "kneelab.report", "kneelab.hardware",
+     "kneelab.check"),
+    ("kneelab.cli", "kneelab.__main__", "kneelab"),
+]
+
+
+def layer_of(mod: str) -> int:
+    best, at = -1, None
+    for i, names in enumerate(LAYERS):
+        for n in names:
+            if (mod == n or mod.startswith(n + ".")) and len(n) > best:
+                best, at = len(n), i
+    assert at is not None, f"{mod} is in no layer: place it in tests/test_layers.py's LAYERS (and docs/architecture.md)"
+    return at
 
 
 def _modules() -> dict:
@@ -111,3 +133,16 @@ def test_the_leaf_modules_import_nothing_of_kneelab():
     """layout (the accumulator) and errors sit below everything."""
     g = import_graph()
     assert g["kneelab.layout"] == set() and g["kneelab.errors"] == set() and g["kneelab.cliutil"] == set()
+    assert g["kneelab.seeds"] == set()
+
+
+def test_no_module_imports_from_a_layer_above_its_own():
+    g = import_graph()
+    up = sorted(f"{m} (layer {layer_of(m)}) imports {d} (layer {layer_of(d)})"
+                for m, deps in g.items() for d in deps if layer_of(d) > layer_of(m))
+    assert not up, "imports from a higher layer:\n" + "\n".join(up)
+
+
+def test_the_layer_check_sees_an_upward_import():
+    assert layer_of("kneelab.scenario") < layer_of("kneelab.runtime.core") < layer_of("kneelab.runtime")
+    assert layer_of("kneelab.engine.template") == layer_of("kneelab.engine") and layer_of("kneelab.engine.rng") == 0

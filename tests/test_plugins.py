@@ -243,7 +243,7 @@ def test_a_class_path_to_a_builtin_is_that_builtin_and_leaves_its_name_alone():
     assert type(d) is kneelab.disturbances.Constant and d.value.tolist() == [1.0, 2.0]
     assert to_table(d)["type"] == "constant"
     assert "kneelab.disturbances:Constant" not in REGISTRY["disturbance"]  # no alias: the docs' tables list each built-in once
-    assert "kneelab.disturbances:Constant" not in kneelab.schema.markdown_tables()
+    assert "kneelab.disturbances:Constant" not in kneelab.keydocs.markdown_tables()
 
 
 def test_a_module_that_fails_on_import_is_one_line(tmp_path, monkeypatch):

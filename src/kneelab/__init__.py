@@ -4,7 +4,7 @@ Conventions (docs/conventions.md): q = [theta1, theta2] absolute link angles fro
 (the paper's eq. 1), x = [q, qd], arrays time-first (N, 2), SI units throughout.
 """
 
-from . import controllers, disturbances, metrics, references, runtime, scenarios, schema
+from . import controllers, disturbances, keydocs, metrics, references, runtime, scenarios, schema, seeds
 from .check import check_component, check_controller
 from .config import experiment_from_dict, load_experiment, load_scenario, scenario_from_dict, scenario_to_toml
 from .controllers import (

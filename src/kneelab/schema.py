@@ -984,31 +984,10 @@ def _fmt_default(v) -> str:
     return f"`{v:g}`"
 
 
-def markdown_tables() -> str:
-    """The key tables of every registered component and of ``[sensors]``, as Markdown.
-
-    ``docs/scenario-files.md`` holds this text between its ``<!-- keys -->`` markers; a test checks
-    that it is current. Regenerate every generated block with ``python scripts/gen_docs.py --write``."""
-    from .sensors import Sensors
-
-    out = []
-
-    def table(cls):
-        rows = ["| key | default | takes | meaning |", "|---|---|---|---|"]
-        for key, default, takes, doc in field_docs(cls):
-            rows.append(f"| `{key}` | {_fmt_default(default)} | {takes} | {doc} |")
-        return "\n".join(rows)
-
-    for kind, title in (("controller", "[controller]"), ("reference", "[reference]"), ("disturbance", "[[disturbance]]")):
-        out.append(f"### `{title}` types\n")
-        for name, cls in REGISTRY[kind].items():
-            if not cls.__module__.startswith("kneelab."):
-                continue  # a user's component is documented where it is written
-            doc = (cls.__doc__ or "").strip().splitlines()[0]
-            out.append(f"#### `type = \"{name}\"`\n\n{doc}\n")
-            out.append(table(cls) if spec_fields(cls) else "(no keys)")
-            out.append("")
-    out.append("### `[sensors]`\n")
-    out.append(table(Sensors))
-    return "\n".join(out) + "\n"
-
+def keys_markdown(cls) -> str:
+    """The keys of a component class (or of any class built from :func:`param` fields) as a
+    Markdown table: key, default, what it takes, meaning."""
+    rows = ["| key | default | takes | meaning |", "|---|---|---|---|"]
+    for key, default, takes, doc in field_docs(cls):
+        rows.append(f"| `{key}` | {_fmt_default(default)} | {takes} | {doc} |")
+    return "\n".join(rows)

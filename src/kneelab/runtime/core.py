@@ -284,9 +284,3 @@ class RuntimeController:
             self.events.append(Event(t, EVENT_KINDS[kind], int(joint), float(value), ACTIONS[action]))
         return np.array((out[0], out[1]))
 
-
-def load(path, **kw) -> RuntimeController:
-    """A runtime controller from a scenario TOML file (its ``[supervisor]`` table, if any)."""
-    from ..config import load_experiment
-
-    return RuntimeController(load_experiment(path), **kw)

@@ -373,9 +373,6 @@ def initial_state() -> np.ndarray:
 
 def keys_table() -> str:
     """The ``[supervisor]`` keys as a Markdown table (docs/hardware.md, checked by a test)."""
-    from ..schema import _fmt_default, field_docs
+    from ..schema import keys_markdown
 
-    rows = ["| key | default | takes | meaning |", "|---|---|---|---|"]
-    for key, default, takes, doc in field_docs(Supervisor):
-        rows.append(f"| `{key}` | {_fmt_default(default)} | {takes} | {doc} |")
-    return "\n".join(rows) + "\n"
+    return keys_markdown(Supervisor) + "\n"
