@@ -294,3 +294,34 @@ def test_suspicious_but_possible_values_are_warned_about():
     w = Scenario(duration=2e4, dt=1e-4, log_every=1000).warnings()
     assert any("2e+08 steps" in x and "of computing" in x for x in w)
     assert Scenario().warnings() == []
+
+
+BAD_FILES = {
+    "missing": (None, "does not exist"),
+    "directory": ("dir", "is a directory"),
+    "not-utf8": (b"\xff\xfe[suite]\n", "not a UTF-8 text file"),
+    "malformed": (b"[suite\n", "malformed TOML"),
+    "huge-integer": (b"[suite]\nseeds = " + b"1" * 4301 + b"\n", "malformed TOML"),
+    "nested": (b"x = " + b"[" * 5000 + b"]" * 5000 + b"\n", "nested too deeply"),
+    "empty": (b"# nothing\n", "has no keys"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_FILES))
+@pytest.mark.parametrize("reader", ["load_scenario", "load_suite", "load_problem"])
+def test_one_toml_reader_for_scenario_suite_and_tuning_files(tmp_path, reader, case):
+    """The same bad file is the same one-line ConfigError naming it, whichever file kind reads it."""
+    from kneelab.compare import load_suite
+    from kneelab.tuning.problem import load_problem
+
+    content, msg = BAD_FILES[case]
+    p = tmp_path / "bad.toml"
+    if content == "dir":
+        p.mkdir()
+    elif content is not None:
+        p.write_bytes(content)
+    fn = {"load_scenario": load_scenario, "load_suite": load_suite, "load_problem": load_problem}[reader]
+    with pytest.raises(ConfigError) as info:
+        fn(p)
+    text = str(info.value)
+    assert msg in text and "bad.toml" in text and "\n" not in text, text

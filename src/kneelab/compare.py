@@ -21,7 +21,6 @@ from __future__ import annotations
 import csv
 import io
 import math
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +30,7 @@ from .config import load_experiment
 from .experiment import refuse_wrappers
 from .errors import ConfigError
 from .model._kernels import PLANT_KEYS
-from .schema import _kind_of, _safe, _short, from_table
+from .schema import _kind_of, _safe, from_table
 from .seeds import child_seeds
 from .uncertainty import Uncertainty
 
@@ -47,17 +46,10 @@ RUN_METRICS = ("rms_q1_deg", "rms_q2_deg", "max_err_q1_deg", "max_err_q2_deg", "
 
 def load_suite(path):
     """(name, [(scenario label, Scenario)], seeds, [(label, controller)], Uncertainty | None)."""
-    if isinstance(path, bytes) or not isinstance(path, (str, Path)):
-        raise ConfigError(f"a suite is given as a file path (str or pathlib.Path), got {type(path).__name__} {_short(path, 40)}")
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"suite file {str(path)!r} does not exist; give the path of a .toml file")
-    try:
-        d = tomllib.loads(path.read_text(encoding="utf-8-sig"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: malformed TOML: {exc}") from None
-    except (UnicodeDecodeError, RecursionError):
-        raise ConfigError(f"{path}: not a readable TOML text file") from None
+    from .config import read_toml
+
+    d, _shown, path = read_toml(path, "a suite", what="suite file", fix="give the path of a suite .toml file",
+                                empty="give a [suite] table with its scenarios and [[controller]] tables")
     return suite_from_dict(d, path)
 
 

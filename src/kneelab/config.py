@@ -178,7 +178,7 @@ def load_scenario(path) -> Scenario:
     mark is allowed); raises ConfigError on bad input. A file with ``[uncertainty]``,
     ``[supervisor]`` or ``[[fault]]`` says more than one run: it is refused, naming
     :func:`load_experiment`, which reads it."""
-    d, shown, path = _read_toml(path, "load_scenario")
+    d, shown, path = read_toml(path, "load_scenario", empty=NO_KEYS)
     try:
         _refuse_wrappers(d, "load_experiment")
     except ConfigError as exc:
@@ -190,7 +190,7 @@ def load_experiment(path):
     """Read any scenario TOML file into a :class:`kneelab.Experiment`: its run
     (``.scenario``) and what wraps it (``.uncertainty``, ``.supervisor``, ``.faults``);
     ``.run()`` does what ``kneelab simulate`` does with the file."""
-    d, shown, path = _read_toml(path, "load_experiment")
+    d, shown, path = read_toml(path, "load_experiment", empty=NO_KEYS)
     return _experiment(d, shown, path)
 
 
@@ -201,31 +201,37 @@ def _experiment(d: dict, shown: str, path: Path):
         raise ConfigError(f"{shown}: {exc}") from None
 
 
-def _read_toml(path, reader: str) -> tuple[dict, str, Path]:
-    """(the parsed table, the file's name as messages show it, the path) of a scenario file."""
+def read_toml(path, reader: str, what: str = "scenario file", fix: str = "give the path of a .toml file",
+              empty: str | None = None) -> tuple[dict, str, Path]:
+    """(the parsed table, the file's name as messages show it, the path) of a kneelab TOML file:
+    the one reader of scenario, suite and tuning files. Every failure (not a path, missing, a
+    directory, too large, not UTF-8, malformed TOML, a 4300-digit integer, nesting too deep) is
+    one ConfigError naming the file; ``reader`` names the function in a wrong-type message, ``what``
+    the kind of file, ``fix`` what to give instead; ``empty`` (if given) is the message for a file
+    without keys."""
     if isinstance(path, bytes) or not isinstance(path, (str, Path)):
         raise ConfigError(f"{reader} takes a file path (str or pathlib.Path), got {_kind_of(path)} {_short(path, 40)}")
     shown = _show_path(path)
     if str(path) == "":
-        raise ConfigError(f"{reader}: the path is empty; give the path of a .toml file")
+        raise ConfigError(f"{reader}: the path is empty; {fix}")
     if "\x00" in str(path):
-        raise ConfigError(f"scenario file {shown!r} is not a usable path (it has a NUL byte); give the path of a .toml file")
+        raise ConfigError(f"{what} {shown!r} is not a usable path (it has a NUL byte); {fix}")
     try:
         path = Path(path)
         is_dir = path.is_dir()
         is_file = path.is_file()
     except ValueError:  # an embedded NUL byte
-        raise ConfigError(f"scenario file {shown!r} is not a usable path (it has a NUL byte); give the path of a .toml file") from None
+        raise ConfigError(f"{what} {shown!r} is not a usable path (it has a NUL byte); {fix}") from None
     except OSError as exc:  # e.g. File name too long
-        raise ConfigError(f"scenario file {shown!r} is not a usable path ({exc.strerror or exc}); give the path of a .toml file") from None
+        raise ConfigError(f"{what} {shown!r} is not a usable path ({exc.strerror or exc}); {fix}") from None
     if is_dir:
-        raise ConfigError(f"scenario file {shown!r} is a directory; give the path of a .toml file in it")
+        raise ConfigError(f"{what} {shown!r} is a directory; {fix}")
     if not is_file:
-        raise ConfigError(f"scenario file {shown!r} does not exist; give the path of a .toml file")
+        raise ConfigError(f"{what} {shown!r} does not exist; {fix}")
     try:
         size = path.stat().st_size
         if size > MAX_FILE_BYTES:
-            raise ConfigError(f"{_safe(shown)}: {size} bytes is not a scenario file (at most {MAX_FILE_BYTES} bytes)")
+            raise ConfigError(f"{_safe(shown)}: {size} bytes is not a {what} (at most {MAX_FILE_BYTES} bytes)")
         text = path.read_bytes().decode("utf-8-sig")  # a UTF-8 byte-order mark (Windows editors) is allowed
     except UnicodeDecodeError as exc:
         raw = path.read_bytes()
@@ -243,15 +249,13 @@ def _read_toml(path, reader: str) -> tuple[dict, str, Path]:
         raise ConfigError(f"{shown}: malformed TOML: arrays or tables nested too deeply") from None
     except ValueError as exc:  # e.g. an integer literal of more than 4300 digits
         raise ConfigError(f"{shown}: malformed TOML: {str(exc).splitlines()[0][:200]}") from None
-    if not d:
-        raise ConfigError(
-            f"{shown}: the file has no keys (empty, or comments only); it would run the uncontrolled default leg. "
-            "Give at least a [controller] table (docs/scenario-files.md)"
-        )
+    if not d and empty is not None:
+        raise ConfigError(f"{shown}: the file has no keys (empty, or comments only); {empty}")
     return d, shown, path
 
 
 MAX_FILE_BYTES = 1_000_000
+NO_KEYS = "it would run the uncontrolled default leg. Give at least a [controller] table (docs/scenario-files.md)"
 
 
 def _toml_message(msg: str, text: str) -> str:

@@ -34,7 +34,6 @@ import copy
 import hashlib
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -250,23 +249,10 @@ def run_cost(per, b, duration, weights, diverged_cost) -> np.ndarray:
 
 # --------------------------------------------------------------------- reading the file
 def _read(path: Path) -> dict:
-    if not isinstance(path, (str, Path)):
-        raise ConfigError(f"the tuning file must be a path, got {_kind_of(path)}")
-    path = Path(path)
-    try:
-        if not path.is_file():
-            raise ConfigError(f"tuning file {str(path)[:200]!r} does not exist; give a scenario or suite .toml with a [tuning] table")
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError:
-        raise ConfigError(f"{path}: not a UTF-8 text file") from None
-    except OSError as exc:
-        raise ConfigError(f"{str(path)[:200]}: cannot be read: {exc.strerror or exc}") from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: malformed TOML: {exc}") from None
-    except (RecursionError, ValueError) as exc:
-        raise ConfigError(f"{path}: malformed TOML: {str(exc).splitlines()[0][:200]}") from None
+    from ..config import read_toml
+
+    return read_toml(path, "the tuning file", what="tuning file", fix="give a scenario or suite .toml with a [tuning] table",
+                     empty="give a scenario or a suite with a [tuning] table (docs/tuning.md)")[0]
 
 
 def load_problem(path) -> Problem:
