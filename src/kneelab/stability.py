@@ -38,10 +38,10 @@ def _scenario_at(sc, rate):
 
 
 def _stable(sc, gamma0, factors):
-    from .engine import simulate_batch
+    from .backends import run_batch
 
     g = np.outer(factors, gamma0)
-    return simulate_batch(sc, params={"gamma": g}).success
+    return run_batch(sc, params={"gamma": g}).success  # in chunks: a Ctrl-C is acted on within about a second
 
 
 def max_stable_factor(sc, rate, precision=0.01):
