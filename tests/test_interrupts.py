@@ -122,3 +122,85 @@ def test_a_keyboard_interrupt_between_chunks_stops_the_batch(monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         run_batch(sc, seeds=np.arange(20), progress=interrupt, chunk_seconds=0.0)
     assert sizes == [2]
+
+
+# -- animate: result.csv read block by block ---------------------------------------------------------
+
+def write_run(folder, rows, dt=1e-3, header="t,q1,q2,qd1,qd2,q1_ref,q2_ref,tau1,tau2"):
+    """A result folder: ``rows`` rows of a smooth motion, and the scenario.toml animate reads."""
+    folder.mkdir(parents=True, exist_ok=True)
+    cols = header.split(",")
+    t = np.arange(rows) * dt
+    data = np.empty((rows, len(cols)))
+    for i, c in enumerate(cols):
+        data[:, i] = t if c == "t" else np.sin(t * (i + 1) * 0.7) * 0.5
+    with open(folder / "result.csv", "w") as fh:
+        fh.write(header + "\n")
+        np.savetxt(fh, data, delimiter=",", fmt="%.17g")
+    (folder / "scenario.toml").write_text("name = 'synthetic'\n[model]\nL1 = 0.302\nL2 = 0.332\ngravity = 'up'\n")
+    return data, cols
+
+
+def frames_of_the_whole_file(data, cols, max_frames=300):
+    """What animate drew before it streamed: the whole table read, the first row at or after each frame time."""
+    from kneelab.report.animate import NEED, _frame_times
+
+    t = data[:, 0]
+    ft, speed = _frame_times(t[0], t[-1], max_frames)
+    idx = np.searchsorted(t, ft).clip(0, len(t) - 1)
+    return ft, {c: data[idx, cols.index(c)] for c in NEED}, speed
+
+
+@pytest.mark.parametrize("rows,block", [(20_000, 1500), (20_000, 1 << 22), (7, 10), (12_345, 333)])
+def test_animate_draws_the_rows_the_whole_file_gives(tmp_path, monkeypatch, rows, block):
+    from kneelab.report import animate
+
+    data, cols = write_run(tmp_path / "run", rows)
+    monkeypatch.setattr(animate, "BLOCK_BYTES", block)
+    ft, col, speed = animate.read_frames(tmp_path / "run" / "result.csv")
+    ft0, col0, speed0 = frames_of_the_whole_file(data, cols)
+    assert ft.tobytes() == ft0.tobytes() and speed == speed0
+    for c in col0:
+        assert col[c].tobytes() == col0[c].tobytes(), c
+
+
+def test_animate_reads_a_long_run_in_bounded_memory(tmp_path):
+    import tracemalloc
+
+    from kneelab.report import animate
+
+    write_run(tmp_path / "run", 300_000)  # about 36 MB of text
+    size = (tmp_path / "run" / "result.csv").stat().st_size
+    tracemalloc.start()
+    try:
+        animate.read_frames(tmp_path / "run" / "result.csv")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert size > 30e6 and peak < 8 * animate.BLOCK_BYTES < size  # a few blocks, not the file
+
+
+@pytest.mark.parametrize("text,says", [
+    ("", "it is empty"),
+    ("t,q1,q2,qd1,qd2,q1_ref,q2_ref\n", "a header and no rows"),
+    ("t,q1,q2,qd1,qd2,q1_ref,q2_ref\n\n\n", "a header and no rows"),
+    ("t,q1,q2,qd1,qd2,q1_ref,q2_ref\n0,0,0,0,0,0,0\n", "two rows"),
+    ("t,q1,q2,qd1,qd2\n0,0,0,0,0\n1,0,0,0,0\n", "no q1_ref, q2_ref"),
+    ("t,q1,q2,qd1,qd2,q1_ref,q2_ref\n0,0,0,0,0,0,0\n1,0,0,0,0,0\n", "last row has 6 values"),
+    ("t,q1,q2,qd1,qd2,q1_ref,q2_ref\n0,0,0,0,0,0,0\n0.5,x,0,0,0,0,0\n1,0,0,0,0,0,0\n", "not all 7 numbers"),
+    ("t,q1,q2,qd1,qd2,q1_ref,q2_ref\n0,0,0,0,0,0,0\n2,0,0,0,0,0,0\n1,0,0,0,0,0,0\n3,0,0,0,0,0,0\n", "goes backwards"),
+])
+def test_animate_of_a_bad_result_csv_is_one_line_and_no_numpy_warning(tmp_path, capsys, text, says):
+    import warnings
+
+    from kneelab.cli import main
+
+    write_run(tmp_path / "run", 3)
+    (tmp_path / "run" / "result.csv").write_text(text)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        code = main(["animate", str(tmp_path / "run"), "--out", str(tmp_path / "leg.gif")])
+    err = capsys.readouterr().err
+    assert code == 2 and not caught
+    assert err.count("\n") == 1 and err.startswith("kneelab: error: ") and says in err, err
+    assert not (tmp_path / "leg.gif").exists()

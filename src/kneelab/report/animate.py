@@ -1,6 +1,7 @@
 """``kneelab animate RESULT_DIR --out leg.gif``: the leg as a stick figure, the reference as a ghost.
 
-Reads ``result.csv`` and ``scenario.toml`` of a ``kneelab simulate`` folder. Joint positions follow
+Reads ``result.csv`` (block by block, keeping only the rows it draws: bounded memory for any
+length of run) and ``scenario.toml`` of a ``kneelab simulate`` folder. Joint positions follow
 the paper's eq. (1): knee = L1 (sin theta1, cos theta1), ankle = knee + L2 (sin theta2, cos theta2),
 with y up for ``gravity = "up"`` and down for ``"down"`` (the hanging leg is drawn hanging). At most
 30 frames per second of motion, and at most ``max_frames`` frames (the motion is then sped up, and
@@ -19,28 +20,122 @@ from ..errors import ConfigError
 FPS = 30
 
 
-def load_run(result_dir):
+NEED = ("t", "q1", "q2", "q1_ref", "q2_ref")  #: the columns a frame draws
+BLOCK_BYTES = 4 * 2**20  #: result.csv is read in blocks of about this much text (bounded memory)
+
+
+def _not_a_result(path, why):
+    return ConfigError(f"{path}: not a kneelab result.csv ({why}); give a folder written by 'kneelab simulate'")
+
+
+def _parse(lines, path, width):
+    """The rows of ``lines`` (lines of CSV text, bytes) as an (n, width) float array, or a ConfigError."""
+    import warnings
+
+    try:
+        text = b"".join(lines).decode("utf-8")
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # a numpy warning is a bad file, said in the one line
+            data = np.loadtxt(text.splitlines(), delimiter=",", ndmin=2)
+    except UnicodeDecodeError:
+        raise _not_a_result(path, "not UTF-8 text") from None
+    except (ValueError, UserWarning) as exc:
+        why = (str(exc).splitlines() or [type(exc).__name__])[0].split(";")[0][:120]
+        raise _not_a_result(path, f"its rows are not all {width} numbers: {why}") from None
+    if data.shape[1] != width:
+        raise _not_a_result(path, f"its rows have {data.shape[1]} values where the header names {width}")
+    return data
+
+
+def _last_line(fh, size) -> bytes:
+    back = min(size, 1 << 16)
+    fh.seek(size - back)
+    tail = fh.read(back).rstrip(b"\r\n")
+    return tail.rsplit(b"\n", 1)[-1]
+
+
+def _frame_times(t0, t1, max_frames):
+    T = t1 - t0
+    n = int(min(max_frames, max(2, np.floor(T * FPS) + 1)))
+    speed = max(1.0, (T * FPS + 1) / max_frames)
+    return np.linspace(t0, t1, n), speed
+
+
+def read_frames(csv_path, max_frames: int = 300):
+    """``(ft, {column: values at the frames}, speed)``: the frame times and, for each of
+    :data:`NEED`, the value of the first row at or after each frame time, read from ``result.csv``
+    block by block (about :data:`BLOCK_BYTES` of text at a time), so that the memory is bounded
+    whatever the length of the run, and a Ctrl-C is acted on between two blocks."""
+    csv_path = Path(csv_path)
+    with open(csv_path, "rb") as fh:
+        size = fh.seek(0, 2)
+        fh.seek(0)
+        try:
+            head = fh.readline().decode("utf-8").strip().split(",")
+        except UnicodeDecodeError:
+            raise _not_a_result(csv_path, "not UTF-8 text") from None
+        if size == 0 or head == [""]:
+            raise _not_a_result(csv_path, "it is empty")
+        missing = [c for c in NEED if c not in head]
+        if missing:
+            raise _not_a_result(csv_path, f"its header has no {', '.join(missing)}")
+        cols = [head.index(c) for c in NEED]
+        start = fh.tell()
+        first = fh.readline()
+        if not first.strip():
+            raise _not_a_result(csv_path, "it has a header and no rows; a run has at least two")
+        last = _last_line(fh, size).split(b",")
+        if len(last) != len(head):
+            raise _not_a_result(csv_path, f"its last row has {len(last)} values, the header names {len(head)}")
+        try:
+            t0 = float(first.split(b",")[cols[0]])
+            t1 = float(last[cols[0]])
+        except (ValueError, IndexError):
+            raise _not_a_result(csv_path, "its first or last row is not numbers") from None
+        if not (np.isfinite(t0) and np.isfinite(t1) and t1 > t0):
+            raise _not_a_result(csv_path, "its time column does not run forward over two rows or more")
+        ft, speed = _frame_times(t0, t1, max_frames)
+        picked = np.full((len(ft), len(NEED)), np.nan)
+        j = 0  # the next frame to find
+        last_row = None
+        fh.seek(start)
+        while True:
+            lines = fh.readlines(BLOCK_BYTES)
+            if not lines:
+                break
+            block = _parse(lines, csv_path, len(head))
+            if not len(block):
+                continue
+            t = block[:, cols[0]]
+            if (last_row is not None and t[0] < last_row[0]) or np.any(np.diff(t) < 0):
+                raise _not_a_result(csv_path, "its time column goes backwards")
+            k = j + int(np.searchsorted(ft[j:], t[-1], side="right"))  # the frames whose first row is in this block
+            if k > j:
+                picked[j:k] = block[np.searchsorted(t, ft[j:k])][:, cols]
+                j = k
+            last_row = block[-1, cols]
+        if last_row is None:
+            raise _not_a_result(csv_path, "it has a header and no rows; a run has at least two")
+        picked[j:] = last_row  # frame times past the last row (none, unless the file changed): the end of the run
+    return ft, {c: picked[:, i] for i, c in enumerate(NEED)}, speed
+
+
+def load_run(result_dir, max_frames: int = 300):
+    """``(ft, columns at the frames, speed, L1, L2, gravity, name)`` of a ``kneelab simulate``
+    folder (:func:`read_frames` for ``result.csv``)."""
     d = Path(result_dir)
     csv_path, sc_path = d / "result.csv", d / "scenario.toml"
     for p in (csv_path, sc_path):
         if not p.is_file():
             raise ConfigError(f"{str(d)!r} has no {p.name}: give a folder written by 'kneelab simulate'")
     try:
-        head = csv_path.read_text(encoding="utf-8").split("\n", 1)[0].split(",")
-        data = np.loadtxt(csv_path, delimiter=",", skiprows=1, ndmin=2)
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{csv_path}: not a kneelab result.csv ({exc})") from None
-    need = ("t", "q1", "q2", "q1_ref", "q2_ref")
-    if any(c not in head for c in need) or data.shape[1] != len(head) or len(data) < 2:
-        raise ConfigError(f"{csv_path}: not a kneelab result.csv (needs the columns {', '.join(need)} and two rows)")
-    col = {h: data[:, i] for i, h in enumerate(head)}
-    try:
         sc = tomllib.loads(sc_path.read_text(encoding="utf-8"))
         model = sc["model"]
         L1, L2, gravity = float(model["L1"]), float(model["L2"]), model["gravity"]
     except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError, UnicodeDecodeError):
         raise ConfigError(f"{sc_path}: not a resolved kneelab scenario (needs [model] L1, L2, gravity)") from None
-    return col, L1, L2, gravity, sc.get("name", d.name)
+    ft, col, speed = read_frames(csv_path, max_frames)
+    return ft, col, speed, L1, L2, gravity, sc.get("name", d.name)
 
 
 def points(q1, q2, L1, L2, gravity):
@@ -56,15 +151,10 @@ def animate(result_dir, out_path, max_frames: int = 300) -> int:
 
     from .figures import plt
 
-    col, L1, L2, gravity, name = load_run(result_dir)
-    t = col["t"]
-    T = t[-1] - t[0]
-    n = int(min(max_frames, max(2, np.floor(T * FPS) + 1)))
-    speed = max(1.0, (T * FPS + 1) / max_frames)
-    ft = np.linspace(t[0], t[-1], n)
-    idx = np.searchsorted(t, ft).clip(0, len(t) - 1)
-    k_act, a_act = points(col["q1"][idx], col["q2"][idx], L1, L2, gravity)
-    k_ref, a_ref = points(col["q1_ref"][idx], col["q2_ref"][idx], L1, L2, gravity)
+    ft, col, speed, L1, L2, gravity, name = load_run(result_dir, max_frames)
+    n = len(ft)
+    k_act, a_act = points(col["q1"], col["q2"], L1, L2, gravity)
+    k_ref, a_ref = points(col["q1_ref"], col["q2_ref"], L1, L2, gravity)
     fig, ax = plt.subplots(figsize=(4.5, 5))
     R = 1.1 * (L1 + L2)
     ax.set_xlim(-R, R)
