@@ -204,3 +204,151 @@ def test_animate_of_a_bad_result_csv_is_one_line_and_no_numpy_warning(tmp_path, 
     assert code == 2 and not caught
     assert err.count("\n") == 1 and err.startswith("kneelab: error: ") and says in err, err
     assert not (tmp_path / "leg.gif").exists()
+
+
+# -- Ctrl-C to a running command -------------------------------------------------------------------
+#: the most seconds from SIGINT to the exit: the target is 2 s; the slack is for this loaded
+#: machine (2 cores shared by several test runs), where a chunk of runs and the interpreter's exit
+#: take several times longer than alone. Before chunking, compare took 94 s to exit.
+EXIT_WITHIN_S = 4.0
+STAGING = ".kneelab-tmp-"
+
+
+def kneelab_cli(*args, times=2, timeout=600):
+    """Run the command to its end, ``times`` times: the first compiles and caches its engines, the
+    second measures what its start-up takes. Returns (returncode, stderr, CPU seconds of the last)."""
+    import resource
+
+    for _ in range(times):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        r = subprocess.run([sys.executable, "-m", "kneelab", *map(str, args)], capture_output=True, text=True, timeout=timeout)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if r.returncode:
+            break
+    return r.returncode, r.stderr, (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+
+
+def cpu_seconds(pid) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def interrupt(args, ready, limit_s=300):
+    """Start ``kneelab ARGS``, send SIGINT once ``ready(pid)`` says it is at its work, and return
+    (returncode, stderr, seconds from the signal to the exit)."""
+    proc = subprocess.Popen([sys.executable, "-m", "kneelab", *map(str, args)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + limit_s
+        while not ready(proc.pid):
+            assert proc.poll() is None, f"the command ended before it was interrupted: {proc.stderr.read()}"
+            assert time.monotonic() < deadline, "the command never got to its work"
+            time.sleep(0.05)
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        err = proc.communicate(timeout=120)[1]
+        return proc.returncode, err, time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def busy_for(cpu_s):
+    """ready() once the process has used ``cpu_s`` CPU seconds: past a warmed-up run's imports and loading."""
+    return lambda pid: cpu_seconds(pid) > cpu_s
+
+
+def files_of(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def no_staging(*folders):
+    return [p for f in folders if f.is_dir() for p in f.iterdir() if p.name.startswith(STAGING)]
+
+
+def long_walk(tmp_path, duration):
+    text = (ROOT / "examples" / "scenarios" / "walk-knee-free.toml").read_text()
+    p = tmp_path / "walk.toml"
+    p.write_text(text.replace("duration = 9.0", f"duration = {duration}"))
+    return p
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_compare_exits_130_at_once_with_the_old_outputs_whole(tmp_path):
+    long_walk(tmp_path, 30.0)
+    suite = tmp_path / "suite.toml"
+    text = "[suite]\nname = 'long'\nscenarios = ['walk.toml']\nseeds = {}\n[[controller]]\ntype = 'backstepping'\n"
+    suite.write_text(text.format(2))
+    out = tmp_path / "out"
+    code, err, warm_cpu = kneelab_cli("compare", suite, "--out", out, "--quiet")  # compiles, and the old outputs
+    assert code == 0, err
+    old = files_of(out)
+    suite.write_text(text.format(2000))  # about 2000 x 13 ms on two cores here
+    code, err, took = interrupt(["compare", suite, "--out", out, "--quiet"], busy_for(warm_cpu + 3.0))
+    assert code == 130 and err == "kneelab: interrupted; nothing was written\n", err
+    assert took < EXIT_WITHIN_S, f"exit {took:.1f} s after the signal"
+    assert files_of(out) == old and not no_staging(out, tmp_path)
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_stability_map_exits_130_at_once_with_the_old_outputs_whole(tmp_path):
+    sc = tmp_path / "abc.toml"
+    text = (ROOT / "examples" / "scenarios" / "paper-abc.toml").read_text()
+    sc.write_text(text.replace("duration = 10.0", "duration = 1.0"))
+    out = tmp_path / "out"
+    rates = "200,500,1000,2000"
+    code, err, warm_cpu = kneelab_cli("stability-map", sc, "--rates", rates, "--out", out)
+    assert code == 0, err
+    old = files_of(out)
+    sc.write_text(text.replace("duration = 10.0", "duration = 400.0"))  # tens of seconds per rate here
+    code, err, took = interrupt(["stability-map", sc, "--rates", rates, "--out", out], busy_for(warm_cpu + 3.0))
+    assert code == 130 and err == "kneelab: interrupted; nothing was written\n", err
+    assert took < EXIT_WITHIN_S, f"exit {took:.1f} s after the signal"
+    assert files_of(out) == old and not no_staging(out, tmp_path)
+
+
+def evaluations_in(log: Path) -> int:
+    import sqlite3
+
+    if not log.exists():
+        return 0
+    try:
+        with sqlite3.connect(f"file:{log}?mode=ro", uri=True, timeout=0.1) as db:
+            return db.execute("SELECT COUNT(*) FROM evals").fetchone()[0]
+    except sqlite3.Error:
+        return 0
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_tune_exits_130_at_once_keeping_the_finished_generations(tmp_path):
+    f = ROOT / "examples" / "tuning" / "walk-knee-abc.toml"
+    code, err, _cpu = kneelab_cli("tune", f, "--optimizer", "gwo", "--budget", "20", "--seeds", "1", "--out",
+                                  tmp_path / "warm", "--quiet", times=1)
+    assert code == 0, err
+    out = tmp_path / "out"
+    # 20 seeds x 20 candidates x 6 runs: a generation of 2400 runs, about 10 s here
+    args = ["tune", f, "--optimizer", "gwo", "--budget", "3000", "--seeds", "20", "--out", out, "--quiet"]
+    log = out / "tuning.sqlite"
+    code, err, took = interrupt(args, lambda pid: evaluations_in(log) > 0)
+    assert code == 130 and "--resume" in err and "Traceback" not in err and err.count("\n") == 1, err
+    assert took < EXIT_WITHIN_S, f"exit {took:.1f} s after the signal"
+    assert evaluations_in(log) % 400 == 0 and not no_staging(out, tmp_path)  # whole generations only
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_animate_exits_130_at_once_with_the_old_gif_whole(tmp_path):
+    write_run(tmp_path / "short", 100)
+    gif = tmp_path / "leg.gif"
+    code, err, _cpu = kneelab_cli("animate", tmp_path / "short", "--out", gif, times=1)
+    assert code == 0, err
+    old = gif.read_bytes()
+    write_run(tmp_path / "long", 200_000)  # 300 frames: about 20 s to draw here
+
+    def drawing(pid):
+        return bool(no_staging(tmp_path)) and cpu_seconds(pid) > 0  # its temporary GIF is open: it is drawing
+
+    code, err, took = interrupt(["animate", tmp_path / "long", "--out", gif], drawing)
+    assert code == 130 and err == "kneelab: interrupted; nothing was written\n", err
+    assert took < EXIT_WITHIN_S, f"exit {took:.1f} s after the signal"
+    assert gif.read_bytes() == old and not no_staging(tmp_path)

@@ -180,7 +180,7 @@ def animate(result_dir, out_path, max_frames: int = 300) -> int:
     fd, tmp = tempfile.mkstemp(prefix=".kneelab-tmp-", suffix=".gif", dir=out_path.parent if str(out_path.parent) else ".")
     os.close(fd)
     try:
-        anim.save(tmp, writer=animation.PillowWriter(fps=FPS))
+        anim.save(tmp, writer=_writer(animation.PillowWriter, n))
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, out_path)
     finally:
@@ -188,6 +188,25 @@ def animate(result_dir, out_path, max_frames: int = 300) -> int:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return n
+
+
+def _writer(base, n):
+    """A Pillow GIF writer that writes the file only once all ``n`` frames are drawn. matplotlib's
+    ``saving()`` calls ``finish()`` in a ``finally``: on a Ctrl-C it would write the frames drawn so
+    far (seconds of work), or, before the first, fail with an IndexError that hides the interrupt."""
+
+    class Whole(base):
+        grabbed = 0
+
+        def grab_frame(self, **kw):
+            super().grab_frame(**kw)
+            self.grabbed += 1
+
+        def finish(self):
+            if self.grabbed == n:
+                super().finish()
+
+    return Whole(fps=FPS)
 
 
 def _umask() -> int:
