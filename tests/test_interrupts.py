@@ -352,3 +352,41 @@ def test_ctrl_c_during_animate_exits_130_at_once_with_the_old_gif_whole(tmp_path
     assert code == 130 and err == "kneelab: interrupted; nothing was written\n", err
     assert took < EXIT_WITHIN_S, f"exit {took:.1f} s after the signal"
     assert gif.read_bytes() == old and not no_staging(tmp_path)
+
+
+# -- compare's figures: decimated runs ---------------------------------------------------------------
+
+def test_a_figure_run_is_the_run_decimated_to_a_few_thousand_rows():
+    from kneelab.compare import FIGURE_ROWS, figure_scenario
+    from kneelab.engine import simulate
+
+    sc = noisy(duration=12.0)  # 12000 steps
+    fig = figure_scenario(sc)
+    assert fig.log_every == 3 and fig.n_log_rows == 4001 <= FIGURE_ROWS
+    full, dec = simulate(sc), simulate(fig)
+    for name in ("t", "q", "qd", "q_ref", "tau"):
+        assert getattr(dec, name).tobytes() == getattr(full, name)[::3].tobytes(), name
+    assert dec.rms_error.tobytes() == full.rms_error.tobytes()  # over every sample, whatever is logged
+    short = noisy(duration=1.0)
+    assert figure_scenario(short) is short  # a short run as it is
+
+
+def test_compare_draws_its_figures_from_decimated_runs(tmp_path, monkeypatch):
+    from kneelab import engine
+    from kneelab.cli import main
+    from kneelab.compare import FIGURE_ROWS
+
+    long_walk(tmp_path, 60.0)  # 60000 rows at log_every = 1: 10 MB of logs per run
+    suite = tmp_path / "suite.toml"
+    suite.write_text("[suite]\nscenarios = ['walk.toml']\nseeds = 1\n[[controller]]\ntype = 'backstepping'\n")
+    rows = []
+    real = engine.simulate
+
+    def spy(sc, **kw):
+        rows.append(sc.n_log_rows)
+        return real(sc, **kw)
+
+    monkeypatch.setattr(engine, "simulate", spy)
+    assert main(["compare", str(suite), "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    assert rows and max(rows) <= FIGURE_ROWS
+    assert (tmp_path / "o" / "tracking_walk.png").stat().st_size > 10_000

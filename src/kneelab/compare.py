@@ -259,6 +259,18 @@ def report_md(name, rows, seeds, unc_desc) -> str:
     return "\n".join(lines) + "\n"
 
 
+FIGURE_ROWS = 5000  #: the most rows a tracking figure's run logs (its memory is then a few MB)
+
+
+def figure_scenario(sc):
+    """``sc`` logging at most :data:`FIGURE_ROWS` rows (a larger ``log_every``; the same run, the
+    same metrics, since those are over every sample): what a tracking figure draws, in bounded
+    memory however long the run, where ``sc``'s own logs might not fit (a run ``kneelab simulate``
+    refuses under its ``--max-memory``)."""
+    every = max(sc.log_every, -(-sc.n_steps // (FIGURE_ROWS - 1)))
+    return sc if every == sc.log_every else sc.replace(log_every=every)
+
+
 def _figures(results, meta, rows) -> dict:
     from .report import figures
 
@@ -275,7 +287,7 @@ def _figures(results, meta, rows) -> dict:
         for clabel, _b, sc in v:
             from .engine import simulate
 
-            runs[clabel] = simulate(sc, throw=False)
+            runs[clabel] = simulate(figure_scenario(sc), throw=False)
         files[f"tracking_{slabel.replace('/', '--')}.png"] = figures.to_png(figures.cycle_overlay(runs, slabel))
     return files
 
