@@ -390,3 +390,82 @@ def test_compare_draws_its_figures_from_decimated_runs(tmp_path, monkeypatch):
     assert main(["compare", str(suite), "--out", str(tmp_path / "o"), "--quiet"]) == 0
     assert rows and max(rows) <= FIGURE_ROWS
     assert (tmp_path / "o" / "tracking_walk.png").stat().st_size > 10_000
+
+
+# -- kneelab run: --max-memory and no per-tick Python objects ----------------------------------------
+WALK = ROOT / "examples" / "scenarios" / "walk-knee-free.toml"
+
+
+def test_run_refuses_up_front_a_run_over_max_memory(tmp_path, capsys, monkeypatch):
+    from kneelab.cli import main
+    from kneelab.runtime import sil
+
+    def no_run(*a, **k):
+        pytest.fail("the run started although it cannot fit")
+
+    monkeypatch.setattr(sil, "simulate_sil", no_run)
+    out = tmp_path / "o"
+    assert main(["run", str(WALK), "--duration", "19999", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "9999501 ticks" in err and "--max-memory 4.00 GiB" in err, err
+    fits = float(err.split("--duration ")[1].split()[0])
+    assert not out.exists()
+    exp = kneelab.load_experiment(WALK)
+    assert sil.memory_estimate(exp.replace(duration=fits)) <= 4 * 2**30 < sil.memory_estimate(exp.replace(duration=fits * 1.1))
+    assert main(["run", str(WALK), "--duration", "100", "--max-memory", "64M", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    fits = float(err.split("--duration ")[1].split()[0])
+    assert "--max-memory 0.06 GiB" in err and sil.memory_estimate(exp.replace(duration=fits)) <= 64 * 2**20
+    assert main(["run", str(WALK), "--max-memory", "lots", "--out", str(out), "--quiet"]) == 2
+    assert "--max-memory 'lots' is not a size" in capsys.readouterr().err
+
+
+def test_run_within_max_memory_runs(tmp_path, capsys):
+    from kneelab.cli import main
+
+    assert main(["run", str(WALK), "--duration", "2", "--max-memory", "64M", "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    assert len((tmp_path / "o" / "result.csv").read_text().splitlines()) == 1 + 1001
+
+
+def test_the_estimate_bounds_the_measured_peak_of_kneelab_run(tmp_path, capsys):
+    import tracemalloc
+
+    from kneelab.cli import main
+    from kneelab.runtime import sil
+
+    main(["run", str(WALK), "--duration", "0.5", "--out", str(tmp_path / "warm"), "--quiet"])  # imports, compiles
+    exp = kneelab.load_experiment(WALK).replace(duration=20.0)
+    tracemalloc.start()
+    try:
+        assert main(["run", str(WALK), "--duration", "20", "--out", str(tmp_path / "o"), "--quiet"]) == 0
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    need = sil.memory_estimate(exp)
+    per_tick = sil.memory_per_tick(exp)
+    ticks = sil.ticks_of(exp)
+    assert ticks == 10001 and peak <= need
+    assert peak > 0.4 * ticks * per_tick  # an estimate, not a blanket: the rows are most of the peak
+
+
+def test_the_loop_keeps_arrays_not_python_objects_per_tick():
+    import tracemalloc
+
+    from kneelab.runtime.core import RuntimeController
+    from kneelab.runtime.sil import SimClock, SimulatedLeg, run_loop
+
+    sc = kneelab.load_scenario(WALK).replace(duration=20.0)
+    ctl, leg = RuntimeController(sc), SimulatedLeg(sc)
+    run_loop(ctl, leg, 0.1, clock=SimClock())  # warm
+    ctl.reset()
+    leg.reset()
+    tracemalloc.start()
+    try:
+        log = run_loop(ctl, leg, sc.duration, clock=SimClock())
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    ticks = 10001
+    assert len(log.t) == len(log.f) == ticks and log.cs.shape == (ticks, 2)
+    assert log.nbytes() == ticks * 8 * (1 + 4 + 4 + 2 + 2 + 2 + 2 + 1 + 1)
+    assert peak < log.nbytes() + 2**20  # the old lists took about 1.5 kB a tick (15 MB here)

@@ -171,6 +171,7 @@ def _cmd_run(args) -> int:
     from . import metrics
     from ._io import Staged, check_out_dir
     from .config import load_experiment, scenario_to_toml
+    from .runtime import sil
     from .runtime.sil import check_rate, preflight, simulate_sil
 
     check_out_dir(args.out)
@@ -179,6 +180,17 @@ def _cmd_run(args) -> int:
         check_rate(args.rate, exp.scenario)
     sc = exp.replace(**({"control_period": 1.0 / args.rate} if args.rate is not None else {}),
                      **({"duration": args.duration} if args.duration is not None else {}))
+    budget = _bytes(args.max_memory, "--max-memory")
+    need = sil.memory_estimate(sc)
+    if need > budget:  # refused before the run, with the duration that fits
+        s0 = sc.scenario
+        fit_ticks = (budget - sil.MEMORY_BASE) // sil.memory_per_tick(s0) - 1
+        fits = f"--duration {_down2(fit_ticks * s0.control_period):g} fits" if fit_ticks >= 1 else "nothing fits"
+        raise ConfigError(
+            f"{_line(s0.name)}: {sil.ticks_of(s0)} ticks need about {need / 2**30:.2f} GiB (a row per tick in "
+            f"result.csv and timing.csv), more than --max-memory {budget / 2**30:.2f} GiB; shorten the run "
+            f"({fits}) or raise --max-memory"
+        )
     if args.realtime:
         preflight(sc.scenario, sc.supervisor)  # refuses a rate this machine cannot hold, before the run
     run = simulate_sil(sc.scenario, supervisor=sc.supervisor, faults=sc.faults, realtime=args.realtime, progress=not args.quiet)
@@ -203,6 +215,14 @@ def _cmd_run(args) -> int:
         print(f"kneelab: {_shorten(_line(run.result.message))}", file=sys.stderr)
         return 1
     return 0
+
+
+def _down2(v: float) -> float:
+    """``v`` > 0 rounded down to two significant digits (a duration that still fits)."""
+    import math
+
+    e = math.floor(math.log10(v)) - 1
+    return math.floor(v / 10.0**e) * 10.0**e
 
 
 def _cmd_stability_map(args) -> int:
@@ -294,6 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
     rn.add_argument("--realtime", action="store_true", help="run at wall-clock pace (default: a simulated clock, as fast as possible)")
     rn.add_argument("--rate", type=number_flag("--rate"), default=None, help="control rate [Hz] (default: the scenario's)")
     rn.add_argument("--duration", type=number_flag("--duration"), default=None, help="seconds (default: the scenario's)")
+    rn.add_argument("--max-memory", default="4G", help="refuse runs that need more memory than this (default 4G)")
     rn.add_argument("--quiet", action="store_true", help="no progress bar")
     rn.set_defaults(func=_cmd_run)
     from .tuning.cli import add_parser as add_tune

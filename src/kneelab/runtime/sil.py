@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -125,17 +125,31 @@ class SimulatedLeg:
         return True
 
 
-@dataclass
 class LoopLog:
-    t: list = field(default_factory=list)  #: the tick's nominal time [s]
-    x: list = field(default_factory=list)  #: the leg's true state at the tick
-    y: list = field(default_factory=list)  #: what the controller was given (q, qd)
-    tau: list = field(default_factory=list)  #: the supervised command
-    ctrl: list = field(default_factory=list)  #: the controller's own torque (NaN: not run)
-    cs: list = field(default_factory=list)  #: the controller's state in force at the tick
-    f: list = field(default_factory=list)  #: the disturbance at the tick
-    start: list = field(default_factory=list)  #: clock time the tick began
-    work: list = field(default_factory=list)  #: clock time its work took (read to command)
+    """The loop's record, one row per tick, in arrays allocated once for the run's ``ticks`` (about
+    150 bytes a tick, no Python object per tick): ``t`` (n,) the tick's nominal time [s], ``x``
+    (n, 4) the leg's true state at the tick, ``y`` (n, 4) what the controller was given (q, qd),
+    ``tau`` (n, 2) the supervised command, ``ctrl`` (n, 2) the controller's own torque (NaN: not
+    run), ``cs`` (n, nc) the controller's state in force at the tick, ``start`` (n,) how late the
+    tick began on its clock [s], ``work`` (n,) the clock time its work took (read to command) [s];
+    ``f`` (n,, 2) the disturbance at the tick (one more row once the loop is over). Each is a view
+    of the rows written so far."""
+
+    NAMES = ("t", "x", "y", "tau", "ctrl", "cs", "f", "start", "work")
+    WIDTHS = {"t": None, "x": 4, "y": 4, "tau": 2, "ctrl": 2, "cs": 0, "f": 2, "start": None, "work": None}
+
+    def __init__(self, ticks: int = 0, nc: int = 0):
+        self.arrays = {k: np.empty(ticks if w is None else (ticks, nc if k == "cs" else w)) for k, w in self.WIDTHS.items()}
+        self.rows = 0  #: rows written of every array but f
+        self.f_rows = 0  #: rows written of f
+
+    def __getattr__(self, name):
+        if name in LoopLog.NAMES:
+            return self.arrays[name][: self.f_rows if name == "f" else self.rows]
+        raise AttributeError(name)
+
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in self.arrays.values())
 
 
 def run_loop(ctl, leg, duration: float, clock=None, faults=(), progress=None) -> LoopLog:
@@ -147,7 +161,7 @@ def run_loop(ctl, leg, duration: float, clock=None, faults=(), progress=None) ->
     period = leg.period
     n = int(round(duration / period))
     inj = Injector(faults, period, getattr(leg.scenario.sensors, "velocity", "measured") == "differentiated")
-    log = LoopLog()
+    log = LoopLog(n + 1, len(ctl.controller_state))
     import gc
 
     paused = isinstance(clock, WallClock) and gc.isenabled()
@@ -158,35 +172,43 @@ def run_loop(ctl, leg, duration: float, clock=None, faults=(), progress=None) ->
     finally:
         if paused:
             gc.enable()
-    log.f.append(leg.f.copy())
+    log.arrays["f"][log.f_rows] = leg.f
+    log.f_rows += 1
     return log
 
 
 def _ticks(ctl, leg, n, period, clock, inj, log, progress):
+    a = log.arrays
+    T, X, Y, TAU, CTRL, CS, F, START, WORK = (a[k] for k in LoopLog.NAMES)
     t0 = clock()
     for i in range(n + 1):
         deadline = t0 + i * period
         clock.sleep_until(deadline)
         start = clock()
-        log.cs.append(ctl.controller_state)
+        cs = ctl.controller_state
         t, q, qd, qa = leg.read()
         ts, qm, qdm, qam, late, error = inj.apply(t, q, qd, qa)
         if error:
             tau = ctl.step_error(ts, qm, qdm, late=bool(late))
         else:
             tau = ctl.step(ts, qm, qdm, qam, late=True if late else None, event_time=t)
-        log.t.append(t)
-        log.x.append(leg.x.copy())
-        log.y.append((*qm, *qdm))
-        log.tau.append(tau)
-        log.ctrl.append(ctl.last_controller_torque)
+        ctrl = ctl.last_controller_torque
         leg.command(tau)
-        log.work.append(clock() - start)
-        log.start.append(start - deadline)
+        WORK[i] = clock() - start
+        # the tick's row, written after its work is timed (writing takes a few microseconds)
+        START[i] = start - deadline
+        CS[i] = cs
+        T[i] = t
+        X[i] = leg.x
+        Y[i] = (*qm, *qdm)
+        TAU[i] = tau
+        CTRL[i] = ctrl
+        log.rows = i + 1
         if i == n:
             break
         ok = leg.advance()
-        log.f.append(leg.f.copy())
+        F[i] = leg.f
+        log.f_rows = i + 1
         if not ok:
             break
         if progress is not None:
@@ -231,21 +253,23 @@ def result_of(scenario, log: LoopLog, ctl, leg, faults=()):
     from ..result import Result
     from .faults import score
 
-    t = np.array(log.t)
-    x = np.array(log.x).reshape(-1, 4)
+    t = log.t
+    x = log.x
     kern, pr = type(scenario.reference).kernel, scenario.reference.pack()
-    ref = np.array([kern(pr, float(tk))[:4] for tk in t]).reshape(-1, 4)
-    tau = np.array(log.tau).reshape(-1, 2)
+    ref = np.empty((len(t), 4))
+    for i, tk in enumerate(t.tolist()):
+        ref[i] = kern(pr, tk)[:4]
+    tau = log.tau
     if leg.knee:
         tau = tau.copy()
         tau[:, 0] = np.nan  # the wearer's hip torque is not computed tick by tick
-    f = np.array(log.f[: len(t)]).reshape(-1, 2)
+    f = log.f[: len(t)]
     ok = leg.failed is None
     msg = f"completed {scenario.duration:g} s (tick by tick, {1 / leg.period:g} Hz)" if ok else (
         f"diverged at t = {leg.failed[0]:.6g} s, state {leg.failed[1].tolist()}")
     stats = _stats(t, x[:, :2], ref, np.nan_to_num(tau), leg.period, ctl.limit, leg.knee)
-    cs = np.array(log.cs[: len(t)]).reshape(len(t), -1)
-    r = Result(t, x[:, :2], x[:, 2:], ref[:, :2], ref[:, 2:], tau, f, cs, np.array(log.y).reshape(-1, 4),
+    cs = log.cs[: len(t)]
+    r = Result(t, x[:, :2], x[:, 2:], ref[:, :2], ref[:, 2:], tau, f, cs, log.y,
                ok, msg, "sil", tuple(ctl.state_names), stats, None if ok else leg.failed[0], None if ok else leg.failed[1], scenario)
     return r, score(faults, ctl.events, leg.period)
 
@@ -287,7 +311,7 @@ class SilRun:
 
     def timing_csv(self) -> str:
         lines = ["tick,t,start_late_s,work_s"]
-        for i, (t, a, w) in enumerate(zip(self.log.t, self.log.start, self.log.work)):
+        for i, (t, a, w) in enumerate(zip(self.log.t.tolist(), self.log.start.tolist(), self.log.work.tolist())):
             lines.append(f"{i},{t!r},{a!r},{w!r}")
         return "\n".join(lines) + "\n"
 
@@ -336,6 +360,39 @@ def simulate_sil(scenario, *, supervisor=None, faults=None, realtime: bool = Fal
             bar.close()
     result, fm = result_of(sc, log, ctl, leg, faults)
     return SilRun(result, list(ctl.events), fm, log, leg.period, realtime)
+
+
+TIMING_LINE_BYTES = 200  #: a timing.csv line: its Python str in the list of lines and its share of the joined text
+MEMORY_BASE = 4 * 2**20  #: what a run needs besides its rows (small arrays, the events) [bytes]
+
+
+def ticks_of(scenario) -> int:
+    """The rows of a SIL run: one per tick, both ends included."""
+    sc = getattr(scenario, "scenario", scenario)
+    return int(round(sc.duration / sc.control_period)) + 1
+
+
+def memory_per_tick(scenario) -> int:
+    """Bytes per tick of ``kneelab run`` (:func:`memory_estimate`)."""
+    from ..engine import CSV_CHARS
+    from ..result import CSV_COLUMNS, MEASURED_COLUMNS
+
+    sc = getattr(scenario, "scenario", scenario)
+    nc = len(sc.controller.state_names)
+    gait = getattr(sc.reference, "cycle_period", None) is not None
+    cols = len(CSV_COLUMNS) + nc + len(MEASURED_COLUMNS) + gait
+    loop = 8 * (17 + nc) + 8 * 4  # LoopLog's rows and the reference
+    table = cols * (8 + 2 * CSV_CHARS) + 24 * gait
+    return loop + table + TIMING_LINE_BYTES
+
+
+def memory_estimate(scenario) -> int:
+    """An upper bound of the peak memory [bytes] of ``kneelab run`` for ``scenario`` (a Scenario or
+    an Experiment), one row per tick: the loop's arrays and the reference per tick, the result
+    table's copy and its CSV text twice (as :func:`kneelab.engine.memory_estimate` counts them for
+    ``kneelab simulate``), and ``timing.csv``'s lines and text; checked against a measured peak in
+    the tests."""
+    return int(ticks_of(scenario) * memory_per_tick(scenario) + MEMORY_BASE)
 
 
 PREFLIGHT_TICKS = 200
