@@ -416,6 +416,8 @@ def test_run_refuses_up_front_a_run_over_max_memory(tmp_path, capsys, monkeypatc
     err = capsys.readouterr().err
     fits = float(err.split("--duration ")[1].split()[0])
     assert "--max-memory 0.06 GiB" in err and sil.memory_estimate(exp.replace(duration=fits)) <= 64 * 2**20
+    assert main(["run", str(WALK), "--max-memory", "2M", "--out", str(out), "--quiet"]) == 2
+    assert "; raise --max-memory (a run needs at least 4 MiB besides its rows)\n" in capsys.readouterr().err
     assert main(["run", str(WALK), "--max-memory", "lots", "--out", str(out), "--quiet"]) == 2
     assert "--max-memory 'lots' is not a size" in capsys.readouterr().err
 

@@ -185,11 +185,11 @@ def _cmd_run(args) -> int:
     if need > budget:  # refused before the run, with the duration that fits
         s0 = sc.scenario
         fit_ticks = (budget - sil.MEMORY_BASE) // sil.memory_per_tick(s0) - 1
-        fits = f"--duration {_down2(fit_ticks * s0.control_period):g} fits" if fit_ticks >= 1 else "nothing fits"
+        fix = (f"shorten the run (--duration {_down2(fit_ticks * s0.control_period):g} fits) or raise --max-memory"
+               if fit_ticks >= 1 else "raise --max-memory (a run needs at least 4 MiB besides its rows)")
         raise ConfigError(
             f"{_line(s0.name)}: {sil.ticks_of(s0)} ticks need about {need / 2**30:.2f} GiB (a row per tick in "
-            f"result.csv and timing.csv), more than --max-memory {budget / 2**30:.2f} GiB; shorten the run "
-            f"({fits}) or raise --max-memory"
+            f"result.csv and timing.csv), more than --max-memory {budget / 2**30:.2f} GiB; {fix}"
         )
     if args.realtime:
         preflight(sc.scenario, sc.supervisor)  # refuses a rate this machine cannot hold, before the run

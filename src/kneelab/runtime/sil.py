@@ -132,7 +132,7 @@ class LoopLog:
     ``tau`` (n, 2) the supervised command, ``ctrl`` (n, 2) the controller's own torque (NaN: not
     run), ``cs`` (n, nc) the controller's state in force at the tick, ``start`` (n,) how late the
     tick began on its clock [s], ``work`` (n,) the clock time its work took (read to command) [s];
-    ``f`` (n,, 2) the disturbance at the tick (one more row once the loop is over). Each is a view
+    ``f`` (n, 2) the disturbance at the tick (one more row once the loop is over). Each is a view
     of the rows written so far."""
 
     NAMES = ("t", "x", "y", "tau", "ctrl", "cs", "f", "start", "work")
