@@ -301,8 +301,9 @@ def test_ctrl_c_during_stability_map_exits_130_at_once_with_the_old_outputs_whol
     code, err, warm_cpu = kneelab_cli("stability-map", sc, "--rates", rates, "--out", out)
     assert code == 0, err
     old = files_of(out)
-    sc.write_text(text.replace("duration = 10.0", "duration = 400.0"))  # tens of seconds per rate here
-    code, err, took = interrupt(["stability-map", sc, "--rates", rates, "--out", out], busy_for(warm_cpu + 3.0))
+    sc.write_text(text.replace("duration = 10.0", "duration = 2000.0"))  # a stable run: about 1 s here
+    # past the first chunk (two stable runs of a few CPU seconds), into the first rate's grid
+    code, err, took = interrupt(["stability-map", sc, "--rates", rates, "--out", out], busy_for(warm_cpu + 6.0))
     assert code == 130 and err == "kneelab: interrupted; nothing was written\n", err
     assert took < EXIT_WITHIN_S, f"exit {took:.1f} s after the signal"
     assert files_of(out) == old and not no_staging(out, tmp_path)
@@ -322,18 +323,22 @@ def evaluations_in(log: Path) -> int:
 
 @pytest.mark.slow
 def test_ctrl_c_during_tune_exits_130_at_once_keeping_the_finished_generations(tmp_path):
-    f = ROOT / "examples" / "tuning" / "walk-knee-abc.toml"
+    long_walk(tmp_path, 30.0)
+    f = tmp_path / "tune.toml"
+    text = (ROOT / "examples" / "tuning" / "walk-knee-abc.toml").read_text()
+    text = text.replace('scenarios = ["walk-knee-slow.toml", "../scenarios/walk-knee-free.toml"]', 'scenarios = ["walk.toml"]')
+    f.write_text(text.replace('holdout = ["walk-knee-fast.toml"]\n', ""))
     code, err, _cpu = kneelab_cli("tune", f, "--optimizer", "gwo", "--budget", "20", "--seeds", "1", "--out",
                                   tmp_path / "warm", "--quiet", times=1)
     assert code == 0, err
     out = tmp_path / "out"
-    # 20 seeds x 20 candidates x 6 runs: a generation of 2400 runs, about 10 s here
-    args = ["tune", f, "--optimizer", "gwo", "--budget", "3000", "--seeds", "20", "--out", out, "--quiet"]
+    seeds = 10  # a generation: 10 seeds x 20 candidates x 3 plants = 600 runs of 30 s, about 8 s here
+    args = ["tune", f, "--optimizer", "gwo", "--budget", "3000", "--seeds", seeds, "--out", out, "--quiet"]
     log = out / "tuning.sqlite"
-    code, err, took = interrupt(args, lambda pid: evaluations_in(log) > 0)
+    code, err, took = interrupt(args, lambda pid: evaluations_in(log) > 0)  # in its second generation
     assert code == 130 and "--resume" in err and "Traceback" not in err and err.count("\n") == 1, err
     assert took < EXIT_WITHIN_S, f"exit {took:.1f} s after the signal"
-    assert evaluations_in(log) % 400 == 0 and not no_staging(out, tmp_path)  # whole generations only
+    assert evaluations_in(log) % (20 * seeds) == 0 and not no_staging(out, tmp_path)  # whole generations only
 
 
 @pytest.mark.slow
