@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import kneelab
 from kneelab import backends
@@ -67,6 +69,27 @@ def test_a_chunked_batch_is_the_whole_batch_bit_for_bit(monkeypatch):
     got = run_batch(sc, params={"gamma": gamma}, plant=plant, chunk_seconds=0.0)
     assert sizes == [2, 2, 2, 2, 1]
     same_bits(whole, got)
+
+
+_WHOLE = {}
+
+
+@settings(max_examples=25, deadline=None)
+@given(n=st.integers(1, 11), threads=st.integers(1, 4), noisy_seeds=st.booleans())
+def test_any_cut_of_a_batch_gives_its_bits(n, threads, noisy_seeds):
+    """Whatever the number of threads (the chunk size) and runs: the whole batch's bits, the
+    seeds given or derived from the scenario's."""
+    sc = noisy(duration=0.2)
+    seeds = np.arange(7, 7 + n) * 1_000_003 if noisy_seeds else None
+    key = (n, noisy_seeds)
+    if key not in _WHOLE:
+        _WHOLE[key] = simulate_batch(sc, plant={"m2": np.linspace(2.0, 2.5, n)}, seeds=seeds)
+    with pytest.MonkeyPatch.context() as mp:
+        sizes = chunk_sizes(mp)
+        mp.setattr(backends, "_threads", lambda: threads)
+        got = run_batch(sc, plant={"m2": np.linspace(2.0, 2.5, n)}, seeds=seeds, chunk_seconds=0.0)
+    assert sum(sizes) == n and all(k == threads for k in sizes[:-1]) and (n <= threads or len(sizes) > 1)
+    same_bits(_WHOLE[key], got)
 
 
 def test_the_backend_runs_a_job_in_chunks_with_its_seeds(monkeypatch):
