@@ -381,7 +381,7 @@ def memory_per_tick(scenario) -> int:
     nc = len(sc.controller.state_names)
     gait = getattr(sc.reference, "cycle_period", None) is not None
     cols = len(CSV_COLUMNS) + nc + len(MEASURED_COLUMNS) + gait
-    loop = 8 * (17 + nc) + 8 * 4  # LoopLog's rows and the reference
+    loop = 8 * (17 + nc) + 8 * 6  # LoopLog's rows and the reference (up to 6 numbers a tick)
     table = cols * (8 + 2 * CSV_CHARS) + 24 * gait
     return loop + table + TIMING_LINE_BYTES
 
