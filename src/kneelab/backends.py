@@ -68,12 +68,10 @@ def batch_seeds(scenario, n: int) -> np.ndarray:
 
 
 def _threads() -> int:
-    try:
-        import numba
+    """The threads a batch runs on (numba's), so a chunk is whole rounds of one run per thread."""
+    import numba
 
-        return max(1, int(numba.get_num_threads()))
-    except (ImportError, AttributeError, ValueError):
-        return 1
+    return max(1, int(numba.get_num_threads()))
 
 
 def run_batch(scenario, params=None, plant=None, seeds=None, progress=None, chunk_seconds: float | None = None):
