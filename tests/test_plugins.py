@@ -83,12 +83,34 @@ def hold_kernel(p, t):
 
 
 Hold.kernel = hold_kernel
+
+
+from kneelab.sensors import Sensors
+
+
+@dataclass(frozen=True, eq=False)
+class Biased(Sensors):
+    """y = x + bias on the positions: a miscalibrated encoder (the velocities true)."""
+
+    bias: np.ndarray = param((0.01, -0.02), Vector(unit="rad"), "position offset")
+
+
+BIAS = Biased.layout()["bias"].start
+
+
+@njit
+def biased_kernel(p, s, rng, t, x, T):
+    return x[0] + p[BIAS], x[1] + p[BIAS + 1], x[2], x[3]
+
+
+Biased.kernel = biased_kernel
 '''.format(push=PUSH)
 
 ENTRY_POINTS = f"""[{ENTRY_POINT_GROUP}]
 demo-push = kneelab_demo_plugin.loads:Push
 demo-hold = kneelab_demo_plugin.loads:Hold
 demo-ramp = kneelab_demo_plugin.loads:Ramp
+demo-biased = kneelab_demo_plugin.loads:Biased
 demo-broken = kneelab_demo_plugin.missing:Nothing
 """
 
@@ -640,3 +662,40 @@ def test_a_kernel_that_raises_in_a_compiled_run_is_one_config_error_of_the_check
     with pytest.raises(ConfigError, match=r"^check_controller\(RaisesLater\): its kernel raised ValueError: gain schedule out of "
                                           r"range in a compiled run; run it with kneelab.simulate\(scenario, engine='python'\)"):
         kneelab.check_controller(cls)
+
+
+SENSED = """
+import json, sys
+import numpy as np
+import kneelab
+from kneelab.cli import main
+sc = kneelab.load_scenario(sys.argv[1])
+r = kneelab.simulate(sc)
+code = main(["simulate", sys.argv[1], "--out", sys.argv[2], "--quiet"])
+back = kneelab.load_scenario(sys.argv[2] + "/scenario.toml")
+print(json.dumps({"code": code, "type": type(sc.sensors).__name__, "offset": (r.measured[:, :2] - r.q).tolist(),
+                  "vel": bool(np.array_equal(r.measured[:, 2:], r.qd)), "written": kneelab.schema.to_table(sc.sensors)["type"],
+                  "back": type(back.sensors).__name__, "same": bool(back.sensors == sc.sensors)}))
+"""
+
+
+@pytest.mark.parametrize("t", ["demo-biased", "kneelab_demo_plugin.loads:Biased"])
+def test_a_users_sensor_model_is_a_component_a_file_names_by_type(plugin, tmp_path, t):
+    """[sensors] type = an entry point or a class path: the plugin's kernel measures in the compiled
+    engine, the CLI runs it, and the resolved scenario.toml names it and reads back equal."""
+    f = tmp_path / "sensed.toml"
+    f.write_text(SCENARIO.format(dist="demo-push", ref="sine") + f'[sensors]\ntype = "{t}"\nbias = [0.03, -0.04]\n')
+    out = json.loads(run_py(plugin, SENSED, f, tmp_path / "out").splitlines()[-1])
+    assert out["code"] == 0 and out["type"] == "Biased" and out["back"] == "Biased" and out["same"]
+    np.testing.assert_allclose(np.array(out["offset"]), np.tile([0.03, -0.04], (len(out["offset"]), 1)), atol=1e-12)
+    assert out["vel"] and out["written"] == t
+
+
+def test_the_builtin_sensors_are_the_registered_default_and_written_without_a_type(tmp_path):
+    assert REGISTRY["sensors"]["sensors"] is kneelab.Sensors
+    sc = kneelab.load_scenario(__import__("pathlib").Path(__file__).resolve().parents[1] / "examples/scenarios/walk-knee-free.toml")
+    assert type(sc.sensors) is kneelab.Sensors and "[sensors]\nposition_noise" in kneelab.scenario_to_toml(sc)
+    p = tmp_path / "s.toml"
+    p.write_text('[controller]\ntype = "backstepping"\n[sensors]\ntype = "nope"\n')
+    with pytest.raises(ConfigError, match=r"sensors.type"):
+        kneelab.load_scenario(p)

@@ -86,6 +86,8 @@ def experiment_from_dict(d: dict, name: str = "scenario", base_dir=None):
     from .experiment import Experiment
 
     _check_keys(d, TOP_KEYS, "scenario")
+    if "tuning" in d:  # kneelab tune's table, which a run ignores: still a table, not a stray value
+        _table(d["tuning"], "tuning")
     model_t = _table(d.get("model", {}), "model")
     _check_keys(model_t, MODEL_KEYS, "model")
     preset = model_t.get("preset", "paper")
@@ -133,9 +135,7 @@ def experiment_from_dict(d: dict, name: str = "scenario", base_dir=None):
         raise ConfigError(f"disturbance must be written as [[disturbance]] tables, got {_kind_of(dist_t)}")
     dists = tuple(from_table("disturbance", t, f"disturbance[{i}]") for i, t in enumerate(dist_t))
 
-    sens_t = _table(d.get("sensors", {}), "sensors")
-    _check_keys(sens_t, [f.name for f in spec_fields(Sensors)], "sensors")
-    sensors = Sensors(**sens_t)
+    sensors = from_table("sensors", _table(d.get("sensors", {}), "sensors"), "sensors", default_type="sensors")
 
     sim_t = _table(d.get("simulation", {}), "simulation")
     _check_keys(sim_t, SIMULATION_KEYS, "simulation")
@@ -310,7 +310,8 @@ def scenario_to_dict(sc) -> dict:
     if sc.disturbances:
         d["disturbance"] = [to_table(x) for x in sc.disturbances]
     sens = to_table(sc.sensors)
-    sens.pop("type")
+    if type(sc.sensors) is Sensors:
+        sens.pop("type")  # the built-in model: [sensors] without a type, as files write it
     d["sensors"] = sens
     init = sc.initial_state if isinstance(sc.initial_state, str) else [float(v) for v in sc.initial_state]
     d["simulation"] = {

@@ -37,7 +37,7 @@ import numpy as np
 
 from .errors import ConfigError
 
-KINDS = ("controller", "reference", "disturbance")
+KINDS = ("controller", "reference", "disturbance", "sensors")
 #: |angle| [rad] a scenario's initial state and a reference accept: two full turns. Every pose of
 #: the leg has its (absolute) angles within +-pi; the margin allows an angle carried over from a
 #: wound-up run, and the bound refuses 1e6 rad and degrees typed as radians beyond 720.
@@ -722,7 +722,7 @@ def typing_error(cls, exc):
 
 def register(kind: str, name: str):
     """Class decorator: register a component class under ``kind`` (controller, reference,
-    disturbance) and TOML ``type = name``. Registering a name twice replaces the entry (so a
+    disturbance, sensors) and TOML ``type = name``. Registering a name twice replaces the entry (so a
     user can re-run a script); a name of a built-in cannot be taken by a different class.
 
     The class's contract is checked first (:func:`check_class`): a :class:`ConfigError` names the

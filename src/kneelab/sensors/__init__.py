@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 
 from ..engine.rng import standard_normal, stream
-from ..schema import Choice, Component, Integer, Vector, param
+from ..schema import Choice, Component, Integer, Vector, param, register
 
 VELOCITY_MODES = ("true", "measured", "differentiated")
 
@@ -125,8 +125,6 @@ class Sensors(Component):
     velocity_noise: np.ndarray = param(0.0, Vector(unit="rad/s", nonnegative=True), "standard deviation of the measured velocity's noise")
     velocity_cutoff_hz: np.ndarray = param(50.0, Vector(unit="Hz", positive=True), "cut-off of the differentiated velocity's filter")
 
-    kind = "sensors"
-    type_name = "sensors"
     kernel = sensor_kernel
     state_names = ("y_prev1", "y_prev2", "v_filt1", "v_filt2", "started")
 
@@ -175,5 +173,7 @@ class Sensors(Component):
         y = type(self).kernel(self.engine_pack(period), s, rng, float(t), tuple(float(v) for v in x), float(period))
         return np.array(y), s
 
+
+register("sensors", "sensors")(Sensors)  # the built-in model: [sensors] without a type (a user's: type = "...")
 
 __all__ = ["Sensors", "VELOCITY_MODES", "perfect_kernel", "sensor_kernel", "specialised_kernel", "switches"]
