@@ -124,14 +124,15 @@ def test_an_empty_out_is_refused(out, tmp_path, capsys, monkeypatch):
 def test_memory_is_estimated_and_refused_above_the_budget(tmp_path, capsys):
     p = tmp_path / "long.toml"
     p.write_text("[controller]\ntype = 'backstepping'\n[simulation]\nduration = 20000.0\n")
-    assert main(["simulate", str(p), "--out", str(tmp_path / "o")]) == 2
+    # 2.5 GiB of logs (result.csv is written in chunks, so the logs are what counts): above 2G
+    assert main(["simulate", str(p), "--out", str(tmp_path / "o"), "--max-memory", "2G"]) == 2
     err = capsys.readouterr().err
     assert "needs about" in err and "GiB" in err and "log_every" in err and "--max-memory" in err
     assert not (tmp_path / "o").exists()
     sc = load_scenario(p)
     from kneelab.cli import estimate_bytes
 
-    assert estimate_bytes(sc) > sc.memory_bytes() > 20_000_000 * 17 * 8  # logs plus the CSV text
+    assert estimate_bytes(sc) > sc.memory_bytes() > 20_000_000 * 17 * 8  # logs plus the writer's buffers
     assert main(["simulate", str(p), "--out", str(tmp_path / "o"), "--max-memory", "nonsense"]) == 2
     assert "is not a size" in capsys.readouterr().err
 

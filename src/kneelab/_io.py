@@ -229,11 +229,15 @@ def _oserror(action: str, out: Path, exc: OSError) -> KneelabError:
 
 class Staged:
     """``with Staged(out) as st: st.write(name, data); ...; st.commit()``: files appear in ``out``
-    only at ``commit()``; leaving the block without it removes everything written."""
+    only at ``commit()``; leaving the block without it removes everything written. ``data`` is
+    bytes, a str (written as UTF-8) or a function ``data(fh)`` that writes the file's bytes to the
+    binary file ``fh`` (a long file streamed in pieces); ``st.remove(name)`` makes the commit also
+    take an old ``name`` out of ``out`` (all or nothing with the rest: a rollback puts it back)."""
 
     def __init__(self, out_dir):
         self.out = check_out_dir(out_dir)
         self.names: list[str] = []
+        self.removed: list[str] = []
         self.tmp: Path | None = None
         self._inside = False  # the staging folder is inside self.out
         self._made: list[Path] = []  # parent folders created for a new output folder
@@ -268,12 +272,23 @@ class Staged:
         path = self.tmp / name
         try:
             with open(path, "wb") as fh:
-                fh.write(data)
+                if callable(data):
+                    data(fh)
+                else:
+                    fh.write(data)
                 fh.flush()
                 os.fsync(fh.fileno())
         except OSError as exc:
             raise OutputError(f"could not write {str(self.out / name)!r}: {exc.strerror or exc}; nothing was replaced") from None
         self.names.append(name)
+        if name in self.removed:
+            self.removed.remove(name)
+
+    def remove(self, name: str) -> None:
+        """At the commit, take the file ``name`` out of the output folder if it is there (a folder
+        of that name is left alone)."""
+        if name not in self.names and name not in self.removed:
+            self.removed.append(name)
 
     # -- commit --------------------------------------------------------------------------------------
     def commit(self) -> list[Path]:
@@ -361,6 +376,12 @@ class Staged:
                     if exc.errno == errno.EXDEV:  # cannot happen from inside the folder; say so plainly
                         raise OutputError(f"could not move {name!r} into {_q(self.out)}: {exc.strerror}") from None
                     raise
+            for name in self.removed:  # into the backup: a rollback moves it back like a replaced file
+                current = name
+                target = self.out / name
+                if os.path.lexists(target) and not target.is_dir():
+                    os.replace(target, backup / name)
+                    steps.append((name, True))
             current = None
         except BaseException as exc:
             self._rollback(steps, backup)

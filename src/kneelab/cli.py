@@ -63,7 +63,7 @@ def _cmd_simulate(args) -> int:
     need = estimate_bytes(scenario)
     if need > budget:
         raise ConfigError(
-            f"{scenario.name}: this run needs about {need / 2**30:.2f} GiB (logs and result.csv), more than --max-memory "
+            f"{scenario.name}: this run needs about {need / 2**30:.2f} GiB (its logs), more than --max-memory "
             f"{budget / 2**30:.2f} GiB; set [simulation] log_every (e.g. {max(2, int(np.ceil(need / budget)))}), "
             "shorten the run, or raise --max-memory"
         )
@@ -90,8 +90,13 @@ def _cmd_simulate(args) -> int:
         summary.update(run.fault_metrics)
         summary["events"] = len(run.events)
     summary["warnings"] = warnings
+    from .result import RESULT_FILES
+
     with Staged(args.out) as st:
-        st.write("result.csv", result.to_csv())
+        st.write(RESULT_FILES[args.format], result.writer(args.format))
+        for name in RESULT_FILES.values():  # the other format's file, from an earlier run, would be stale
+            if name != RESULT_FILES[args.format]:
+                st.remove(name)
         st.write("metrics.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
         st.write("scenario.toml", resolved)
         for name, text in extra.items():
@@ -107,11 +112,14 @@ def _cmd_simulate(args) -> int:
 
 
 def estimate_bytes(scenario) -> int:
-    """Peak memory of ``kneelab simulate`` for ``scenario``: the logs, the table's copy and the CSV
-    text (:func:`kneelab.engine.memory_estimate`, checked against a measured peak)."""
+    """Peak memory of ``kneelab simulate`` for ``scenario``: the logs (:func:`kneelab.engine.memory_estimate`)
+    and the bounded buffers of the result file's writer (:func:`kneelab.result.stream_bytes`, either
+    format); both checked against a measured peak."""
     from .engine import memory_estimate
+    from .result import CSV_COLUMNS, MEASURED_COLUMNS, stream_bytes
 
-    return int(memory_estimate(scenario, csv=True))
+    width = len(CSV_COLUMNS) + len(scenario.controller.state_names) + len(MEASURED_COLUMNS) + 1
+    return int(memory_estimate(scenario) + stream_bytes(width))
 
 
 def _bytes(text: str, flag: str) -> int:
@@ -272,13 +280,16 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="write the paper's Table III, figures and a report")
     r.add_argument("--out", default="paper-results", help="output directory (default: paper-results)")
     r.set_defaults(func=_cmd_reproduce)
-    s = sub.add_parser("simulate", help="run a scenario TOML file; writes result.csv, metrics.json and the resolved scenario.toml")
+    s = sub.add_parser("simulate", help="run a scenario TOML file; writes result.csv (or result.npz), metrics.json and the resolved scenario.toml")
     s.add_argument("scenario", help="path of the scenario .toml file (docs/scenario-files.md)")
     s.add_argument("--out", required=True, help="output directory")
     s.add_argument("--max-memory", default="4G", help="refuse runs that need more memory than this (default 4G)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--engine", default="compiled", choices=["compiled", "python"],
                    help="compiled (default) or python: the same loop, uncompiled, for debugging")
+    s.add_argument("--format", default="csv", choices=["csv", "npz"],
+                   help="result.csv (default) or result.npz: numpy arrays, the same numbers, written faster "
+                        "(kneelab.Result.from_dir reads either)")
     s.set_defaults(func=_cmd_simulate)
     m = sub.add_parser("compare", help="run every controller of a suite on every scenario and seed; writes a report")
     m.add_argument("suite", help="path of the suite .toml file (docs/compare.md)")

@@ -3,15 +3,28 @@ batch of runs."""
 
 from __future__ import annotations
 
-import io
+import json
+import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
+
+from .errors import ConfigError
 
 #: the first columns of result.csv, always present (kept in this order for scripts that index them)
 CSV_COLUMNS = ("t", "q1", "q2", "qd1", "qd2", "q1_ref", "q2_ref", "tau1", "tau2",
                "qd1_ref", "qd2_ref", "F1", "F2")
 MEASURED_COLUMNS = ("y_q1", "y_q2", "y_qd1", "y_qd2")
+
+#: ``kneelab simulate --format`` -> the file it writes (and the one :meth:`Result.from_dir` reads)
+RESULT_FILES = {"csv": "result.csv", "npz": "result.npz"}
+#: rows formatted at a time by :meth:`Result.write_csv` (the text of one chunk is in memory at once)
+CSV_CHUNK_ROWS = 8192
+NPZ_VERSION = 1  #: the ``version`` array of a result.npz
+#: result.npz's arrays: name -> number of columns (None: (N,); -1: the controller's states)
+NPZ_ARRAYS = {"t": None, "q": 2, "qd": 2, "q_ref": 2, "qd_ref": 2, "tau": 2, "disturbance": 2,
+              "controller_state": -1, "measured": 4}
 
 
 #: Result's arrays, in its constructor's order
@@ -97,7 +110,10 @@ class Result:
         return f"Result({shown})"
 
     def __getstate__(self):
-        return {k: getattr(self, k) for k in _FIELDS}
+        state = {k: getattr(self, k) for k in _FIELDS}
+        if "_percent" in self.__dict__:
+            state["_percent"] = self.__dict__["_percent"]
+        return state
 
     def __setstate__(self, state):
         self.__dict__.update(state)
@@ -135,30 +151,228 @@ class Result:
             return np.column_stack([self.state("Fhat1"), self.state("Fhat2")])
         return np.zeros_like(self.q)
 
+    def _cycle_period(self):
+        return getattr(self.scenario.reference, "cycle_period", None) if self.scenario is not None else None
+
+    def _has_percent(self) -> bool:
+        stored = self.__dict__.get("_percent", False)
+        return self._cycle_period() is not None if stored is False else stored is not None
+
+    def _percent_rows(self, a: int, b: int) -> np.ndarray:
+        stored = self.__dict__.get("_percent", False)
+        if stored is not False:
+            return stored[a:b]
+        T = self._cycle_period()
+        return 100.0 * np.mod(self.t[a:b], T) / T
+
     @property
     def percent(self) -> np.ndarray | None:
-        """(N,) gait-cycle percent (0 at heel strike) for a gait reference, else None."""
-        T = getattr(self.scenario.reference, "cycle_period", None) if self.scenario is not None else None
-        if T is None:
-            return None
-        return 100.0 * np.mod(self.t, T) / T
+        """(N,) gait-cycle percent (0 at heel strike) for a gait reference, else None (a result read
+        by :meth:`from_dir` has the file's column)."""
+        return self._percent_rows(0, len(self.t)) if self._has_percent() else None
 
     def columns(self) -> tuple[str, ...]:
-        extra = ("percent",) if self.percent is not None else ()
+        extra = ("percent",) if self._has_percent() else ()
         return CSV_COLUMNS + tuple(self.state_names) + MEASURED_COLUMNS + extra
+
+    def _rows(self, a: int, b: int) -> np.ndarray:
+        """Rows a to b of :meth:`table` (elementwise the same numbers, whatever the cut)."""
+        cols = [c[a:b] for c in (self.t, self.q, self.qd, self.q_ref, self.tau, self.qd_ref, self.disturbance,
+                                 self.controller_state, self.measured)]
+        if self._has_percent():
+            cols.append(self._percent_rows(a, b))
+        return np.column_stack(cols)
 
     def table(self) -> np.ndarray:
         """(N, len(columns())) in the order of :meth:`columns`."""
-        cols = [self.t, self.q, self.qd, self.q_ref, self.tau, self.qd_ref, self.disturbance, self.controller_state, self.measured]
-        pct = self.percent
-        if pct is not None:
-            cols.append(pct)
-        return np.column_stack(cols)
+        return self._rows(0, len(self.t))
+
+    def write_csv(self, fh, chunk_rows: int = CSV_CHUNK_ROWS) -> None:
+        """Write result.csv's bytes to the binary file ``fh``, ``chunk_rows`` rows at a time: the text
+        ``numpy.savetxt(fmt="%.17g", delimiter=",")`` gives :meth:`table` under a header of
+        :meth:`columns` (every number read back gives the same float64), made by
+        :mod:`kneelab.csvtext` in bounded memory (:func:`stream_bytes`)."""
+        from .csvtext import buffer_size, format_block
+
+        fh.write((",".join(self.columns()) + "\n").encode("utf-8"))
+        n = len(self.t)
+        rows = max(1, int(chunk_rows))
+        buf = np.empty(buffer_size(min(rows, n), len(self.columns())), np.uint8)
+        for a in range(0, n, rows):
+            fh.write(format_block(self._rows(a, min(a + rows, n)), buf))
 
     def to_csv(self) -> str:
-        buf = io.StringIO()
-        np.savetxt(buf, self.table(), delimiter=",", header=",".join(self.columns()), comments="", fmt="%.17g")
-        return buf.getvalue()
+        """result.csv's text (:meth:`write_csv`) as one string."""
+        import io
+
+        buf = io.BytesIO()
+        self.write_csv(buf)
+        return buf.getvalue().decode("utf-8")
+
+    def write_npz(self, fh) -> None:
+        """Write result.npz to the binary file ``fh``: an uncompressed numpy ``.npz`` (no pickles) of
+        float64 arrays ``t`` (N,), ``q``, ``qd``, ``q_ref``, ``qd_ref``, ``tau``, ``disturbance``
+        (N, 2), ``controller_state`` (N, n), ``measured`` (N, 4), ``percent`` (N,) for a gait
+        reference, the strings ``state_names`` (n,) and ``version`` (1). The same numbers as
+        result.csv, bit for bit."""
+        arrays = {k: np.asarray(getattr(self, k), dtype=np.float64) for k in NPZ_ARRAYS}
+        arrays["state_names"] = np.array(list(self.state_names), dtype=str)
+        if self._has_percent():
+            arrays["percent"] = np.asarray(self.percent, dtype=np.float64)
+        arrays["version"] = np.array(NPZ_VERSION)
+        np.savez(fh, allow_pickle=False, **arrays)
+
+    def writer(self, format: str):
+        """The method writing ``format``'s file (:data:`RESULT_FILES`) to a binary file object."""
+        if format not in RESULT_FILES:
+            raise ConfigError(f"result format {format!r} is not one of {', '.join(RESULT_FILES)}; use csv or npz")
+        return self.write_csv if format == "csv" else self.write_npz
+
+    @classmethod
+    def from_dir(cls, path, format: str | None = None) -> "Result":
+        """The result in a folder written by ``kneelab simulate``: its result.csv or result.npz
+        (``format`` says which; by default the one there is, and a folder holding both is refused,
+        since ``kneelab simulate`` writes one and removes the other) and metrics.json (``success``,
+        ``message``, ``engine``, ``stats``, the failure time and state). The arrays are the file's,
+        bit for bit; ``scenario`` is None (``kneelab.load_experiment(path / "scenario.toml")`` reads
+        it), and a gait run's ``percent`` is the file's column."""
+        d = Path(path)
+        if not d.is_dir():
+            raise ConfigError(f"{str(d)!r} is not a folder; give a folder written by 'kneelab simulate'")
+        if format is None:
+            have = [f for f, name in RESULT_FILES.items() if (d / name).is_file()]
+            if not have:
+                raise ConfigError(f"{str(d)!r} has neither result.csv nor result.npz; give a folder written by "
+                                  "'kneelab simulate'")
+            if len(have) > 1:
+                raise ConfigError(f"{str(d)!r} holds both result.csv and result.npz; pass format='csv' or "
+                                  "format='npz', or remove the stale one")
+            format = have[0]
+        elif format not in RESULT_FILES:
+            raise ConfigError(f"result format {format!r} is not one of {', '.join(RESULT_FILES)}; use csv or npz")
+        file = d / RESULT_FILES[format]
+        if not file.is_file():
+            raise ConfigError(f"{str(d)!r} has no {file.name}; give a folder written by 'kneelab simulate "
+                              f"--format {format}'")
+        meta = _read_metrics(d / "metrics.json")
+        arrays, state_names, percent = (_read_csv if format == "csv" else _read_npz)(file)
+        fields = dict(failure_time=None, failure_state=None)
+        if not meta["success"]:
+            fields = {k: _nan(meta.get(k)) for k in fields}
+        stats = {k: _nan(meta[k]) for k in _STATS if k in meta}
+        if "samples" in meta:
+            stats["samples"] = int(meta["samples"])
+        self = cls(**arrays, success=bool(meta["success"]), message=str(meta.get("message", "")),
+                   engine=str(meta.get("engine", "")), state_names=state_names, stats=stats, **fields)
+        self.__dict__["_percent"] = percent
+        return self
+
+
+_STATS = ("rms_error", "max_abs_error", "rms_torque", "rms_torque_rate", "saturated_fraction", "rms_knee_error")
+
+
+def stream_bytes(width: int, rows: int = CSV_CHUNK_ROWS) -> int:
+    """An upper bound of the memory [bytes] :meth:`Result.write_csv` (one chunk's table and text, for
+    ``width`` columns) or :meth:`Result.write_npz` (numpy's 16 MiB copy buffer and its bytes) takes
+    beyond the result's own arrays."""
+    from .csvtext import buffer_size
+
+    csv = rows * width * 8 * 3 + buffer_size(rows, width)  # the chunk's columns, their stack, a percent chunk
+    return int(max(csv, 2 * 16 * 2**20) + 2**20)
+
+
+def _nan(v):
+    """metrics.json's value with its nulls (non-finite numbers) as NaN: a float, an array, or None."""
+    if v is None:
+        return math.nan
+    if isinstance(v, list):
+        return np.array([math.nan if x is None else float(x) for x in v])
+    return float(v)
+
+
+def _read_metrics(path: Path) -> dict:
+    if not path.is_file():
+        raise ConfigError(f"{str(path.parent)!r} has no metrics.json; give a folder written by 'kneelab simulate'")
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{str(path)!r} is not kneelab's metrics.json ({exc})") from None
+    if not isinstance(meta, dict) or not isinstance(meta.get("success"), bool):
+        raise ConfigError(f"{str(path)!r} is not kneelab's metrics.json (it has no true/false \"success\")")
+    return meta
+
+
+def _split(table: np.ndarray, n_states: int) -> dict:
+    """Result's arrays from the columns of result.csv (views of ``table``)."""
+    c = 13 + n_states
+    return dict(t=table[:, 0], q=table[:, 1:3], qd=table[:, 3:5], q_ref=table[:, 5:7], tau=table[:, 7:9],
+                qd_ref=table[:, 9:11], disturbance=table[:, 11:13], controller_state=table[:, 13:c],
+                measured=table[:, c:c + 4])
+
+
+def _read_csv(path: Path):
+    bad = f"{str(path)!r} is not a kneelab result.csv"
+    try:
+        with open(path, "rb") as fh:
+            head = fh.readline().decode("utf-8").rstrip("\n").split(",")
+            if len(head) < len(CSV_COLUMNS) + len(MEASURED_COLUMNS) or tuple(head[:13]) != CSV_COLUMNS:
+                raise ConfigError(f"{bad}: its header does not start with {','.join(CSV_COLUMNS)}")
+            pct = head[-1] == "percent"
+            states = tuple(head[13:len(head) - 4 - pct])
+            if tuple(head[len(head) - 4 - pct:len(head) - pct]) != MEASURED_COLUMNS:
+                raise ConfigError(f"{bad}: its header has no {','.join(MEASURED_COLUMNS)} after the states")
+            import warnings
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # a header without rows: "input contained no data"
+                table = np.loadtxt(fh, delimiter=",", dtype=np.float64, ndmin=2, comments=None)
+    except (ValueError, UnicodeDecodeError) as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(f"{bad} ({_first_line(exc)})") from None
+    if table.size == 0:
+        table = np.zeros((0, len(head)))
+    if table.shape[1] != len(head):
+        raise ConfigError(f"{bad}: its rows have {table.shape[1]} numbers, its header {len(head)} names")
+    return _split(table, len(states)), states, (table[:, -1] if pct else None)
+
+
+def _read_npz(path: Path):
+    import zipfile
+
+    bad = f"{str(path)!r} is not a kneelab result.npz"
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if not hasattr(z, "files"):
+                raise ConfigError(f"{bad}: it is one array, not an .npz archive")
+            missing = [k for k in (*NPZ_ARRAYS, "state_names", "version") if k not in z.files]
+            if missing:
+                raise ConfigError(f"{bad}: it has no {', '.join(missing)}")
+            if z["version"].shape != () or int(z["version"]) != NPZ_VERSION:
+                raise ConfigError(f"{bad}: version {z['version']!r}, this kneelab reads version {NPZ_VERSION}")
+            names = z["state_names"]
+            if names.ndim != 1 or (names.size and names.dtype.kind != "U"):
+                raise ConfigError(f"{bad}: state_names is not a list of names")
+            states = tuple(str(x) for x in names)
+            arrays = {k: z[k] for k in NPZ_ARRAYS}
+            percent = z["percent"] if "percent" in z.files else None
+    except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(f"{bad} ({_first_line(exc)})") from None
+    n = arrays["t"].shape[0] if arrays["t"].ndim == 1 else -1
+    for k, cols in NPZ_ARRAYS.items():
+        want = (n,) if cols is None else (n, len(states) if cols == -1 else cols)
+        if arrays[k].shape != want or arrays[k].dtype != np.float64:
+            raise ConfigError(f"{bad}: {k} has shape {arrays[k].shape} and type {arrays[k].dtype}, not {want} float64")
+    if percent is not None and (percent.shape != (n,) or percent.dtype != np.float64):
+        raise ConfigError(f"{bad}: percent has shape {percent.shape}, not ({n},) float64")
+    return arrays, states, percent
+
+
+def _first_line(exc) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 @dataclass(frozen=True, eq=False)
