@@ -7,7 +7,8 @@ The run: examples/scenarios/paper-abc.toml (or --scenario) at its 1 kHz with ful
 set to --duration. Each format's command runs in a fresh process (``python -m kneelab.cli simulate
 ... --format F``), once to warm the caches (the engine's and the CSV formatter's compiled code) and
 then --rounds times; printed: the median wall-clock time of the command (interpreter start-up and
-imports included), its peak resident memory (``os.wait4``'s ``ru_maxrss`` of that process) and the
+imports included), its CPU time (user + system: steadier than the wall clock on a busy machine),
+its peak resident memory (``os.wait4``'s ``ru_maxrss`` of that process) and the
 file's size, and the same for the run alone (``--format npz`` minus the writing is not measurable
 from outside, so "run alone" is a process that simulates and writes nothing). The issue's targets
 for 1000 s are printed beside them; the numbers are read by people, not asserted.
@@ -47,8 +48,8 @@ def scenario_file(src: Path, duration: float, folder: Path) -> Path:
     return path
 
 
-def measure(cmd: list[str], env: dict) -> tuple[float, int]:
-    """(wall-clock seconds, peak RSS bytes) of one fresh process running ``cmd``."""
+def measure(cmd: list[str], env: dict) -> tuple[float, float, int]:
+    """(wall-clock seconds, CPU seconds, peak RSS bytes) of one fresh process running ``cmd``."""
     with tempfile.TemporaryFile() as err:
         t0 = time.perf_counter()
         p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, env=env)
@@ -58,7 +59,7 @@ def measure(cmd: list[str], env: dict) -> tuple[float, int]:
         if p.returncode not in (0, 1):
             err.seek(0)
             raise SystemExit(f"bench_output: {' '.join(cmd[2:5])} failed ({p.returncode}): {err.read().decode()[-500:]}")
-    return wall, usage.ru_maxrss * 1024
+    return wall, usage.ru_utime + usage.ru_stime, usage.ru_maxrss * 1024
 
 
 def simulate_cmd(scenario: Path, out: Path, fmt: str) -> list[str]:
@@ -78,24 +79,25 @@ def timing(args) -> int:
             measure(simulate_cmd(warm, folder / f"warm-{fmt}", fmt), env)
         rows = {}
         for label in ("run alone", "csv", "npz"):
-            walls, peaks = [], []
+            walls, cpus, peaks = [], [], []
             for _ in range(args.rounds):
                 out = folder / f"out-{label.replace(' ', '-')}"
                 cmd = ([sys.executable, "-c", RUN_ONLY, str(sc)] if label == "run alone"
                        else simulate_cmd(sc, out, label))
-                wall, peak = measure(cmd, env)
+                wall, cpu, peak = measure(cmd, env)
                 walls.append(wall)
+                cpus.append(cpu)
                 peaks.append(peak)
             size = ""
             if label != "run alone":
                 f = out / f"result.{label}"
                 size = f"result.{label} {f.stat().st_size / 1e6:6.0f} MB"
-            rows[label] = statistics.median(walls)
+            rows[label] = statistics.median(walls), statistics.median(cpus)
             target = f"   (target {TARGETS[label]})" if TARGETS[label] and args.duration == 1000 else ""
-            print(f"  {label:10s} {statistics.median(walls):6.2f} s   peak RSS {max(peaks) / 2**20:6.0f} MiB   "
-                  f"{size:22s}{target}")
-        print(f"  writing: csv {rows['csv'] - rows['run alone']:.2f} s, npz {rows['npz'] - rows['run alone']:.2f} s "
-              "beyond the run alone")
+            print(f"  {label:10s} {rows[label][0]:6.2f} s (CPU {rows[label][1]:5.2f} s)   peak RSS "
+                  f"{max(peaks) / 2**20:5.0f} MiB   {size:22s}{target}")
+        extra = {f: (rows[f][0] - rows["run alone"][0], rows[f][1] - rows["run alone"][1]) for f in ("csv", "npz")}
+        print("  beyond the run alone: " + ", ".join(f"{f} {w:.2f} s (CPU {c:.2f} s)" for f, (w, c) in extra.items()))
     return 0
 
 
