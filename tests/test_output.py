@@ -239,6 +239,8 @@ def test_from_dir_refuses_what_it_cannot_read(tmp_path, capsys):
     refused(out, "no metrics.json")
     (out / "metrics.json").write_text("[1, 2]")
     refused(out, "not kneelab's metrics.json")
+    (out / "metrics.json").write_text(json.dumps({"success": True, "message": "m", "rms_error": ["x", 1]}))
+    refused(out, "not kneelab's metrics.json")
     # a csv with a header that is not kneelab's, and rows of the wrong width
     (out / "result.npz").unlink()
     (out / "metrics.json").write_text(json.dumps({"success": True, "message": "m"}))

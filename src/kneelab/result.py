@@ -155,13 +155,13 @@ class Result:
         return getattr(self.scenario.reference, "cycle_period", None) if self.scenario is not None else None
 
     def _has_percent(self) -> bool:
-        stored = self.__dict__.get("_percent", False)
-        return self._cycle_period() is not None if stored is False else stored is not None
+        if "_percent" in self.__dict__:  # read from a file (from_dir): the file's column, or none
+            return self.__dict__["_percent"] is not None
+        return self._cycle_period() is not None
 
     def _percent_rows(self, a: int, b: int) -> np.ndarray:
-        stored = self.__dict__.get("_percent", False)
-        if stored is not False:
-            return stored[a:b]
+        if "_percent" in self.__dict__:
+            return self.__dict__["_percent"][a:b]
         T = self._cycle_period()
         return 100.0 * np.mod(self.t[a:b], T) / T
 
@@ -225,7 +225,7 @@ class Result:
     def writer(self, format: str):
         """The method writing ``format``'s file (:data:`RESULT_FILES`) to a binary file object."""
         if format not in RESULT_FILES:
-            raise ConfigError(f"result format {format!r} is not one of {', '.join(RESULT_FILES)}; use csv or npz")
+            raise ConfigError(f"result format {format!r} is not csv or npz; pass one of those")
         return self.write_csv if format == "csv" else self.write_npz
 
     @classmethod
@@ -249,7 +249,7 @@ class Result:
                                   "format='npz', or remove the stale one")
             format = have[0]
         elif format not in RESULT_FILES:
-            raise ConfigError(f"result format {format!r} is not one of {', '.join(RESULT_FILES)}; use csv or npz")
+            raise ConfigError(f"result format {format!r} is not csv or npz; pass one of those")
         file = d / RESULT_FILES[format]
         if not file.is_file():
             raise ConfigError(f"{str(d)!r} has no {file.name}; give a folder written by 'kneelab simulate "
@@ -257,11 +257,14 @@ class Result:
         meta = _read_metrics(d / "metrics.json")
         arrays, state_names, percent = (_read_csv if format == "csv" else _read_npz)(file)
         fields = dict(failure_time=None, failure_state=None)
-        if not meta["success"]:
-            fields = {k: _nan(meta.get(k)) for k in fields}
-        stats = {k: _nan(meta[k]) for k in _STATS if k in meta}
-        if "samples" in meta:
-            stats["samples"] = int(meta["samples"])
+        try:
+            if not meta["success"]:
+                fields = {k: _nan(meta.get(k)) for k in fields}
+            stats = {k: _nan(meta[k]) for k in _STATS if k in meta}
+            if "samples" in meta:
+                stats["samples"] = int(meta["samples"])
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"{str(d / 'metrics.json')!r} is not kneelab's metrics.json ({_first_line(exc)})") from None
         self = cls(**arrays, success=bool(meta["success"]), message=str(meta.get("message", "")),
                    engine=str(meta.get("engine", "")), state_names=state_names, stats=stats, **fields)
         self.__dict__["_percent"] = percent
