@@ -99,6 +99,15 @@ def test_the_formatter_reuses_its_buffer_and_reads_back_the_same_bits():
     assert same_bits(np.loadtxt(io.BytesIO(bytes(view)), delimiter=","), a)
 
 
+def test_the_formatter_refuses_to_guess_when_its_fallbacks_are_missing(monkeypatch):
+    """A number outside the compiled range with no fallback text is an error, never a read past the
+    texts or a hole in the file."""
+    monkeypatch.setattr(csvtext, "_fallbacks", lambda a: (np.zeros(0, np.uint8), np.zeros(1, np.int64)))
+    with pytest.raises(RuntimeError, match="fallback"):
+        csvtext.format_block(np.array([[1.0, 1e-300]]))
+    assert bytes(csvtext.format_block(np.array([[1.0, 0.5]]))) == b"1,0.5\n"
+
+
 def test_the_formatter_uncompiled_is_the_same(tmp_path):
     """NUMBA_DISABLE_JIT=1 runs the formatter as Python: the same text, no overflow warnings."""
     code = ("import io, numpy as np; from kneelab.csvtext import format_block\n"

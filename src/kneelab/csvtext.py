@@ -2,7 +2,7 @@
 
 ``%.17g`` prints a float64 correctly rounded to 17 significant digits (round half to even on the
 exact binary value), trailing zeros dropped; a reader gets the same bits back. Python's ``%``
-formats each number with bignum arithmetic (about 0.5 us a number); :func:`format_block` does it
+formats each number with bignum arithmetic (about 1 us a number here); :func:`format_block` does it
 in numba with exact integer arithmetic: for ``x = m 2^e`` (``m`` the 53-bit significand) and the
 scale ``s = 16 - floor(log10 |x|)``, the 17 digits are ``m 5^s 2^(e + s)`` rounded to an integer,
 with ``m 5^s`` held exactly in three 64-bit limbs (``5^s < 2^128`` for ``s <= 55``). That covers
@@ -43,6 +43,7 @@ def _mul64(a, b):
 
 @njit(cache=True, inline="always")
 def _limb(n0, n1, n2, w):
+    """Word ``w`` of the number n2 2^128 + n1 2^64 + n0 (0 above it)."""
     if w == 0:
         return n0
     if w == 1:
@@ -146,6 +147,8 @@ def _format(a, bits, fb, fb_off, out):
                 pos += 3
                 continue
             if ax > 0.0 and ax != np.inf and not (ax >= LO and ax < HI):
+                if fi + 1 >= fb_off.shape[0]:  # more such numbers than _fallbacks found: never read past them
+                    return -1, fi
                 for k in range(fb_off[fi], fb_off[fi + 1]):  # Python's text, sign included
                     out[pos] = fb[k]
                     pos += 1
@@ -232,12 +235,12 @@ def format_block(block, out: np.ndarray | None = None) -> memoryview:
     if a.ndim != 2:
         raise ValueError(f"format_block takes a 2-D array, not {a.ndim}-D")
     need = buffer_size(*a.shape)
-    if out is None or out.shape[0] < need:
+    if out is None or out.dtype != np.uint8 or out.ndim != 1 or out.shape[0] < need:
         out = np.empty(need, np.uint8)
     fb, off = _fallbacks(a)
     with np.errstate(over="ignore"):  # run as Python (NUMBA_DISABLE_JIT), uint64 sums wrap by design
         n, used = _format(a, a.view(np.uint64), fb, off, out)
-    if used != len(off) - 1:  # the compiled range and _fallbacks disagree: a bug, never text with a hole
+    if n < 0 or used != len(off) - 1:  # the compiled range and _fallbacks disagree: a bug, never text with a hole
         raise RuntimeError(f"csvtext: {used} of {len(off) - 1} fallback numbers used")
     return memoryview(out)[:n]
 
