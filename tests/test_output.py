@@ -260,18 +260,6 @@ def test_from_dir_refuses_what_it_cannot_read(tmp_path, capsys):
     refused(out, "not a kneelab result.csv")
 
 
-def test_animate_reads_a_npz_run(tmp_path, capsys):
-    from kneelab.report.animate import load_run
-
-    sc = scenario_file(tmp_path, PAPER_ABC, 0.3)
-    for fmt in ("csv", "npz"):
-        assert main(["simulate", str(sc), "--out", str(tmp_path / fmt), "--quiet", "--format", fmt]) == 0
-    a, b = load_run(tmp_path / "csv"), load_run(tmp_path / "npz")
-    assert a[1:] == b[1:]
-    for k in ("t", "q1", "q2", "q1_ref", "q2_ref"):
-        assert same_bits(a[0][k], b[0][k])
-
-
 # -- all or nothing ------------------------------------------------------------------------------
 @pytest.mark.parametrize("fmt", ["csv", "npz"])
 def test_a_write_failing_midway_leaves_the_old_outputs_whole(fmt, tmp_path, monkeypatch, capsys):

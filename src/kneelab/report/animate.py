@@ -1,6 +1,6 @@
 """``kneelab animate RESULT_DIR --out leg.gif``: the leg as a stick figure, the reference as a ghost.
 
-Reads ``result.csv`` (or ``result.npz``) and ``scenario.toml`` of a ``kneelab simulate`` folder. Joint positions follow
+Reads ``result.csv`` and ``scenario.toml`` of a ``kneelab simulate`` folder. Joint positions follow
 the paper's eq. (1): knee = L1 (sin theta1, cos theta1), ankle = knee + L2 (sin theta2, cos theta2),
 with y up for ``gravity = "up"`` and down for ``"down"`` (the hanging leg is drawn hanging). At most
 30 frames per second of motion, and at most ``max_frames`` frames (the motion is then sped up, and
@@ -22,29 +22,18 @@ FPS = 30
 def load_run(result_dir):
     d = Path(result_dir)
     csv_path, sc_path = d / "result.csv", d / "scenario.toml"
-    if not csv_path.is_file() and (d / "result.npz").is_file():  # written by 'kneelab simulate --format npz'
-        from ..result import Result
-
-        r = Result.from_dir(d, format="npz")
-        col = {"t": r.t, "q1": r.q[:, 0], "q2": r.q[:, 1], "q1_ref": r.q_ref[:, 0], "q2_ref": r.q_ref[:, 1]}
-        csv_path = d / "result.npz"
-    else:
-        col = None
     for p in (csv_path, sc_path):
         if not p.is_file():
             raise ConfigError(f"{str(d)!r} has no {p.name}: give a folder written by 'kneelab simulate'")
-    if col is None:
-        try:
-            head = csv_path.read_text(encoding="utf-8").split("\n", 1)[0].split(",")
-            data = np.loadtxt(csv_path, delimiter=",", skiprows=1, ndmin=2)
-        except (ValueError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"{csv_path}: not a kneelab result.csv ({exc})") from None
-        need = ("t", "q1", "q2", "q1_ref", "q2_ref")
-        if any(c not in head for c in need) or data.shape[1] != len(head) or len(data) < 2:
-            raise ConfigError(f"{csv_path}: not a kneelab result.csv (needs the columns {', '.join(need)} and two rows)")
-        col = {h: data[:, i] for i, h in enumerate(head)}
-    elif len(col["t"]) < 2:
-        raise ConfigError(f"{csv_path}: has fewer than two rows; nothing to animate")
+    try:
+        head = csv_path.read_text(encoding="utf-8").split("\n", 1)[0].split(",")
+        data = np.loadtxt(csv_path, delimiter=",", skiprows=1, ndmin=2)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{csv_path}: not a kneelab result.csv ({exc})") from None
+    need = ("t", "q1", "q2", "q1_ref", "q2_ref")
+    if any(c not in head for c in need) or data.shape[1] != len(head) or len(data) < 2:
+        raise ConfigError(f"{csv_path}: not a kneelab result.csv (needs the columns {', '.join(need)} and two rows)")
+    col = {h: data[:, i] for i, h in enumerate(head)}
     try:
         sc = tomllib.loads(sc_path.read_text(encoding="utf-8"))
         model = sc["model"]
