@@ -39,3 +39,19 @@ def test_animate_refuses_what_is_not_a_run(tmp_path, capsys):
     assert "result.csv" in capsys.readouterr().err
     assert main(["animate", str(tmp_path), "--out", str(tmp_path / "leg.png")]) == 2
     assert not (tmp_path / "leg.gif").exists()
+
+
+def test_animate_reads_a_npz_run_as_it_reads_the_csv(tmp_path, capsys):
+    """kneelab simulate --format npz: the same frames, bit for bit, as from result.csv, and the same GIF."""
+    from kneelab.report.animate import load_run
+
+    sc = tmp_path / "s.toml"
+    sc.write_text((ROOT / "examples" / "scenarios" / "paper-bc.toml").read_text().replace("duration = 10.0", "duration = 1.0"))
+    for fmt in ("csv", "npz"):
+        assert main(["simulate", str(sc), "--out", str(tmp_path / fmt), "--format", fmt, "--quiet"]) == 0
+    (ft_c, col_c, *rest_c), (ft_n, col_n, *rest_n) = load_run(tmp_path / "csv"), load_run(tmp_path / "npz")
+    assert np.array_equal(ft_c, ft_n) and rest_c == rest_n
+    assert all(np.array_equal(col_c[k], col_n[k]) for k in col_c)
+    for fmt in ("csv", "npz"):
+        assert main(["animate", str(tmp_path / fmt), "--out", str(tmp_path / f"{fmt}.gif")]) == 0
+    assert (tmp_path / "csv.gif").read_bytes() == (tmp_path / "npz.gif").read_bytes()

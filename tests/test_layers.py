@@ -19,7 +19,7 @@ KNOWN: dict = {}  #: none left: the last two were removed by kneelab.keydocs and
 #: the layers of docs/architecture.md, bottom up: a module imports only from its own line or those
 #: above it (a package's modules are placed by prefix; the longest prefix wins)
 LAYERS = [
-    ("kneelab.errors", "kneelab.layout", "kneelab.cliutil", "kneelab.seeds", "kneelab.model._kernels",
+    ("kneelab.errors", "kneelab.layout", "kneelab.cliutil", "kneelab.seeds", "kneelab.csvtext", "kneelab.model._kernels",
      "kneelab.engine.rng", "kneelab._io", "kneelab.report.figures"),
     ("kneelab.schema", "kneelab._validate", "kneelab.contract", "kneelab.model", "kneelab.kernels"),
     ("kneelab.controllers", "kneelab.references", "kneelab.disturbances", "kneelab.sensors"),

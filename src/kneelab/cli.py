@@ -208,7 +208,7 @@ def _cmd_run(args) -> int:
     timing = run.timing()
     summary["timing"] = timing
     with Staged(args.out) as st:
-        st.write("result.csv", run.result.to_csv())
+        st.write("result.csv", run.result.write_csv)
         st.write("metrics.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
         st.write("scenario.toml", scenario_to_toml(sc))
         st.write("events.csv", run.events_csv())

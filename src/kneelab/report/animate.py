@@ -1,11 +1,11 @@
 """``kneelab animate RESULT_DIR --out leg.gif``: the leg as a stick figure, the reference as a ghost.
 
 Reads ``result.csv`` (block by block, keeping only the rows it draws: bounded memory for any
-length of run) and ``scenario.toml`` of a ``kneelab simulate`` folder. Joint positions follow
-the paper's eq. (1): knee = L1 (sin theta1, cos theta1), ankle = knee + L2 (sin theta2, cos theta2),
-with y up for ``gravity = "up"`` and down for ``"down"`` (the hanging leg is drawn hanging). At most
-30 frames per second of motion, and at most ``max_frames`` frames (the motion is then sped up, and
-the title says so).
+length of run) or ``result.npz`` (``--format npz``), and ``scenario.toml``, of a ``kneelab
+simulate`` folder. Joint positions follow the paper's eq. (1): knee = L1 (sin theta1, cos theta1),
+ankle = knee + L2 (sin theta2, cos theta2), with y up for ``gravity = "up"`` and down for
+``"down"`` (the hanging leg is drawn hanging). At most 30 frames per second of motion, and at most
+``max_frames`` frames (the motion is then sped up, and the title says so).
 """
 
 from __future__ import annotations
@@ -120,12 +120,30 @@ def read_frames(csv_path, max_frames: int = 300):
     return ft, {c: picked[:, i] for i, c in enumerate(NEED)}, speed
 
 
+def read_npz_frames(result_dir, max_frames: int = 300):
+    """:func:`read_frames` for a folder written by ``kneelab simulate --format npz``: the same frames
+    and values, from its result.npz (:meth:`kneelab.Result.from_dir`)."""
+    from ..result import Result
+
+    r = Result.from_dir(result_dir, format="npz")
+    t = r.t
+    if len(t) < 2 or not (np.isfinite(t[0]) and np.isfinite(t[-1]) and t[-1] > t[0]):
+        raise ConfigError(f"{Path(result_dir) / 'result.npz'}: its time column does not run forward over two rows "
+                          "or more; give a folder written by 'kneelab simulate'")
+    ft, speed = _frame_times(t[0], t[-1], max_frames)
+    rows = np.minimum(np.searchsorted(t, ft), len(t) - 1)  # the first row at or after each frame time
+    cols = {"t": t, "q1": r.q[:, 0], "q2": r.q[:, 1], "q1_ref": r.q_ref[:, 0], "q2_ref": r.q_ref[:, 1]}
+    return ft, {c: cols[c][rows] for c in NEED}, speed
+
+
 def load_run(result_dir, max_frames: int = 300):
     """``(ft, columns at the frames, speed, L1, L2, gravity, name)`` of a ``kneelab simulate``
-    folder (:func:`read_frames` for ``result.csv``)."""
+    folder (:func:`read_frames` for ``result.csv``, :func:`read_npz_frames` for a folder with
+    ``result.npz`` alone)."""
     d = Path(result_dir)
     csv_path, sc_path = d / "result.csv", d / "scenario.toml"
-    for p in (csv_path, sc_path):
+    npz = not csv_path.is_file() and (d / "result.npz").is_file()  # written with --format npz
+    for p in ((d / "result.npz") if npz else csv_path, sc_path):
         if not p.is_file():
             raise ConfigError(f"{str(d)!r} has no {p.name}: give a folder written by 'kneelab simulate'")
     try:
@@ -134,7 +152,7 @@ def load_run(result_dir, max_frames: int = 300):
         L1, L2, gravity = float(model["L1"]), float(model["L2"]), model["gravity"]
     except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError, UnicodeDecodeError):
         raise ConfigError(f"{sc_path}: not a resolved kneelab scenario (needs [model] L1, L2, gravity)") from None
-    ft, col, speed = read_frames(csv_path, max_frames)
+    ft, col, speed = read_npz_frames(d, max_frames) if npz else read_frames(csv_path, max_frames)
     return ft, col, speed, L1, L2, gravity, sc.get("name", d.name)
 
 
