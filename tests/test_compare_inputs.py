@@ -25,6 +25,12 @@ def test_labels_are_stems_unless_two_files_share_one():
     assert scenario_labels(["walk-free.toml", "../s/walk-fast.toml"]) == ["walk-free", "walk-fast"]
     assert scenario_labels(["x/a.toml", "y/a.toml", "b.toml"]) == ["x/a", "y/a", "b"]
     assert scenario_labels(["p/x/a.toml", "q/x/a.toml"]) == ["p/x/a", "q/x/a"]
+    # y/a and y--a would both be written y--a in a file name (tracking_y--a.png, best-y--a.toml)
+    labels = scenario_labels(["x/a.toml", "y/a.toml", "y--a.toml"])
+    assert labels == ["x/a#0", "y/a#1", "y--a#2"]
+    from kneelab.compare import file_label
+
+    assert len({file_label(lb) for lb in labels}) == 3
 
 
 def _short_copy(folder: Path) -> Path:

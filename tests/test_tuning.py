@@ -504,9 +504,11 @@ def test_a_tampered_json_state_is_refused_in_one_line(tmp_path, edit, match):
     c.close()
     edit(st)
     _set_blobs(db, json.dumps(st))
+    (out / "tuning.lock").unlink()  # a log copied without its lock file: the refusal leaves none either
     with pytest.raises(ConfigError, match=r"state for gwo seed 0 is not a kneelab optimizer state \(.*" + match) as err:
         tune(f, out, optimizers="gwo", budget=20, seeds=1, resume=True)
     assert "\n" not in str(err.value)
+    assert not (out / "tuning.lock").exists()
 
 
 def test_an_old_log_with_pickled_states_is_refused_with_rerun(tmp_path):
@@ -534,6 +536,46 @@ def test_evaluations_that_disagree_with_the_states_are_refused(tmp_path):
     c.close()
     with pytest.raises(ConfigError, match=r"1 evaluation row\(s\) are not"):
         tune(f, out, optimizers="random", budget=20, seeds=1, resume=True)
+
+
+@pytest.mark.parametrize("sql, match", [
+    ("UPDATE evals SET cost = -1e300 WHERE idx = 4", r"evaluation 4 of gwo seed 0 has the lowest cost -1e\+300, but the state's best is"),
+    ("UPDATE evals SET cost = 1e999 WHERE idx = 2", r"evaluation 2 of gwo seed 0 has a cost that is not a finite number"),
+    ("UPDATE evals SET x = ? WHERE idx = 3", r"evaluation 3 of gwo seed 0 has gains \[7\.0, 0\.5, 0\.5, 0\.5\] outside the bounds"),
+    ("UPDATE evals SET generation = 99 WHERE idx = 12", r"evaluation 12 of gwo seed 0 is in generation 99, out of the order 1 \.\. 2"),
+])
+def test_a_forged_evaluation_row_is_refused_on_resume(tmp_path, sql, match):
+    """The log is untrusted: rows that the states do not account for are refused in one line, the
+    log left as it was (the issue's forgeries: a cost of -1e300, inf, gains below the bounds, a
+    generation out of order)."""
+    f = short_bc(tmp_path, duration=0.3)
+    out = tmp_path / "o"
+    tune(f, out, optimizers="gwo", budget=20, seeds=1)
+    with sqlite3.connect(out / "tuning.sqlite") as c:
+        c.execute(sql, (np.array([7.0, 0.5, 0.5, 0.5]).astype("<f8").tobytes(),) if "?" in sql else ())
+    c.close()
+    before = (out / "tuning.sqlite").read_bytes()
+    with pytest.raises(ConfigError, match=match) as err:
+        tune(f, out, optimizers="gwo", budget=20, seeds=1, resume=True)
+    assert "\n" not in str(err.value) and (out / "tuning.sqlite").read_bytes() == before
+
+
+def test_a_forged_best_is_caught_when_its_gains_are_run_again(tmp_path, monkeypatch):
+    """A state and its rows forged together (the best cost lowered in both) pass the row checks;
+    the report's re-run of the best gains then refuses the log."""
+    import kneelab.tuning.tune as T
+
+    f = short_bc(tmp_path, duration=0.3)
+    real = T._check_evals
+    monkeypatch.setattr(T, "_check_evals", lambda *a: None)  # as if the forgery were consistent
+    out = tmp_path / "o"
+    tune(f, out, optimizers="random", budget=10, seeds=1)
+    with sqlite3.connect(out / "tuning.sqlite") as c:
+        c.execute("UPDATE evals SET cost = cost / 2")
+    c.close()
+    with pytest.raises(ConfigError, match=r"costs [\d.e+-]+ by the log but [\d.e+-]+ run again: the log was altered"):
+        tune(f, out, optimizers="random", budget=10, seeds=1, resume=True)
+    assert real is not None
 
 
 @pytest.mark.parametrize("opt", ["bat", "gwo", "de", "cmaes", "random"])

@@ -64,9 +64,17 @@ def scenario_labels(files: list[str]) -> list[str]:
         while n < len(pi) and any(pj[-n:] == pi[-n:] for j, pj in enumerate(parts) if j != i):
             n += 1
         labels.append("/".join(pi[-n:]))
-    if len(set(labels)) != len(labels):  # e.g. "a.toml" and "./a.toml" resolved apart but spelled alike
+    if len(set(labels)) != len(labels) or len({file_label(lb) for lb in labels}) != len(labels):
+        # e.g. "a.toml" and "./a.toml" resolved apart but spelled alike, or x/a.toml and x--a.toml,
+        # whose figures would share a file name: numbered, so that no output overwrites another
         labels = [f"{lb}#{i}" for i, lb in enumerate(labels)]
     return labels
+
+
+def file_label(label: str) -> str:
+    """A scenario label as it appears in a file name (``tracking_<label>.png``, tune's
+    ``best-<label>.toml``): "/" written "--". :func:`scenario_labels` keeps these unique too."""
+    return label.replace("/", "--")
 
 
 def suite_from_dict(d: dict, path, extra_top=()):
@@ -281,7 +289,7 @@ def _figures(results, meta, rows) -> dict:
             from .engine import simulate
 
             runs[clabel] = simulate(figure_scenario(sc), throw=False)
-        files[f"tracking_{slabel.replace('/', '--')}.png"] = figures.to_png(figures.cycle_overlay(runs, slabel))
+        files[f"tracking_{file_label(slabel)}.png"] = figures.to_png(figures.cycle_overlay(runs, slabel))
     return files
 
 

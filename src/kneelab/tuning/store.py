@@ -17,6 +17,7 @@ while a run writes the log: a second ``tune`` into the same folder is refused.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sqlite3
@@ -139,17 +140,36 @@ def read_log(path, dims: int) -> tuple[dict, dict]:
     return states, counts
 
 
+def read_evals(path, dims: int):
+    """Read-only: every evaluation row of the log ``path`` (already checked by :func:`read_log`):
+    {(optimizer, seed): (generations (n,), x (n, dims), costs (n,))}, in index order."""
+    con = sqlite3.connect(_ro_uri(path), uri=True)
+    try:
+        rows = {}
+        for o, s, g, x, c in con.execute("SELECT optimizer, seed, generation, x, cost FROM evals ORDER BY optimizer, seed, idx"):
+            rows.setdefault((o, s), []).append((g, np.frombuffer(x, dtype="<f8"), float(c)))
+    except sqlite3.Error as exc:
+        raise _unreadable(path, exc) from None
+    finally:
+        con.close()
+    return {k: (np.array([r[0] for r in v]), np.array([r[1] for r in v]).reshape(len(v), dims), np.array([r[2] for r in v]))
+            for k, v in rows.items()}
+
+
 class LogLock:
     """``with LogLock(out):`` holds ``out/tuning.lock`` (an exclusive ``flock``) or refuses at once
     with one line: one run at a time writes a folder's log. The OS drops the lock when the process
-    ends, however it ends; the empty lock file stays."""
+    ends, however it ends; the empty lock file stays, unless this run created it and ends in an
+    error (a refused resume leaves the folder as it found it)."""
 
     def __init__(self, out_dir):
         self.path = Path(out_dir) / LOCK_NAME
         self.fd = None
+        self.created = False
 
     def __enter__(self):
         try:
+            self.created = not self.path.exists()
             self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
         except OSError as exc:
             raise ConfigError(f"cannot create the lock {_q(self.path)} ({exc.strerror or exc}); fix the folder's permissions "
@@ -164,8 +184,11 @@ class LogLock:
                                   "wait for it to finish, then --resume, or choose another --out") from None
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, kind, *exc):
         if self.fd is not None:
+            if kind is not None and self.created:
+                with contextlib.suppress(OSError):
+                    self.path.unlink()  # before the close: no other run holds it meanwhile
             os.close(self.fd)  # releases the flock
             self.fd = None
         return False

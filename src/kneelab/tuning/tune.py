@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..schema import _short as _shown
 from .problem import COST_PARTS, Problem, fingerprint_diff, load_problem
-from .store import STORE_NAME, LogLock, Store, bad_state, read_fingerprint, read_log
+from .store import STORE_NAME, LogLock, Store, bad_state, read_evals, read_fingerprint, read_log
 
 ALL = "all"
 MAX_SEEDS = 1000
@@ -158,7 +158,40 @@ def restore(problem: Problem, names, budget, seeds, store_path):
             o, s = key
             raise ConfigError(f"{str(store_path)!r} is not a consistent tuning log ({counts.get(key, 0)} evaluations of "
                               f"{str(o)[:40]} seed {s}, its state says {n}); remove it or choose another --out")
+    _check_evals(problem, opts, gens, store_path)
     return opts, gens
+
+
+def _check_evals(problem, opts, gens, store_path):
+    """The evaluation rows against the problem and the states (the log is untrusted input): gains
+    finite and inside the bounds, costs finite, generations 1 .. the state's in order, and the
+    lowest cost and its gains the state's best. Else one ConfigError naming the first bad row."""
+    space = problem.space
+    lo = np.array([c.low for c in space.coords])
+    hi = np.array([c.high for c in space.coords])
+    slack = 1e-9 * (hi - lo)
+    for (o, s), (g, x, c) in sorted(read_evals(store_path, space.dim).items()):
+        opt = opts[(o, s)]
+
+        def bad(i, what):
+            return ConfigError(f"{str(store_path)!r}: evaluation {i} of {o} seed {s} {what}: the log was not written by this "
+                               "problem's run (or was altered); remove it or choose another --out")
+
+        out = ~np.all(np.isfinite(x) & (x >= lo - slack) & (x <= hi + slack), axis=1)
+        if out.any():
+            i = int(np.argmax(out))
+            raise bad(i, f"has gains {_short(x[i].tolist())} outside the bounds")
+        if not np.all(np.isfinite(c)):
+            raise bad(int(np.argmax(~np.isfinite(c))), "has a cost that is not a finite number")
+        prev = np.concatenate([[1], g[:-1]])
+        order = (g < prev) | (g > prev + 1) | (g > gens[(o, s)])
+        order[0] = g[0] != 1
+        if order.any() or g[-1] != gens[(o, s)]:
+            i = int(np.argmax(order)) if order.any() else len(g) - 1
+            raise bad(i, f"is in generation {int(g[i])}, out of the order 1 .. {gens[(o, s)]}")
+        i = int(np.argmin(c))
+        if c[i] != opt.best_f or not np.array_equal(space.values(opt.best_x[None, :])[0], x[i]):
+            raise bad(i, f"has the lowest cost {c[i]:.6g}, but the state's best is {opt.best_f:.6g}")
 
 
 def _short(v, n=100) -> str:
@@ -314,6 +347,9 @@ def finish(problem: Problem, names, budget, seeds, evals, backend):
     start = space.start()
     V = np.vstack([bx, start])
     train = problem.evaluate(V, backend, "training")
+    if not math.isclose(float(train["cost"][0]), float(bc), rel_tol=1e-9, abs_tol=1e-300):
+        raise ConfigError(f"the log's best evaluation ({bo} seed {bs}) costs {bc:.9g} by the log but {train['cost'][0]:.9g} run "
+                          "again: the log was altered or written by another version; remove it or choose another --out")
     hold = problem.evaluate(V, backend, "holdout") if problem.n_runs("holdout") else None
     head = (f"# kneelab tune: the best gains of {names if len(names) > 1 else names[0]} over {seeds} seed(s), "
             f"budget {budget}; cost {bc:.6g} (start: {train['cost'][1]:.6g})\n")
@@ -349,7 +385,9 @@ def finish(problem: Problem, names, budget, seeds, evals, backend):
 def best_file(label: str) -> str:
     """The file of a training scenario with the tuned gains, for a suite of several:
     ``best-<label>.toml`` (a "/" in the label, from scenarios that share a file stem, as "--")."""
-    return f"best-{label.replace('/', '--')}.toml"
+    from ..compare import file_label
+
+    return f"best-{file_label(label)}.toml"
 
 
 def _clean(v):
