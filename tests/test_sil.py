@@ -219,13 +219,13 @@ class _LateWakeClock(SimClock):
 
 def test_a_rate_whose_wake_up_latency_the_machine_cannot_hold_is_refused():
     """The work alone fits the period; a sleep that wakes 0.7 periods late on every other tick
-    makes every other tick after the first late for the watchdog: refused, naming the cause. 0.3 periods late is not
+    makes every other tick late for the watchdog (the schedule's rule: the first tick too): refused, naming the cause. 0.3 periods late is not
     a missed deadline (the tolerance is 0.5) and passes."""
     from kneelab.errors import ConfigError
     from kneelab.runtime import sil
 
     sc = kneelab.load_scenario(SCEN / "walk-knee-free.toml")
-    with pytest.raises(ConfigError, match=r"cannot hold 500 Hz: in a paced trial of 200 ticks, 99 \(50 %\) started more"):
+    with pytest.raises(ConfigError, match=r"cannot hold 500 Hz: in a paced trial of 200 ticks, 100 \(50 %\) started more than 0.5 periods after their scheduled"):
         sil.preflight(sc, clock=_LateWakeClock(0.7 * sc.control_period))
     assert sil.preflight(sc, clock=_LateWakeClock(0.3 * sc.control_period))["paced_late_share"] == 0.0
 
@@ -247,6 +247,48 @@ def test_missed_deadlines_are_one_count_the_watchdogs():
     assert run.timing()["missed_deadlines"] == 3 == len(misses) == len(run.events)
     assert [round(e.t / sc.control_period) for e in misses] == [99, 199, 299] and {e.action for e in misses} == {"logged"}
     assert run.fault_metrics["false_alarms"] == 0
+
+
+def test_a_loop_that_falls_behind_its_schedule_misses_every_deadline_until_it_catches_up():
+    """Ticks 100-119 each take 1.2 periods of work: after the first the loop runs back to back
+    (the interval between calls is 1.2 periods, below the 1.5 of the interval rule), but every one
+    of them starts later than its schedule by more than 0.5 periods, until the lag is worked off."""
+    sc = kneelab.load_scenario(SCEN / "walk-knee-free.toml").replace(duration=1.0)
+    T = sc.control_period
+
+    class Clock(SimClock):
+        n = 0
+
+        def sleep_until(self, t):
+            if 100 <= self.n < 120:
+                self.now += 1.2 * T  # the work of the tick before
+            self.n += 1
+            super().sleep_until(t)
+
+    run = simulate_sil(kneelab.Experiment(sc, supervisor=TRANSPARENT.replace(deadline_misses=100_000)), clock=Clock())
+    late = np.asarray(run.log.start)
+    behind = int(np.sum(late > 0.5 * T))
+    assert behind >= 15 and run.timing()["missed_deadlines"] == behind
+    assert len([e for e in run.events if e.kind == "deadline-miss"]) == behind
+
+
+@pytest.mark.parametrize("clock", [lambda: float("nan"), lambda: "soon"])
+def test_a_clock_that_cannot_be_read_makes_every_tick_late(clock):
+    from kneelab.runtime import RuntimeController
+
+    sc = kneelab.load_scenario(SCEN / "walk-knee-free.toml")
+    ctl = RuntimeController(sc, clock=clock)
+    for k in range(4):
+        ctl.step(k * sc.control_period, [0.1, 0.1], [0.0, 0.0])
+    assert ctl.missed_deadlines == 4 and ctl.events[-1].kind == "deadline-miss" and ctl.events[-1].action == "safe-mode"
+
+
+def test_a_clock_that_is_not_a_function_is_refused():
+    from kneelab.errors import ConfigError
+    from kneelab.runtime import RuntimeController
+
+    with pytest.raises(ConfigError, match=r"clock = 'x' must be a function giving the time in seconds"):
+        RuntimeController(kneelab.load_scenario(SCEN / "walk-knee-free.toml"), clock="x")
 
 
 def test_a_replay_on_the_samples_timestamps_sees_no_deadline_miss():

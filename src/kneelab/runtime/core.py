@@ -8,9 +8,12 @@ The controller is the simulator's compiled kernel, with its reference and nomina
 state (an adaptive estimate, an integrator) lives in the object; ``reset()`` restores it and
 clears the supervisor's latch. ``step`` also takes ``q_redundant`` (a second measurement of the
 joints, NaN where absent) for the drift check. The watchdog compares the time between calls with
-the control period (a tick that overruns makes the next call late): a call more than
-``(1 + deadline_tolerance)`` control periods after the one before is late, and
-``missed_deadlines`` counts those ticks (the one count ``kneelab run`` prints and writes). The
+the control period (a tick that overruns makes the next call late): a tick that starts more than
+``deadline_tolerance`` control periods after it was due is late, where it was due one period after
+the call before, or, when the loop gives its schedule (``step(..., due=...)``, as ``kneelab run``
+does), at its scheduled time, so that a loop that has fallen behind is late on every tick although
+its calls come back to back. ``missed_deadlines`` counts those ticks (the one count ``kneelab run``
+prints and writes); a clock that cannot be read (not a finite number) makes the tick late. The
 clock is injected (``clock``, default ``time.monotonic``): the same object runs against a
 simulated clock in tests. ``clock=None`` reads the samples' own timestamps ``t`` as the clock:
 use it to replay logged data through ``step`` faster than real time, where a wall clock would
@@ -161,6 +164,7 @@ class RuntimeController:
     def tolerance(self, v) -> None:
         self._tolerance = _check_tolerance(v)
         self._late_after = self.period * (1.0 + self._tolerance)
+        self._late_by = self.period * self._tolerance
 
     def _warm(self):
         from numba.core.errors import NumbaError
@@ -220,9 +224,44 @@ class RuntimeController:
                               "not go backwards (a stale sample repeats its time; reset() starts again)")
         return t
 
-    def step(self, t, q, qd, q_redundant=None, *, late: bool | None = None, event_time: float | None = None) -> np.ndarray:
+    @property
+    def clock(self):
+        """The watchdog's clock: a callable giving seconds, or None (the samples' timestamps)."""
+        return self._clock
+
+    @clock.setter
+    def clock(self, c) -> None:
+        if c is not None and not callable(c):
+            raise ConfigError(f"clock = {_short(c, 40)} must be a function giving the time in seconds (such as "
+                              "time.monotonic), or None to read the samples' timestamps")
+        self._clock = c
+
+    def _now(self, t):
+        """The clock's reading, or ``t`` with clock=None; None if the reading is not a finite number."""
+        if self._clock is None:
+            return t
+        try:
+            now = float(self._clock())
+        except (TypeError, ValueError, OverflowError):
+            return None
+        return now if math.isfinite(now) else None
+
+    def _late(self, now, due) -> bool:
+        """The watchdog's one rule: late when the tick starts more than ``deadline_tolerance``
+        periods after it was due (``due``: the loop's schedule; default the call before plus one
+        period). A clock that cannot be read (None) is late: the watchdog cannot vouch for the tick."""
+        if now is None:
+            return True
+        if due is None:
+            return self._last_call is not None and now - self._last_call > self._late_after
+        return now - float(due) > self._late_by
+
+    def step(self, t, q, qd, q_redundant=None, *, late: bool | None = None, event_time: float | None = None,
+             due: float | None = None) -> np.ndarray:
         """One tick at sample time ``t`` [s]: the supervised torque (2,) [N m] (the thigh's is 0
         for a knee-only leg). ``late`` overrides the watchdog's own timing (fault injection);
+        ``due`` is the clock time the tick was due by the loop's schedule (a loop that keeps one
+        gives it, so that a loop falling behind is late although its calls come back to back);
         ``event_time`` is the time an event of this tick is logged at (default ``t``; a loop gives
         its tick's time, which a stale sample's timestamp is not).
 
@@ -231,7 +270,6 @@ class RuntimeController:
         knee]. Anything else is a ConfigError naming the value. A non-finite reading is not an
         input error: it is a sensor fault, which the supervisor handles. A controller that raises
         is a fault (``controller-error``, the safe mode), never a crash."""
-        now = self.clock() if self.clock is not None else None
         # the checks, fast for the usual case (floats, lists, tuples or float arrays of 2)
         if type(t) is not float or not self._last_t <= t < math.inf:
             t = self._time(t)
@@ -248,10 +286,9 @@ class RuntimeController:
             a1 = a2 = math.nan
         else:
             a1, a2 = _pair(q_redundant, "q_redundant")
-        if now is None:  # simulated time: the sample's timestamp
-            now = t
+        now = self._now(t)
         if late is None:
-            late = self._last_call is not None and now - self._last_call > self._late_after
+            late = self._late(now, due)
         if late:
             self.missed_deadlines += 1
         self._last_call = now
@@ -267,16 +304,17 @@ class RuntimeController:
                                      ACTIONS[action]))
         return np.array((out[0], out[1]))
 
-    def step_error(self, t, q, qd, late: bool = False) -> np.ndarray:
+    def step_error(self, t, q, qd, late: bool = False, due: float | None = None) -> np.ndarray:
         """A tick whose controller failed (fault injection): the supervisor alone (its inputs
         checked as :meth:`step`'s)."""
-        now = self.clock() if self.clock is not None else None
         t = self._time(t)
         q1, q2 = _pair(q, "q")
         v1, v2 = _pair(qd, "qd")
+        now = self._now(t)
+        late = bool(late) or (due is not None and self._late(now, due))
         if late:
             self.missed_deadlines += 1
-        self._last_call = t if now is None else now
+        self._last_call = now
         self._last_t = t
         out = self._out
         kind, joint, value, action = self._tick_error(self._sp, self._st, t, q1, q2, v1, v2, 1 if late else 0, out)

@@ -197,9 +197,9 @@ def _ticks(ctl, leg, n, period, clock, inj, log, progress):
         t, q, qd, qa = leg.read()
         ts, qm, qdm, qam, late, error = inj.apply(t, q, qd, qa)
         if error:
-            tau = ctl.step_error(ts, qm, qdm, late=bool(late))
+            tau = ctl.step_error(ts, qm, qdm, late=bool(late), due=deadline)
         else:
-            tau = ctl.step(ts, qm, qdm, qam, late=True if late else None, event_time=t)
+            tau = ctl.step(ts, qm, qdm, qam, late=True if late else None, event_time=t, due=deadline)
         ctrl = ctl.last_controller_torque
         leg.command(tau)
         WORK[i] = clock() - start
@@ -319,9 +319,9 @@ class SilRun:
 
     def timing(self) -> dict:
         """Loop-period jitter (how late each tick started) p50/p99/max [s], missed deadlines (the
-        ticks the supervisor's watchdog called late, by its one threshold: more than ``(1 +
-        deadline_tolerance)`` periods after the tick before; each is a ``deadline-miss`` event in
-        ``events``, unless another event took that tick's place), and the loop's CPU share (its
+        ticks the supervisor's watchdog called late, by its one threshold: started more than
+        ``deadline_tolerance`` periods after their scheduled time; each is a ``deadline-miss`` event in
+        ``events``, unless another event took that tick's place or the safe mode had latched on missed deadlines), and the loop's CPU share (its
         work over the wall time)."""
         late = np.asarray(self.log.start)
         work = np.asarray(self.log.work)
@@ -471,7 +471,7 @@ def preflight(scenario, supervisor=None, clock=None) -> dict:
         for i in range(m):
             clock.sleep_until(t0 + i * period)
             t, q, qd, qa = leg.read()
-            leg.command(ctl.step(t, q, qd, qa))
+            leg.command(ctl.step(t, q, qd, qa, due=t0 + i * period))
             if not leg.advance():
                 leg.reset()
     finally:
@@ -481,7 +481,7 @@ def preflight(scenario, supervisor=None, clock=None) -> dict:
     if late > PREFLIGHT_LATE_SHARE * m:
         raise ConfigError(
             f"this machine cannot hold {1 / period:g} Hz: in a paced trial of {m} ticks, {late} "
-            f"({100 * late / m:.0f} %) started more than {1 + ctl.tolerance:g} periods after the tick before "
+            f"({100 * late / m:.0f} %) started more than {ctl.tolerance:g} periods after their scheduled time "
             f"(the sleep's wake-up latency and the scheduler's stalls, not the tick's work); lower --rate"
         )
     return {"tick_p99_s": p99, "tick_p50_s": float(np.median(real)), "paced_late_share": late / m}
