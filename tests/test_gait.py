@@ -269,3 +269,16 @@ def test_a_symlink_loop_is_one_line(tmp_path, capsys):
     code = main(["simulate", str(sc), "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "Traceback" not in err and "loop.csv" in err, err
+
+
+def test_a_csv_cycle_saved_with_a_byte_order_mark_reads_as_without(tmp_path):
+    """Excel's "CSV UTF-8" starts the file with a BOM: the header's first column is still 'percent'."""
+    from kneelab.references.gait import read_cycle_csv
+
+    pct = np.linspace(0.0, 100.0, 51)
+    body = "percent,hip_deg,knee_deg\n" + "".join(f"{p:g},{20 * np.cos(p / 16):.6f},{30 + 25 * np.sin(p / 16):.6f}\n" for p in pct)
+    (tmp_path / "plain.csv").write_text(body, encoding="utf-8")
+    (tmp_path / "bom.csv").write_text(body, encoding="utf-8-sig")
+    assert (tmp_path / "bom.csv").read_bytes()[:3] == b"\xef\xbb\xbf"
+    a, b = read_cycle_csv(tmp_path / "plain.csv"), read_cycle_csv(tmp_path / "bom.csv")
+    assert np.array_equal(a.percent, b.percent) and np.array_equal(a.theta, b.theta)

@@ -218,7 +218,7 @@ def read_cycle_csv(path) -> Cycle:
     if not exists:
         raise ConfigError(f"reference.path = {where[:120]!r} is not a readable file; give a CSV file with columns percent, hip_deg, knee_deg")
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark (Excel's "CSV UTF-8") is allowed
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{where}: cannot be read as UTF-8 text ({exc})") from None
     c = _read_columns(text, where, wanted=("percent", "hip_deg", "knee_deg"))
