@@ -4,8 +4,11 @@ import numpy as np
 import pytest
 
 import kneelab
+from kneelab import ConfigError, stability
 from kneelab.cli import main
 from kneelab.stability import max_stable_factor
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -75,3 +78,27 @@ def test_cli_refuses_a_repeated_rate(tmp_path, capsys):
     p.write_text("[controller]\ntype = 'adaptive-backstepping'\ngamma = [1, 1]\n[simulation]\nduration = 1.0\n")
     assert main(["stability-map", str(p), "--rates", "1000,1000", "--out", str(tmp_path / "o")]) == 2
     assert "given twice" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda sc: stability.max_stable_factor(sc, "200"), r"rate '200' is not a number"),
+    (lambda sc: stability.max_stable_factor(sc, 0), r"rate 0 Hz must be above 0"),
+    (lambda sc: stability.bracket(sc, -5), r"rate -5 Hz must be above 0"),
+    (lambda sc: stability.bracket(sc, 200, precision="x"), r"precision = 'x' must be a number"),
+    (lambda sc: stability.stability_map("file.toml", [200]), r"takes a kneelab Scenario, got str \(a file: kneelab.load_scenario"),
+])
+def test_the_python_entry_points_refuse_bad_arguments_in_one_line(call, match):
+    sc = kneelab.scenarios.paper("abc", form="vector").replace(duration=0.3)
+    with pytest.raises(ConfigError, match=match):
+        call(sc)
+
+
+def test_compare_and_tune_refuse_an_output_folder_that_is_not_a_path():
+    from kneelab.compare import compare
+    from kneelab.tuning.tune import tune
+
+    for call in (lambda: compare(ROOT / "examples/suites/paper.toml", 3), lambda: tune(ROOT / "examples/tuning/paper-bc.toml", 3)):
+        with pytest.raises(ConfigError, match=r"the output folder must be a path \(str or pathlib.Path\), got int '3'"):
+            call()
+    with pytest.raises(ConfigError, match=r"optimizers = '3' must be a name"):
+        tune(ROOT / "examples/tuning/paper-bc.toml", "/nonexistent-kneelab-out", 3, 8, 1)

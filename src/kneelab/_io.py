@@ -90,6 +90,9 @@ def _name_max(folder: Path) -> int:
 def check_out_dir(out_dir) -> Path:
     """The output folder as a Path, checked before any work is done: refused (ConfigError) if empty,
     an existing non-folder, a dangling symlink, below a file, too long a name, or not writable."""
+    if out_dir is not None and not isinstance(out_dir, (str, os.PathLike)):
+        raise ConfigError(f"the output folder must be a path (str or pathlib.Path), got {type(out_dir).__name__} "
+                          f"{str(out_dir)[:40]!r}; give the path of a folder, e.g. 'results'")
     if out_dir is None or str(out_dir).strip() == "":
         raise ConfigError("--out is empty; give the path of an output folder, e.g. --out results")
     out = Path(out_dir)

@@ -50,10 +50,26 @@ def max_stable_factor(sc, rate, precision=0.01):
     return bracket(sc, rate, precision)[0]
 
 
+def _check_args(sc, rate, precision):
+    """The scenario, one rate [Hz] and the precision of :func:`bracket`, checked: ConfigError."""
+    from .scenario import Scenario
+
+    sc = getattr(sc, "scenario", sc)  # an Experiment's run (its wrappers are refused by the CLI)
+    if not isinstance(sc, Scenario):
+        hint = " (a file: kneelab.load_scenario(path))" if isinstance(sc, (str, bytes)) or hasattr(sc, "__fspath__") else ""
+        raise ConfigError(f"the stability map takes a kneelab Scenario, got {type(sc).__name__}{hint}")
+    (rate,) = check_rates([rate])
+    if isinstance(precision, bool) or not isinstance(precision, (int, float, np.integer, np.floating)) \
+            or not 1e-6 <= float(precision) <= 1.0:
+        raise ConfigError(f"precision = {str(precision)[:40]!r} must be a number from 1e-6 to 1 (the bracket's relative width)")
+    return sc, rate, float(precision)
+
+
 def bracket(sc, rate, precision=0.01) -> tuple[float, float]:
     """``(lo, hi)``: a factor on ``gamma`` whose run is stable and one within ``1 + precision``
     above it whose run diverges, at ``rate`` Hz (``(inf, inf)`` if the whole grid is stable,
     ``(0, GRID[0])`` if none is)."""
+    sc, rate, precision = _check_args(sc, rate, precision)
     ctrl = sc.controller
     if "gamma" not in {f for f in type(ctrl).layout()}:
         raise ConfigError(f"controller {ctrl.type_name!r} has no adaptation gain 'gamma'; the stability map is for adaptive controllers")
@@ -106,7 +122,9 @@ def check_rates(rates) -> list[float]:
 
 def stability_map(sc, rates) -> list[tuple[float, float]]:
     """``[(rate [Hz], the largest stable factor on gamma)]`` per rate (:func:`max_stable_factor`)."""
-    return [(r, max_stable_factor(sc, r)) for r in check_rates(rates)]
+    rates = check_rates(rates)
+    _check_args(sc, rates[0], 0.01)
+    return [(r, max_stable_factor(sc, r)) for r in rates]
 
 
 def plot(rows, title):

@@ -35,8 +35,11 @@ def optimizer_names(spec) -> list[str]:
 
     if isinstance(spec, str):
         names = [s.strip() for s in spec.split(",") if s.strip()]
-    else:
+    elif isinstance(spec, (list, tuple)):
         names = list(spec)
+    else:
+        raise ConfigError(f"optimizers = {str(spec)[:40]!r} must be a name, a comma-separated string or a list of names; "
+                          f"use one of {', '.join(OPTIMIZERS)} or all")
     if names == [ALL]:
         return list(OPTIMIZERS)
     if not names:
