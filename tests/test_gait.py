@@ -206,12 +206,12 @@ def test_walking_with_backstepping_tracks_the_gait(actuated, gravity):
 
 @pytest.mark.parametrize("dataset,speed", [("schwartz2008", "free"), ("schwartz2008", "very-fast"), ("gaitanalysistoolkit", "free")])
 def test_gait_moment_is_the_datas_knee_moment_in_stance_and_zero_in_swing(dataset, speed):
-    from kneelab.references.gait import _metadata, dataset_cycle
+    from kneelab.references.gait import dataset_metadata, dataset_cycle
 
     d = kneelab.disturbances.GaitMoment(body_mass=80.0, dataset=dataset, speed=speed)
     c = dataset_cycle(dataset, speed)
     key = f"schwartz2008_{speed}" if dataset == "schwartz2008" else "gaitanalysistoolkit_trial"
-    stance = np.mean(_metadata()["files"][key]["stance_percent"])
+    stance = np.mean(dataset_metadata()["files"][key]["stance_percent"])
     T = d.period
     for k in (0, 3, 7, 11):  # at the data's own samples in stance: exactly -mass * moment (flexor positive)
         for cycle in (0, 2):

@@ -19,7 +19,7 @@ KNOWN: dict = {}  #: none left: the last two were removed by kneelab.keydocs and
 #: the layers of docs/architecture.md, bottom up: a module imports only from its own line or those
 #: above it (a package's modules are placed by prefix; the longest prefix wins)
 LAYERS = [
-    ("kneelab.errors", "kneelab.layout", "kneelab.cliutil", "kneelab.seeds", "kneelab.csvtext", "kneelab.model._kernels",
+    ("kneelab.errors", "kneelab.layout", "kneelab.cliutil", "kneelab.seeds", "kneelab.csvtext", "kneelab.text", "kneelab.model._kernels",
      "kneelab.engine.rng", "kneelab._io", "kneelab.report.figures"),
     ("kneelab.schema", "kneelab._validate", "kneelab.contract", "kneelab.model", "kneelab.kernels"),
     ("kneelab.controllers", "kneelab.references", "kneelab.disturbances", "kneelab.sensors"),
@@ -146,3 +146,44 @@ def test_no_module_imports_from_a_layer_above_its_own():
 def test_the_layer_check_sees_an_upward_import():
     assert layer_of("kneelab.scenario") < layer_of("kneelab.runtime.core") < layer_of("kneelab.runtime")
     assert layer_of("kneelab.engine.template") == layer_of("kneelab.engine") and layer_of("kneelab.engine.rng") == 0
+
+
+#: private names another module still imports, with what removes each
+PRIVATE_KNOWN = {
+    ("kneelab.runtime.sil", "kneelab.engine", "_engine"): "the tick-by-tick leg builds its engine module: a public builder",
+    ("kneelab.runtime.sil", "kneelab.engine", "_packed"): "and its packed vectors: the same builder",
+    ("kneelab.engine", "kneelab.model.params", "_FIELDS_DOC"): "the plant keys' documentation: a public name in model.params",
+}
+
+
+def private_imports() -> set:
+    """(importer, module, name) for every ``from kneelab.x import _name`` of another module's
+    private name (a leading underscore, not a dunder), in src/kneelab."""
+    mods = _modules()
+    out = set()
+    for mod, path in mods.items():
+        is_pkg = path.name == "__init__.py"
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.ImportFrom):
+                continue
+            if node.level:
+                base = mod.split(".") if is_pkg else mod.split(".")[:-1]
+                base = base[: len(base) - (node.level - 1)]
+                src = ".".join(base + ([node.module] if node.module else []))
+            else:
+                src = node.module or ""
+            if not src.startswith("kneelab"):
+                continue
+            for a in node.names:
+                if a.name.startswith("_") and not a.name.startswith("__") and f"{src}.{a.name}" not in mods:
+                    if src != mod and not mod.startswith(src + ".") and not src.startswith(mod + "."):
+                        out.add((mod, src, a.name))
+    return out
+
+
+def test_no_module_imports_another_modules_private_name():
+    found = private_imports()
+    new = found - set(PRIVATE_KNOWN)
+    assert not new, f"private names imported across modules (make them public where shared): {sorted(new)}"
+    gone = set(PRIVATE_KNOWN) - found
+    assert not gone, f"strike these off PRIVATE_KNOWN: {sorted(gone)}"

@@ -56,6 +56,7 @@ __all__ = [
     "controllers",
     "disturbances",
     "experiment_from_dict",
+    "keydocs",
     "load_experiment",
     "load_scenario",
     "metrics",
@@ -66,6 +67,7 @@ __all__ = [
     "scenario_to_toml",
     "scenarios",
     "schema",
+    "seeds",
     "simulate",
     "simulate_batch",
 ]

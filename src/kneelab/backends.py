@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import ConfigError
-from .schema import _short
+from .text import brief
 
 BACKENDS = ("local", "dask")
 CHUNK = 64  #: runs per dask task
@@ -167,10 +167,10 @@ class Backend:
         if scheduler is not None and kind != "dask":
             raise ConfigError("--scheduler needs --backend dask")
         if scheduler is not None and (not isinstance(scheduler, str) or not SCHEDULER_ADDRESS.fullmatch(scheduler)):
-            raise ConfigError(f"--scheduler {_short(scheduler, 60)} is not a dask scheduler address; write it as "
+            raise ConfigError(f"--scheduler {brief(scheduler, 60)} is not a dask scheduler address; write it as "
                               "tcp://HOST:PORT (e.g. tcp://127.0.0.1:8786)")
         if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or not 1 <= workers <= 1024:
-            raise ConfigError(f"workers = {_short(workers, 40)} must be a whole number from 1 to 1024")
+            raise ConfigError(f"workers = {brief(workers, 40)} must be a whole number from 1 to 1024")
         self.kind, self.scheduler, self.workers = kind, scheduler, workers
         self._client = self._cluster = None
 

@@ -15,7 +15,8 @@ import numpy as np
 
 from .contract import compile_kernel, engine_error  # noqa: F401  (kneelab.check.compile_kernel, as before)
 from .errors import ConfigError, SimulationError
-from .schema import (KERNEL_SIGNATURES, KINDS, REGISTRY, _label, check_class, from_table, spec_fields, to_table)
+from .schema import KERNEL_SIGNATURES, KINDS, REGISTRY, check_class, from_table, spec_fields, to_table
+from .text import class_label
 
 
 def _fail(name, what):
@@ -72,11 +73,11 @@ def check_controller(controller, scenario=None, duration: float = 0.5) -> list[s
 
     from ._validate import scalar
     from .scenario import Scenario
-    from .schema import _short
+    from .text import brief
 
     if scenario is not None and not isinstance(scenario, Scenario):
         hint = " (a file: kneelab.load_scenario(path); a built-in: kneelab.scenarios.get(name))" if isinstance(scenario, str) else ""
-        _fail(name, f"scenario = {_short(scenario, 40)} is not a kneelab.Scenario{hint}; pass a Scenario or None (the paper's)")
+        _fail(name, f"scenario = {brief(scenario, 40)} is not a kneelab.Scenario{hint}; pass a Scenario or None (the paper's)")
     try:
         duration = scalar(duration, "duration", positive=True, high=1e4)
     except ConfigError as exc:
@@ -175,11 +176,11 @@ def _kind_of_class(cls):
 def _scenario_arg(name, scenario, duration, where="check_component"):
     from ._validate import scalar
     from .scenario import Scenario
-    from .schema import _short
+    from .text import brief
 
     if scenario is not None and not isinstance(scenario, Scenario):
         hint = " (a file: kneelab.load_scenario(path); a built-in: kneelab.scenarios.get(name))" if isinstance(scenario, str) else ""
-        raise ConfigError(f"{where}({name}): scenario = {_short(scenario, 40)} is not a kneelab.Scenario{hint}; "
+        raise ConfigError(f"{where}({name}): scenario = {brief(scenario, 40)} is not a kneelab.Scenario{hint}; "
                           "pass a Scenario or None (the paper's)")
     try:
         return scalar(duration, "duration", positive=True, high=1e4)
@@ -206,7 +207,7 @@ def check_component(component, scenario=None, duration: float = 0.2) -> list[str
     interpreted engine). Raises :class:`ConfigError` naming the first failure; returns the passed ones.
     """
     cls = component if isinstance(component, type) else type(component)
-    name = _label(cls)
+    name = class_label(cls)
     kind = _kind_of_class(cls)
     if kind is None:
         bases = ", ".join(KERNEL_SIGNATURES[k].base_public for k in KERNEL_SIGNATURES)

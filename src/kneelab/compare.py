@@ -30,7 +30,8 @@ from .config import load_experiment
 from .experiment import refuse_wrappers
 from .errors import ConfigError
 from .model._kernels import PLANT_KEYS
-from .schema import _kind_of, _safe, from_table
+from .schema import from_table
+from .text import kind_of, printable_key
 from .seeds import child_seeds
 from .uncertainty import Uncertainty
 
@@ -83,13 +84,13 @@ def suite_from_dict(d: dict, path, extra_top=()):
     where = str(path)
     for k in d:
         if k not in SUITE_TOP and k not in extra_top:
-            raise ConfigError(f"{where}: unknown key {_safe(k)}; a suite has [suite], [[controller]] and [uncertainty]")
+            raise ConfigError(f"{where}: unknown key {printable_key(k)}; a suite has [suite], [[controller]] and [uncertainty]")
     s = d.get("suite")
     if not isinstance(s, dict):
         raise ConfigError(f"{where}: [suite] is missing or not a table; give name, scenarios and seeds")
     for k in s:
         if k not in SUITE_KEYS:
-            raise ConfigError(f"{where}: unknown key suite.{_safe(k)}; allowed keys: {', '.join(SUITE_KEYS)}")
+            raise ConfigError(f"{where}: unknown key suite.{printable_key(k)}; allowed keys: {', '.join(SUITE_KEYS)}")
     name = s.get("name", path.stem)
     if not isinstance(name, str):
         raise ConfigError(f"{where}: suite.name = {name!r} must be a string")
@@ -119,11 +120,11 @@ def suite_from_dict(d: dict, path, extra_top=()):
     if isinstance(ctrl_t, dict):
         ctrl_t = [ctrl_t]
     if not isinstance(ctrl_t, list) or not ctrl_t:
-        raise ConfigError(f"{where}: give at least one [[controller]] table, got {_kind_of(ctrl_t)}")
+        raise ConfigError(f"{where}: give at least one [[controller]] table, got {kind_of(ctrl_t)}")
     controllers, labels = [], set()
     for i, t in enumerate(ctrl_t):
         if not isinstance(t, dict):
-            raise ConfigError(f"{where}: controller[{i}] must be a table, got {_kind_of(t)}")
+            raise ConfigError(f"{where}: controller[{i}] must be a table, got {kind_of(t)}")
         t = dict(t)
         label = t.pop("label", t.get("type"))
         if not isinstance(label, str):

@@ -16,7 +16,8 @@ import tomli_w
 from .errors import ConfigError
 from .model import ACTUATION, GRAVITY_CONVENTIONS, LegParams, TwoLinkLeg
 from .scenario import Scenario
-from .schema import _kind_of, _safe, _short, from_table, spec_fields, to_table
+from .schema import from_table, spec_fields, to_table
+from .text import brief, kind_of, printable_key
 from .sensors import Sensors
 
 TOP_KEYS = ("name", "description", "model", "plant", "controller", "reference", "disturbance", "sensors", "simulation",
@@ -30,7 +31,7 @@ PRESETS = {"paper": LegParams.paper}
 
 def _table(d, where: str) -> dict:
     if not isinstance(d, dict):
-        raise ConfigError(f"[{where}] must be a table, got {_kind_of(d)}")
+        raise ConfigError(f"[{where}] must be a table, got {kind_of(d)}")
     return d
 
 
@@ -38,7 +39,7 @@ def _check_keys(table: dict, allowed, where: str):
     _table(table, where)
     for key in table:
         if key not in allowed:
-            raise ConfigError(f"unknown key {where}.{_safe(key)}; allowed keys: {', '.join(sorted(allowed))}")
+            raise ConfigError(f"unknown key {where}.{printable_key(key)}; allowed keys: {', '.join(sorted(allowed))}")
 
 
 def _params(base: LegParams, overrides: dict, where: str) -> LegParams:
@@ -132,7 +133,7 @@ def experiment_from_dict(d: dict, name: str = "scenario", base_dir=None):
     if isinstance(dist_t, dict):
         dist_t = [dist_t]
     if not isinstance(dist_t, list):
-        raise ConfigError(f"disturbance must be written as [[disturbance]] tables, got {_kind_of(dist_t)}")
+        raise ConfigError(f"disturbance must be written as [[disturbance]] tables, got {kind_of(dist_t)}")
     dists = tuple(from_table("disturbance", t, f"disturbance[{i}]") for i, t in enumerate(dist_t))
 
     sensors = from_table("sensors", _table(d.get("sensors", {}), "sensors"), "sensors", default_type="sensors")
@@ -210,7 +211,7 @@ def read_toml(path, reader: str, what: str = "scenario file", fix: str = "give t
     the kind of file, ``fix`` what to give instead; ``empty`` (if given) is the message for a file
     without keys."""
     if isinstance(path, bytes) or not isinstance(path, (str, Path)):
-        raise ConfigError(f"{reader} takes a file path (str or pathlib.Path), got {_kind_of(path)} {_short(path, 40)}")
+        raise ConfigError(f"{reader} takes a file path (str or pathlib.Path), got {kind_of(path)} {brief(path, 40)}")
     shown = _show_path(path)
     if str(path) == "":
         raise ConfigError(f"{reader}: the path is empty; {fix}")
@@ -231,16 +232,16 @@ def read_toml(path, reader: str, what: str = "scenario file", fix: str = "give t
     try:
         size = path.stat().st_size
         if size > MAX_FILE_BYTES:
-            raise ConfigError(f"{_safe(shown)}: {size} bytes is not a {what} (at most {MAX_FILE_BYTES} bytes)")
+            raise ConfigError(f"{printable_key(shown)}: {size} bytes is not a {what} (at most {MAX_FILE_BYTES} bytes)")
         text = path.read_bytes().decode("utf-8-sig")  # a UTF-8 byte-order mark (Windows editors) is allowed
     except UnicodeDecodeError as exc:
         raw = path.read_bytes()
         line = raw.count(b"\n", 0, exc.start) + 1
-        raise ConfigError(f"{_safe(shown)}: not a UTF-8 text file (line {line} has the byte 0x{raw[exc.start]:02x}, which is not UTF-8); "
+        raise ConfigError(f"{printable_key(shown)}: not a UTF-8 text file (line {line} has the byte 0x{raw[exc.start]:02x}, which is not UTF-8); "
                           "save it as UTF-8") from None
     except OSError as exc:
-        raise ConfigError(f"{_safe(shown)}: cannot be read: {exc.strerror or exc}") from None
-    shown = _safe(shown)  # the file's name heads every message below: control characters escaped
+        raise ConfigError(f"{printable_key(shown)}: cannot be read: {exc.strerror or exc}") from None
+    shown = printable_key(shown)  # the file's name heads every message below: control characters escaped
     try:
         d = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -266,13 +267,13 @@ def _toml_message(msg: str, text: str) -> str:
     t = re.search(r"Cannot declare \((.*?)\) twice", msg)
     if m and t:
         name = ".".join(part.strip().strip("'\"") for part in t.group(1).split(",") if part.strip())
-        return f"malformed TOML: line {m.group(1)}: table [{_safe(name)}] is given twice (a key or table may appear once)"
+        return f"malformed TOML: line {m.group(1)}: table [{printable_key(name)}] is given twice (a key or table may appear once)"
     if m and "overwrite" in msg.lower():
         lines = text.splitlines()
         n = int(m.group(1))
         line = lines[n - 1] if 0 < n <= len(lines) else ""
         key = line.split("=", 1)[0].strip() if "=" in line else line.strip()
-        return f"malformed TOML: line {n}: {_safe(key)} is given twice (a key or table may appear once)"
+        return f"malformed TOML: line {n}: {printable_key(key)} is given twice (a key or table may appear once)"
     return f"malformed TOML: {msg}"
 
 
@@ -281,7 +282,7 @@ def _need_scenario(sc, where: str):
 
     if not isinstance(sc, (Scenario, Experiment)):
         hint = " (read a file with kneelab.load_scenario first)" if isinstance(sc, (str, Path)) else ""
-        raise ConfigError(f"{where} takes a kneelab.Scenario, got {type(sc).__name__} {_short(sc, 40)}{hint}; "
+        raise ConfigError(f"{where} takes a kneelab.Scenario, got {type(sc).__name__} {brief(sc, 40)}{hint}; "
                           "build one with kneelab.Scenario(...) or kneelab.scenarios.get('paper-bc')")
 
 
@@ -334,14 +335,14 @@ def scenario_to_toml(sc) -> str:
     one that simulates the same, bit for bit (every default explicit). ``[model]`` is the controller's nominal model, ``[plant]``
     the simulated leg when it differs."""
     _need_scenario(sc, "scenario_to_toml")
-    return tomli_w.dumps(_plain(scenario_to_dict(sc)))
+    return tomli_w.dumps(to_plain(scenario_to_dict(sc)))
 
 
-def _plain(v):
+def to_plain(v):
     if isinstance(v, dict):
-        return {k: _plain(x) for k, x in v.items()}
+        return {k: to_plain(x) for k, x in v.items()}
     if isinstance(v, (list, tuple, np.ndarray)):
-        return [_plain(x) for x in v]
+        return [to_plain(x) for x in v]
     if isinstance(v, np.floating):
         return float(v)
     if isinstance(v, np.integer):

@@ -6,7 +6,8 @@ into one sentence naming the component. Below the engine (which calls :func:`eng
 from __future__ import annotations
 
 from .errors import ConfigError
-from .schema import KERNEL_SIGNATURES, _label, check_kernel, kernel_of, numba_first_line, typing_error
+from .schema import KERNEL_SIGNATURES, check_kernel, kernel_of, numba_first_line, typing_error
+from .text import class_label
 
 
 def own_kernel(kernel) -> bool:
@@ -24,7 +25,7 @@ def compile_kernel(cls) -> str:
     from numba import types as nt
 
     sig = KERNEL_SIGNATURES[cls.kind]
-    name = _label(cls)
+    name = class_label(cls)
     kernel = kernel_of(cls)
     check_kernel(cls, kernel, sig.kind)
     argtypes = sig.numba_types()
@@ -72,6 +73,6 @@ def engine_error(sc, exc):
             compile_kernel(cls)
         except ConfigError as err:
             return err
-    names = ", ".join(sorted({_label(type(c)) for c in comps if not own_kernel(type(c).kernel)})) or "kneelab's own"
+    names = ", ".join(sorted({class_label(type(c)) for c in comps if not own_kernel(type(c).kernel)})) or "kneelab's own"
     return ConfigError(f"the engine of {sc.name!r} does not compile with the kernels of {names}: {numba_first_line(exc)}; "
                        "run kneelab.check_component on each of your components")

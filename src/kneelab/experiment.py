@@ -24,7 +24,8 @@ from dataclasses import dataclass
 
 from .errors import ConfigError
 from .scenario import Scenario, tuple_of
-from .schema import ArgumentError, CheckedCall, _short, closest
+from .schema import ArgumentError, CheckedCall, closest
+from .text import brief
 from .uncertainty import Uncertainty
 
 #: the tables of a scenario file that wrap its run, and what runs each
@@ -99,7 +100,7 @@ class Experiment(metaclass=CheckedCall):
         unknown = sorted(set(changes) - _SCENARIO_FIELDS)
         if unknown:
             names = _SCENARIO_FIELDS | {"scenario", "uncertainty", "supervisor", "faults"}
-            raise ArgumentError(f"Experiment has no field {_short(unknown[0], 40)}{closest(unknown[0], names)}; "
+            raise ArgumentError(f"Experiment has no field {brief(unknown[0], 40)}{closest(unknown[0], names)}; "
                                 f"fields: {', '.join(sorted(names))}")
         sc = own.pop("scenario", self.scenario)
         if changes:

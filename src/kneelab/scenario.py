@@ -12,7 +12,8 @@ from .errors import ConfigError
 from .model import TwoLinkLeg
 from .references import Sine
 from .seeds import seed32  # noqa: F401  (kneelab.scenario.seed32, as before)
-from .schema import MAX_ANGLE, ArgumentError, CheckedCall, _short, closest, kernel_of
+from .schema import MAX_ANGLE, ArgumentError, CheckedCall, closest, kernel_of
+from .text import brief
 from .sensors import Sensors
 
 #: integration steps a run may take: a day of simulated time at 10 kHz is 8.6e8; 1e9 steps take
@@ -263,7 +264,7 @@ class Scenario(metaclass=CheckedCall):
             if k in self.moved_keys:
                 raise ArgumentError(self.moved_keys[k])
         if unknown:
-            raise ArgumentError(f"Scenario has no field {_short(unknown[0], 40)}{closest(unknown[0], names)}; "
+            raise ArgumentError(f"Scenario has no field {brief(unknown[0], 40)}{closest(unknown[0], names)}; "
                                 f"fields: {', '.join(sorted(names))}")
         if "model" in changes and "controller" not in changes:
             changes["controller"] = self._given_controller

@@ -29,13 +29,13 @@ import difflib
 import importlib
 import inspect
 import math
-import numbers
 import re
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .errors import ConfigError
+from .text import SHOW_CHARS, brief, class_label, is_number, kind_of, numbers_brief, printable_key  # noqa: F401  (SHOW_CHARS re-exported)
 
 KINDS = ("controller", "reference", "disturbance", "sensors")
 #: |angle| [rad] a scenario's initial state and a reference accept: two full turns. Every pose of
@@ -43,21 +43,6 @@ KINDS = ("controller", "reference", "disturbance", "sensors")
 #: wound-up run, and the bound refuses 1e6 rad and degrees typed as radians beyond 720.
 MAX_ANGLE = 4 * math.pi
 REGISTRY: dict[str, dict[str, type]] = {kind: {} for kind in KINDS}
-
-
-SHOW_CHARS = 80  #: a value echoed in an error message is cut to this many characters (and '…')
-
-
-def _short(v, limit: int = SHOW_CHARS) -> str:
-    """``repr(v)`` on one line, cut to ``limit`` characters plus '…' (an error names a huge value without flooding)."""
-    if isinstance(v, np.ndarray) and v.size > 8:
-        return f"array of shape {v.shape}"
-    try:
-        s = repr(v)
-    except Exception:  # a user's object whose repr fails still gets a message
-        s = f"<{type(v).__name__}>"
-    s = s.replace("\n", "\\n").replace("\r", "\\r")
-    return s if len(s) <= limit else s[:limit] + "…"
 
 
 class ArgumentError(ConfigError, TypeError):
@@ -100,7 +85,7 @@ def check_call(cls, args: tuple, kwargs: dict, label: str | None = None):
         raise ArgumentError(f"{label}.positional_keys = {allowed_pos!r} must be the leading fields in order, {positional[:len(allowed_pos)]!r}")
     if len(args) > len(allowed_pos):
         i = len(allowed_pos)
-        value = _short(args[i], 40)
+        value = brief(args[i], 40)
         order = positional + tuple(n for n in names if n not in positional)  # keyword-only fields (LegParams) in order
         target = order[i] if i < len(order) else None
         if not allowed_pos:
@@ -114,7 +99,7 @@ def check_call(cls, args: tuple, kwargs: dict, label: str | None = None):
         if key not in names and key in getattr(cls, "moved_keys", {}):
             raise ArgumentError(cls.moved_keys[key])
         if key not in names:
-            raise ArgumentError(f"{label}() has no key {_short(key, 40)}{closest(key, names)}; "
+            raise ArgumentError(f"{label}() has no key {brief(key, 40)}{closest(key, names)}; "
                                 f"allowed keys: {', '.join(sorted(names)) or 'none'}")
         if key in given:
             raise ArgumentError(f"{label}() got {key} twice, by position and by name; give it once")
@@ -143,17 +128,13 @@ class CheckedCall(type):
         super().__setattr__(name, value)
 
 
-def _is_number(v) -> bool:
-    return isinstance(v, (numbers.Real, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
-
-
 def _to_float(v, key: str) -> float:
-    if not _is_number(v):
-        raise ConfigError(f"{key} = {_short(v)} is not a number")
+    if not is_number(v):
+        raise ConfigError(f"{key} = {brief(v)} is not a number")
     try:
         f = float(v)
     except OverflowError:
-        raise ConfigError(f"{key} = {_short(v)} is too large for a float; give a finite number") from None
+        raise ConfigError(f"{key} = {brief(v)} is too large for a float; give a finite number") from None
     return f
 
 
@@ -188,24 +169,15 @@ def _bounds_check(x, key, positive, nonnegative, low=None, high=None, unit=""):
     u = f" {unit}" if unit else ""
     rng = f"; give a value from {low:g} to {high:g}{u}" if low is not None and high is not None else ""
     if not np.all(np.isfinite(x)):
-        raise ConfigError(f"{key} = {_show(x)} must be finite")
+        raise ConfigError(f"{key} = {numbers_brief(x)} must be finite")
     if positive and np.any(x <= 0):
-        raise ConfigError(f"{key} = {_show(x)}{u} must be > 0{rng}")
+        raise ConfigError(f"{key} = {numbers_brief(x)}{u} must be > 0{rng}")
     if nonnegative and np.any(x < 0):
-        raise ConfigError(f"{key} = {_show(x)}{u} must be >= 0{rng}")
+        raise ConfigError(f"{key} = {numbers_brief(x)}{u} must be >= 0{rng}")
     if low is not None and np.any(x < low):
-        raise ConfigError(f"{key} = {_show(x)}{u} must be >= {low:g}{u}{rng}")
+        raise ConfigError(f"{key} = {numbers_brief(x)}{u} must be >= {low:g}{u}{rng}")
     if high is not None and np.any(x > high):
-        raise ConfigError(f"{key} = {_show(x)}{u} must be <= {high:g}{u}{rng}")
-
-
-def _show(x):
-    x = np.asarray(x)
-    if x.ndim == 0:
-        return f"{float(x):g}"
-    if x.size > 8:
-        return f"array of shape {x.shape}"
-    return "[" + ", ".join(f"{v:g}" for v in x.ravel()) + "]"
+        raise ConfigError(f"{key} = {numbers_brief(x)}{u} must be <= {high:g}{u}{rng}")
 
 
 @dataclass(frozen=True)
@@ -263,24 +235,24 @@ class Vector(Spec):
         return f"{pre}a list of {self.n} numbers{cond}{bound}{inc} [{self.names}]"
 
     def check(self, value, key):
-        if self.broadcast and _is_number(value):
+        if self.broadcast and is_number(value):
             value = [value] * self.n
         if isinstance(value, np.ndarray):
             value = value.tolist()
         if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{key} = {_short(value)} must be {self.describe()}")
+            raise ConfigError(f"{key} = {brief(value)} must be {self.describe()}")
         if len(value) != self.n:
-            raise ConfigError(f"{key} = {_short(value)} has {len(value)} values; it must be {self.describe()}")
+            raise ConfigError(f"{key} = {brief(value)} has {len(value)} values; it must be {self.describe()}")
         for i, v in enumerate(value):
-            if not _is_number(v):
-                raise ConfigError(f"{key}[{i}] = {_short(v)} is not a number; {key} must be {self.describe()}")
+            if not is_number(v):
+                raise ConfigError(f"{key}[{i}] = {brief(v)} is not a number; {key} must be {self.describe()}")
         arr = np.array([_to_float(v, f"{key}[{i}]") for i, v in enumerate(value)], dtype=float)
         _bounds_check(arr, key, self.positive, self.nonnegative)
         if self.high is not None and np.any(np.abs(arr) > self.high):
             u = f" {self.unit}" if self.unit else ""
-            raise ConfigError(f"{key} = {_show(arr)}{u} is beyond +-{self.high:g}{u}; give values within +-{self.high:g}{u}")
+            raise ConfigError(f"{key} = {numbers_brief(arr)}{u} is beyond +-{self.high:g}{u}; give values within +-{self.high:g}{u}")
         if self.increasing and not np.all(np.diff(arr) > 0):
-            raise ConfigError(f"{key} = {_show(arr)} must be increasing [{self.names}]: low < high")
+            raise ConfigError(f"{key} = {numbers_brief(arr)} must be increasing [{self.names}]: low < high")
         arr.setflags(write=False)
         return arr
 
@@ -304,7 +276,7 @@ class Choice(Spec):
 
     def check(self, value, key):
         if not isinstance(value, str) or value not in self.options:
-            raise ConfigError(f"{key} = {_short(value)} is not allowed; use one of {', '.join(map(repr, self.options))}")
+            raise ConfigError(f"{key} = {brief(value)} is not allowed; use one of {', '.join(map(repr, self.options))}")
         return value
 
     def encode(self, value):
@@ -323,7 +295,7 @@ class Flag(Spec):
 
     def check(self, value, key):
         if not isinstance(value, (bool, np.bool_)):
-            raise ConfigError(f"{key} = {_short(value)} must be true or false")
+            raise ConfigError(f"{key} = {brief(value)} must be true or false")
         return bool(value)
 
     def encode(self, value):
@@ -348,7 +320,7 @@ class Integer(Spec):
             return None
         if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
             extra = " or absent" if self.optional else ""
-            raise ConfigError(f"{key} = {_short(value)} must be a whole number{extra}")
+            raise ConfigError(f"{key} = {brief(value)} must be a whole number{extra}")
         v = int(value)
         if self.low is not None and v < self.low:
             raise ConfigError(f"{key} = {v} must be >= {self.low}")
@@ -373,7 +345,7 @@ class Text(Spec):
 
     def check(self, value, key):
         if not isinstance(value, str):
-            raise ConfigError(f"{key} = {_short(value)} must be a string")
+            raise ConfigError(f"{key} = {brief(value)} must be a string")
         return value
 
     def encode(self, value):
@@ -453,7 +425,7 @@ class Component(metaclass=CheckedCall):
         names = {f.name for f in dataclasses.fields(self)}
         unknown = sorted(set(changes) - names)
         if unknown:
-            raise ArgumentError(f"{self.kind} {self.type_name!r} has no key {_short(unknown[0], 40)}{closest(unknown[0], names)}; "
+            raise ArgumentError(f"{self.kind} {self.type_name!r} has no key {brief(unknown[0], 40)}{closest(unknown[0], names)}; "
                                 f"keys: {', '.join(sorted(names))}")
         return dataclasses.replace(self, **changes)
 
@@ -585,10 +557,6 @@ KERNEL_SIGNATURES = {
 DATACLASS_FIX = "@dataclass(frozen=True, eq=False)"
 
 
-def _label(cls) -> str:
-    return getattr(cls, "__name__", None) or _short(cls, 40)
-
-
 def check_class(cls, kind: str | None = None) -> None:
     """The contract a component class meets, checked without running anything: a subclass of its
     kind's base, itself decorated with ``@dataclass(frozen=True, eq=False)``, every field made with
@@ -596,7 +564,7 @@ def check_class(cls, kind: str | None = None) -> None:
     :func:`check_kernel` accepts. Raises :class:`ConfigError`: one sentence naming the class and the fix.
     :func:`register` runs it; so does :func:`kneelab.check_component`."""
     sig = KERNEL_SIGNATURES.get(kind or getattr(cls, "kind", None))
-    name = _label(cls)
+    name = class_label(cls)
     if not isinstance(cls, type) or not issubclass(cls, Component):
         base = sig.base_public if sig else "kneelab.schema.Component"
         raise ConfigError(f"{name} is not a kneelab component class; write a class deriving from {base}, "
@@ -630,9 +598,9 @@ def check_kernel(cls, kernel, kind: str | None = None) -> None:
     component class registers and when its ``kernel`` is assigned; compiling it for the kind's types
     is :func:`kneelab.check_component`'s (and the engine's)."""
     sig = KERNEL_SIGNATURES[kind or cls.kind]
-    name = _label(cls)
+    name = class_label(cls)
     if not _is_dispatcher(kernel):
-        raise ConfigError(f"{name}.kernel = {_short(kernel, 60)} is not a numba @njit function; decorate it with @numba.njit "
+        raise ConfigError(f"{name}.kernel = {brief(kernel, 60)} is not a numba @njit function; decorate it with @numba.njit "
                           f"(a {sig.kind} kernel is {sig.text()})")
     py = getattr(kernel, "py_func", kernel)
     try:
@@ -664,7 +632,7 @@ def kernel_of(cls):
     """The kernel of a component class, or a :class:`ConfigError` naming the class and the fix."""
     k = getattr(cls, "kernel", None)
     if k is None:
-        name = _label(cls)
+        name = class_label(cls)
         raise ConfigError(f"the {cls.kind} {name} has no kernel; set {name}.kernel = <@njit function> after the class "
                           "(docs/architecture.md, Adding a controller)")
     return k
@@ -685,8 +653,8 @@ def call_kernel(obj, *args):
         raise err from None
     sig = KERNEL_SIGNATURES.get(cls.kind)
     if sig is not None and (not isinstance(out, tuple) or len(out) != len(sig.returns)):
-        got = f"{len(out)} values" if isinstance(out, tuple) else _short(out, 40)
-        raise ConfigError(f"the kernel of {_label(cls)} returned {got}; a {sig.kind} kernel returns the tuple "
+        got = f"{len(out)} values" if isinstance(out, tuple) else brief(out, 40)
+        raise ConfigError(f"the kernel of {class_label(cls)} returned {got}; a {sig.kind} kernel returns the tuple "
                           f"({', '.join(sig.returns)}) of {len(sig.returns)} floats")
     return out
 
@@ -716,7 +684,7 @@ def typing_error(cls, exc):
         return None
     sig = KERNEL_SIGNATURES.get(getattr(cls, "kind", None))
     args = sig.types_text() if sig else "its arguments"
-    return ConfigError(f"the kernel of {_label(cls)} does not compile for {args}: {numba_first_line(exc)}; "
+    return ConfigError(f"the kernel of {class_label(cls)} does not compile for {args}: {numba_first_line(exc)}; "
                        f"fix the kernel so that numba can type it (docs/architecture.md, Kernel signatures)")
 
 
@@ -778,7 +746,7 @@ def _first_line(exc, limit: int = 120) -> str:
 def _import_path(path: str, where: str):
     """The object that ``"package.module:Attr"`` names, or a one-line :class:`ConfigError`."""
     if not _PATH.match(path):
-        raise ConfigError(f"{where} = {_short(path)} is not a class path; write 'package.module:Class'")
+        raise ConfigError(f"{where} = {brief(path)} is not a class path; write 'package.module:Class'")
     mod_name, _, attr = path.partition(":")
     try:
         module = importlib.import_module(mod_name)
@@ -808,7 +776,7 @@ def _accept(kind: str, obj, where: str, what: str, name: str):
     registered under ``name``. Else a one-line :class:`ConfigError`."""
     sig = KERNEL_SIGNATURES[kind]
     if not isinstance(obj, type) or not issubclass(obj, Component):
-        got = f"the class {obj.__name__}" if isinstance(obj, type) else _short(obj, 40)
+        got = f"the class {obj.__name__}" if isinstance(obj, type) else brief(obj, 40)
         raise ConfigError(f"{where} = {what}: {got} is not a kneelab component; name a class deriving from "
                           f"{sig.base_public}, decorated with {DATACLASS_FIX}")
     own = obj.kind if obj.kind in KERNEL_SIGNATURES else None
@@ -872,7 +840,7 @@ def component_class(kind: str, t, where: str | None = None):
             return _from_entry_point(kind, t, ep, where)
     installed = _installed(kind)  # loading these may register more (a module that registers its classes)
     names = [*registry, *(n for n in installed if n not in registry)]
-    raise ConfigError(f"{where} = {_short(t)} is unknown; use one of {', '.join(map(repr, names))}"
+    raise ConfigError(f"{where} = {brief(t)} is unknown; use one of {', '.join(map(repr, names))}"
                       f"{closest(t, names)}, or a class path 'package.module:Class'")
 
 
@@ -891,19 +859,7 @@ def types(kind: str) -> list[str]:
 
 def _check_table(table, where: str):
     if not isinstance(table, dict):
-        raise ConfigError(f"[{where}] must be a table (key = value lines under [{where}]), got {_kind_of(table)}")
-
-
-def _kind_of(v) -> str:
-    if isinstance(v, bool):
-        return "a boolean"
-    if isinstance(v, (int, float)):
-        return "a number"
-    if isinstance(v, str):
-        return "a string"
-    if isinstance(v, list):
-        return "a list"
-    return type(v).__name__
+        raise ConfigError(f"[{where}] must be a table (key = value lines under [{where}]), got {kind_of(table)}")
 
 
 def from_table(kind: str, table, where: str | None = None, default_type: str | None = None, extra: dict | None = None):
@@ -919,7 +875,7 @@ def from_table(kind: str, table, where: str | None = None, default_type: str | N
     allowed = {f.name for f in spec_fields(cls)}
     for key in table:
         if key != "type" and key not in allowed:
-            raise ConfigError(f"unknown key {where}.{_safe(key)} for type {t!r}; allowed keys: {', '.join(sorted(allowed | {'type'}))}")
+            raise ConfigError(f"unknown key {where}.{printable_key(key)} for type {t!r}; allowed keys: {', '.join(sorted(allowed | {'type'}))}")
     kwargs = {k: v for k, v in table.items() if k != "type"}
     for f in spec_fields(cls):
         if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING and f.name not in kwargs:
@@ -944,14 +900,6 @@ def to_table(obj) -> dict:
             continue
         out[f.name] = f.metadata["spec"].to_toml(v)
     return out
-
-
-def _safe(key) -> str:
-    """A key as it may be echoed on one terminal line (control characters escaped)."""
-    s = str(key)
-    if s.isprintable() and s.strip() == s and s:
-        return s
-    return repr(s)
 
 
 def field_docs(cls) -> list[tuple[str, object, str, str]]:

@@ -19,7 +19,8 @@ import numpy as np
 from .errors import ConfigError
 from .model import TwoLinkLeg
 from .model._kernels import PLANT_KEYS
-from .schema import CheckedCall, Integer, Real, _kind_of, _safe, _short
+from .schema import CheckedCall, Integer, Real
+from .text import brief, kind_of, printable_key
 
 DISTRIBUTIONS = ("uniform", "normal")
 
@@ -34,13 +35,13 @@ class Uncertainty(metaclass=CheckedCall):
 
     def __post_init__(self):
         if not isinstance(self.distribution, str) or self.distribution not in DISTRIBUTIONS:
-            raise ConfigError(f"uncertainty.distribution = {_short(self.distribution)} is not allowed; use one of 'uniform', 'normal'")
+            raise ConfigError(f"uncertainty.distribution = {brief(self.distribution)} is not allowed; use one of 'uniform', 'normal'")
         if not isinstance(self.spreads, dict):
-            raise ConfigError(f"uncertainty spreads = {_short(self.spreads)} must be a table (dict) of parameter = relative spread, e.g. {{'m2': 0.2}}")
+            raise ConfigError(f"uncertainty spreads = {brief(self.spreads)} must be a table (dict) of parameter = relative spread, e.g. {{'m2': 0.2}}")
         clean = {}
         for k, v in self.spreads.items():
             if k not in PLANT_KEYS:
-                raise ConfigError(f"unknown key uncertainty.{_safe(k)}; allowed keys: distribution, seed, {', '.join(PLANT_KEYS)}")
+                raise ConfigError(f"unknown key uncertainty.{printable_key(k)}; allowed keys: distribution, seed, {', '.join(PLANT_KEYS)}")
             hi = 0.999 if self.distribution == "uniform" else 0.3
             clean[k] = Real(nonnegative=True, high=hi).check(v, f"uncertainty.{k}")
         object.__setattr__(self, "spreads", clean)
@@ -49,7 +50,7 @@ class Uncertainty(metaclass=CheckedCall):
     @classmethod
     def from_table(cls, t) -> "Uncertainty":
         if not isinstance(t, dict):
-            raise ConfigError(f"[uncertainty] must be a table, got {_kind_of(t)}")
+            raise ConfigError(f"[uncertainty] must be a table, got {kind_of(t)}")
         spreads = {k: v for k, v in t.items() if k not in ("distribution", "seed")}
         return cls(distribution=t.get("distribution", "uniform"), spreads=spreads, seed=t.get("seed", 0))
 

@@ -72,11 +72,11 @@ class GaitMoment(Disturbance):
             object.__setattr__(self, "period", float(c.stride_time))
 
     def _table(self):
-        from ..references.gait import _metadata, dataset_cycle
+        from ..references.gait import dataset_metadata, dataset_cycle
 
         c = dataset_cycle(self.dataset, self.speed)
         key = f"schwartz2008_{self.speed}" if self.dataset == "schwartz2008" else "gaitanalysistoolkit_trial"
-        stance = float(np.mean(_metadata()["files"][key]["stance_percent"]))  # GaitAnalysisToolKit: per stride
+        stance = float(np.mean(dataset_metadata()["files"][key]["stance_percent"]))  # GaitAnalysisToolKit: per stride
         pct = np.append(c.percent, 100.0)  # close the cycle
         m = np.append(c.knee_moment, c.knee_moment[0])
         return stance, pct, m

@@ -35,7 +35,8 @@ import numpy as np
 
 from ..errors import ConfigError, SimulationError
 from ..result import BatchResult, Result
-from ..schema import _short, spec_fields
+from ..schema import spec_fields
+from ..text import brief
 from . import codegen
 from .rng import WORDS
 from ..layout import NACC, stats
@@ -182,7 +183,7 @@ def engine_module(scenario, engine: str = "compiled"):
     if engine == "python":
         return _python_engine(scenario)[1]
     if engine not in ENGINES:
-        raise ConfigError(f"engine = {_short(engine)} is not allowed; use one of {', '.join(map(repr, ENGINES))}")
+        raise ConfigError(f"engine = {brief(engine)} is not allowed; use one of {', '.join(map(repr, ENGINES))}")
     return _engine(scenario)[1]
 
 
@@ -306,7 +307,7 @@ def simulate(scenario, *, engine: str = "compiled", throw: bool = True, progress
     elif engine == "python":
         compiled = False
     else:
-        raise ConfigError(f"engine = {_short(engine)} is not allowed; use one of {', '.join(map(repr, ENGINES))}")
+        raise ConfigError(f"engine = {brief(engine)} is not allowed; use one of {', '.join(map(repr, ENGINES))}")
     if compiled and codegen.jit_disabled():  # NUMBA_DISABLE_JIT=1: nothing compiles, the Python engine runs
         compiled = False
     engine = "compiled" if compiled else "python"
@@ -375,7 +376,7 @@ def seed32_of(sc) -> int:
 
 def _show(v) -> str:
     """A bad value for a one-line message: its repr, cut to about 80 characters."""
-    return _short(v, 80)
+    return brief(v, 80)
 
 
 def _numbers(val, what: str, fix: str) -> np.ndarray:

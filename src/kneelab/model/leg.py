@@ -22,7 +22,8 @@ import numpy as np
 
 from .._validate import vector
 from ..errors import ConfigError
-from ..schema import ArgumentError, _short, closest
+from ..schema import ArgumentError, closest
+from ..text import brief
 from .params import LegParams
 
 GRAVITY_CONVENTIONS = ("up", "down")
@@ -47,20 +48,20 @@ class TwoLinkLeg:
     def __init__(self, params: LegParams | None = None, *args, gravity: str = "up", actuated: str = "both", **unknown):
         if args:
             raise ArgumentError(f"TwoLinkLeg() takes params by position and the rest by name, got the extra positional "
-                                f"argument {_short(args[0], 40)}; write TwoLinkLeg(params, gravity=..., actuated=...)")
+                                f"argument {brief(args[0], 40)}; write TwoLinkLeg(params, gravity=..., actuated=...)")
         if unknown:
             key = sorted(unknown, key=str)[0]
-            raise ArgumentError(f"TwoLinkLeg() has no key {_short(key, 40)}{closest(key, ('params', 'gravity', 'actuated'))}; "
+            raise ArgumentError(f"TwoLinkLeg() has no key {brief(key, 40)}{closest(key, ('params', 'gravity', 'actuated'))}; "
                                 "allowed keys: params, gravity, actuated (a parameter such as m2 goes in "
                                 "LegParams, or use leg.replace(m2=...))")
         if params is None:
             params = LegParams.paper()
         if not isinstance(params, LegParams):
-            raise ConfigError(f"params = {_short(params, 40)} must be a LegParams (e.g. LegParams.paper()), got {type(params).__name__}")
+            raise ConfigError(f"params = {brief(params, 40)} must be a LegParams (e.g. LegParams.paper()), got {type(params).__name__}")
         if not isinstance(gravity, str) or gravity not in GRAVITY_CONVENTIONS:
-            raise ConfigError(f"gravity = {_short(gravity, 40)} is not allowed; use 'up' (the paper's) or 'down'")
+            raise ConfigError(f"gravity = {brief(gravity, 40)} is not allowed; use 'up' (the paper's) or 'down'")
         if not isinstance(actuated, str) or actuated not in ACTUATION:
-            raise ConfigError(f"actuated = {_short(actuated, 40)} is not allowed; use 'both' or 'knee' (knee-only prosthesis)")
+            raise ConfigError(f"actuated = {brief(actuated, 40)} is not allowed; use 'both' or 'knee' (knee-only prosthesis)")
         self.params = params
         self.gravity_convention = gravity
         self.actuated = actuated

@@ -9,7 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConfigError
-from ..schema import ArgumentError, CheckedCall, _short, closest
+from ..schema import ArgumentError, CheckedCall, closest
+from ..text import brief
 
 #: The accepted range of each parameter. They are far wider than any leg (a human thigh is about
 #: 7 kg, 0.1 kg m^2 and 0.4 m) and than a robot arm simulated as one, so they refuse only typos,
@@ -61,12 +62,12 @@ class LegParams(metaclass=CheckedCall):
             value = getattr(self, name)
             if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
                 raise ConfigError(
-                    f"LegParams.{name} = {_short(value)} is not a number; give the {_FIELDS_DOC[name]}"
+                    f"LegParams.{name} = {brief(value)} is not a number; give the {_FIELDS_DOC[name]}"
                 )
             try:
                 value = float(value)
             except OverflowError:
-                raise ConfigError(f"LegParams.{name} = {_short(value)} is too large; give the {_FIELDS_DOC[name]}") from None
+                raise ConfigError(f"LegParams.{name} = {brief(value)} is too large; give the {_FIELDS_DOC[name]}") from None
             object.__setattr__(self, name, value)
             if not math.isfinite(value):
                 raise ConfigError(f"LegParams.{name} = {value} is not finite; give a finite {_FIELDS_DOC[name]}")
@@ -102,7 +103,7 @@ class LegParams(metaclass=CheckedCall):
         """A copy with some fields changed (validated again)."""
         unknown = sorted(set(changes) - set(_FIELDS_DOC), key=str)
         if unknown:
-            raise ArgumentError(f"LegParams has no field {_short(unknown[0], 40)}{closest(unknown[0], _FIELDS_DOC)}; "
+            raise ArgumentError(f"LegParams has no field {brief(unknown[0], 40)}{closest(unknown[0], _FIELDS_DOC)}; "
                                 f"allowed: {', '.join(_FIELDS_DOC)}")
         return dataclasses.replace(self, **changes)
 

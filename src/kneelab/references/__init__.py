@@ -14,7 +14,8 @@ import numpy as np
 from numba import njit
 
 from ..errors import ConfigError
-from ..schema import MAX_ANGLE, REGISTRY, Component, Real, Vector, _show, call_kernel, param, register
+from ..schema import MAX_ANGLE, REGISTRY, Component, Real, Vector, call_kernel, param, register
+from ..text import numbers_brief
 
 TWO_PI = 2.0 * math.pi
 
@@ -73,7 +74,7 @@ class Sine(Reference):
         peak = np.abs(self.offset) + np.abs(self.amplitude)
         if np.any(peak > MAX_ANGLE):
             raise ConfigError(
-                f"reference: |offset| + |amplitude| = {_show(peak)} rad is beyond +-4 pi = {MAX_ANGLE:.4g} rad (two turns); "
+                f"reference: |offset| + |amplitude| = {numbers_brief(peak)} rad is beyond +-4 pi = {MAX_ANGLE:.4g} rad (two turns); "
                 "give angles in rad (every pose of the leg is within +-pi), not degrees"
             )
 

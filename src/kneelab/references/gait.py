@@ -126,7 +126,7 @@ def _data_dir():
 
 
 @lru_cache(maxsize=None)
-def _metadata() -> dict:
+def dataset_metadata() -> dict:
     try:
         return json.loads(_data_dir().joinpath("metadata.json").read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -180,7 +180,7 @@ def _read_columns(text: str, where: str, wanted=None) -> dict:
 @lru_cache(maxsize=None)
 def dataset_cycle(dataset: str, speed: str = "free") -> Cycle:
     """The vendored cycle of ``dataset`` (and ``speed`` for schwartz2008)."""
-    meta = _metadata()
+    meta = dataset_metadata()
     if dataset == "schwartz2008":
         key = f"schwartz2008_{speed}"
     else:

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConfigError
-from ..schema import _short
+from ..text import brief
 from .supervisor import ACTIONS, EVENT_KINDS, S_LATCH, Supervisor, initial_state
 
 
@@ -71,33 +71,33 @@ def _pair(v, what):
                 return float(a), float(b)
         return _pair_slow(v, what)
     except OverflowError:
-        raise ConfigError(f"step: {what} = {_short(v)} holds an integer too large for a float; give 2 numbers "
+        raise ConfigError(f"step: {what} = {brief(v)} holds an integer too large for a float; give 2 numbers "
                           "[thigh, knee]") from None
 
 
 def _pair_slow(v, what):
     if isinstance(v, (str, bytes)) or not hasattr(v, "__len__"):
-        raise ConfigError(f"step: {what} = {_short(v)} must be 2 numbers [thigh, knee] (a list, a tuple or a (2,) array)")
+        raise ConfigError(f"step: {what} = {brief(v)} must be 2 numbers [thigh, knee] (a list, a tuple or a (2,) array)")
     try:
         n = len(v)
     except TypeError:
         n = -1
     if n != 2:
-        raise ConfigError(f"step: {what} = {_short(v)} has {n if n >= 0 else 'no'} values; give exactly 2 numbers "
+        raise ConfigError(f"step: {what} = {brief(v)} has {n if n >= 0 else 'no'} values; give exactly 2 numbers "
                           "[thigh, knee]")
     if isinstance(v, np.ndarray) and v.shape != (2,):
-        raise ConfigError(f"step: {what} = {_short(v)} has shape {v.shape}; give exactly 2 numbers [thigh, knee], shape (2,)")
+        raise ConfigError(f"step: {what} = {brief(v)} has shape {v.shape}; give exactly 2 numbers [thigh, knee], shape (2,)")
     a, b = v[0], v[1]
     if isinstance(v, np.ndarray) and v.dtype.kind in "fiu":
         return float(a), float(b)
     if not (_is_real(a) and _is_real(b)):
-        raise ConfigError(f"step: {what} = {_short(v)} must be 2 real numbers [thigh, knee], not {type(a if not _is_real(a) else b).__name__}")
+        raise ConfigError(f"step: {what} = {brief(v)} must be 2 real numbers [thigh, knee], not {type(a if not _is_real(a) else b).__name__}")
     return float(a), float(b)
 
 
 def _check_tolerance(v) -> float:
     if not _is_real(v) or not math.isfinite(float(v)) or float(v) < 0:
-        raise ConfigError(f"deadline_tolerance = {_short(v)} must be a finite number >= 0 (the share of the control period "
+        raise ConfigError(f"deadline_tolerance = {brief(v)} must be a finite number >= 0 (the share of the control period "
                           "a tick may overrun before the watchdog calls it late; 0.5 by default)")
     return float(v)
 
@@ -178,7 +178,7 @@ class RuntimeController:
                 lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip() and not ln.startswith(("Failed in", "During:"))]
                 first = lines[0] if lines else type(exc).__name__
                 raise ConfigError(f"controller {self.scenario.controller.type_name!r}: its kernel does not compile with numba "
-                                  f"({_short(first, 200)}); check it with kneelab.check_controller") from None
+                                  f"({brief(first, 200)}); check it with kneelab.check_controller") from None
         self._tick_error(self._sp, st, 0.0, 0.0, 0.0, 0.0, 0.0, 0, self._out)
         del self.events[ev:]
 
@@ -212,11 +212,11 @@ class RuntimeController:
 
     def _time(self, t) -> float:
         if type(t) not in _REAL_TYPES and not _is_real(t):
-            raise ConfigError(f"step: t = {_short(t)} must be a number of seconds (a float), not {type(t).__name__}")
+            raise ConfigError(f"step: t = {brief(t)} must be a number of seconds (a float), not {type(t).__name__}")
         try:
             t = float(t)
         except OverflowError:
-            raise ConfigError(f"step: t = {_short(t)} is too large for a float; give the sample time in seconds") from None
+            raise ConfigError(f"step: t = {brief(t)} is too large for a float; give the sample time in seconds") from None
         if t - t != 0.0:
             raise ConfigError(f"step: t = {t!r} must be a finite number of seconds (the sample's timestamp)")
         if t < self._last_t:
@@ -232,7 +232,7 @@ class RuntimeController:
     @clock.setter
     def clock(self, c) -> None:
         if c is not None and not callable(c):
-            raise ConfigError(f"clock = {_short(c, 40)} must be a function giving the time in seconds (such as "
+            raise ConfigError(f"clock = {brief(c, 40)} must be a function giving the time in seconds (such as "
                               "time.monotonic), or None to read the samples' timestamps")
         self._clock = c
 

@@ -32,7 +32,7 @@ import math
 from dataclasses import dataclass
 
 from ..errors import ConfigError
-from ..schema import _kind_of, _safe, _short
+from ..text import brief, kind_of, printable_key
 
 FAULT_TYPES = ("nan", "stuck", "spike", "dropout", "drift", "deadline-miss", "controller-error")
 FAULT_KEYS = ("type", "joint", "time", "duration", "magnitude")
@@ -61,15 +61,15 @@ class Fault:
         if not isinstance(self.type, str) or self.type not in FAULT_TYPES:
             raise ConfigError(f"fault.type = {str(self.type)[:80]!r} is unknown; use one of {', '.join(FAULT_TYPES)}")
         if isinstance(self.joint, bool) or not isinstance(self.joint, int) or self.joint not in (1, 2):
-            raise ConfigError(f"fault.joint = {_safe(self.joint)} does not exist; use 1 (thigh) or 2 (knee/shank)")
+            raise ConfigError(f"fault.joint = {printable_key(self.joint)} does not exist; use 1 (thigh) or 2 (knee/shank)")
         for key in ("time", "duration"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v) or v < 0:
-                raise ConfigError(f"fault.{key} = {_short(v, 40)} must be a finite number of seconds >= 0")
+                raise ConfigError(f"fault.{key} = {brief(v, 40)} must be a finite number of seconds >= 0")
             object.__setattr__(self, key, float(v))
         m = self.magnitude if self.magnitude is not None else DEFAULT_MAGNITUDE.get(self.type, 0.0)
         if isinstance(m, bool) or not isinstance(m, (int, float)) or not _finite(m):
-            raise ConfigError(f"fault.magnitude = {_short(self.magnitude, 40)} must be a finite number (rad, or rad/s for a drift)")
+            raise ConfigError(f"fault.magnitude = {brief(self.magnitude, 40)} must be a finite number (rad, or rad/s for a drift)")
         if self.type in ("spike", "drift") and m == 0:
             raise ConfigError(f"fault.magnitude = 0 makes a {self.type} fault do nothing; give a non-zero magnitude")
         object.__setattr__(self, "magnitude", float(m))
@@ -97,15 +97,15 @@ def faults_from_tables(tables, duration: float, where: str = "fault") -> tuple[F
     if isinstance(tables, dict):
         tables = [tables]
     if not isinstance(tables, list):
-        raise ConfigError(f"fault must be written as [[fault]] tables, got {_kind_of(tables)}")
+        raise ConfigError(f"fault must be written as [[fault]] tables, got {kind_of(tables)}")
     out = []
     for i, t in enumerate(tables):
         w = f"{where}[{i}]"
         if not isinstance(t, dict):
-            raise ConfigError(f"{w} must be a table, got {_kind_of(t)}")
+            raise ConfigError(f"{w} must be a table, got {kind_of(t)}")
         for k in t:
             if k not in FAULT_KEYS:
-                raise ConfigError(f"unknown key {w}.{_safe(k)}; allowed keys: {', '.join(FAULT_KEYS)}")
+                raise ConfigError(f"unknown key {w}.{printable_key(k)}; allowed keys: {', '.join(FAULT_KEYS)}")
         if "type" not in t or "time" not in t:
             raise ConfigError(f"{w} needs type and time, e.g. type = \"spike\", time = 2.0")
         ftype = t["type"]

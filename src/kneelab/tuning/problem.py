@@ -41,7 +41,7 @@ import numpy as np
 
 from ..backends import Job
 from ..errors import ConfigError
-from ..schema import _kind_of, _safe, _short
+from ..text import brief, kind_of, printable_key
 from ..seeds import child_seeds
 from .space import SearchSpace
 
@@ -64,7 +64,7 @@ def _finite(v) -> bool:
 def _int(t, key, default, low, high, where):
     v = t.get(key, default)
     if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
-        raise ConfigError(f"{where}.{key} = {_short(v)} must be a whole number from {low} to {high}")
+        raise ConfigError(f"{where}.{key} = {brief(v)} must be a whole number from {low} to {high}")
     return v
 
 
@@ -192,7 +192,7 @@ def scenario_digest(sc) -> str:
     reference's ``path``) replaced by the sha256 of the file's bytes."""
     import tomli_w
 
-    from ..config import _plain, scenario_to_dict
+    from ..config import to_plain, scenario_to_dict
     from ..schema import Text, spec_fields
 
     d = scenario_to_dict(sc)
@@ -207,7 +207,7 @@ def scenario_digest(sc) -> str:
                 digest = _file_digest(v)
                 if digest is not None:
                     table[f.name] = digest
-    return hashlib.sha256(tomli_w.dumps(_plain(d)).encode()).hexdigest()[:16]
+    return hashlib.sha256(tomli_w.dumps(to_plain(d)).encode()).hexdigest()[:16]
 
 
 def _draws(sc, n, offset, other_plants=False):
@@ -271,10 +271,10 @@ def load_problem(path) -> Problem:
             "  [tuning]\n  bounds = { c1 = [1.0, 50.0], c2 = [1.0, 50.0], c3 = [1.0, 50.0], c4 = [1.0, 50.0] }"
         )
     if not isinstance(t, dict):
-        raise ConfigError(f"{where}: tuning must be a table, got {_kind_of(t)}")
+        raise ConfigError(f"{where}: tuning must be a table, got {kind_of(t)}")
     for k in t:
         if k not in TUNING_KEYS:
-            raise ConfigError(f"{where}: unknown key tuning.{_safe(k)}; allowed keys: {', '.join(TUNING_KEYS)}")
+            raise ConfigError(f"{where}: unknown key tuning.{printable_key(k)}; allowed keys: {', '.join(TUNING_KEYS)}")
     suite_seeds = 1
     try:
         if "suite" in d:
@@ -314,13 +314,13 @@ def load_problem(path) -> Problem:
         weights = dict(DEFAULT_WEIGHTS)
     else:
         if not isinstance(cost_t, dict):
-            raise ConfigError(f"{where}: tuning.cost must be a table of part = weight, got {_kind_of(cost_t)}")
+            raise ConfigError(f"{where}: tuning.cost must be a table of part = weight, got {kind_of(cost_t)}")
         weights = {}
         for k, v in cost_t.items():
             if k not in COST_PARTS:
-                raise ConfigError(f"{where}: unknown cost part tuning.cost.{_safe(k)}; the parts are {', '.join(COST_PARTS)}")
+                raise ConfigError(f"{where}: unknown cost part tuning.cost.{printable_key(k)}; the parts are {', '.join(COST_PARTS)}")
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v) or v < 0:
-                raise ConfigError(f"{where}: tuning.cost.{k} = {_short(v)} must be a finite weight >= 0")
+                raise ConfigError(f"{where}: tuning.cost.{k} = {brief(v)} must be a finite weight >= 0")
             weights[k] = float(v)
         if not any(weights.values()):
             raise ConfigError(f"{where}: every tuning.cost weight is 0; give at least one part a weight > 0")
@@ -329,7 +329,7 @@ def load_problem(path) -> Problem:
     hdraws = _int(t, "holdout_draws", 10, 0, MAX_DRAWS, f"{where}: tuning")
     dc = t.get("diverged_cost", DEFAULT_DIVERGED_COST)
     if isinstance(dc, bool) or not isinstance(dc, (int, float)) or not (_finite(dc) and dc > 0):
-        raise ConfigError(f"{where}: tuning.diverged_cost = {_short(dc)} must be a finite number > 0")
+        raise ConfigError(f"{where}: tuning.diverged_cost = {brief(dc)} must be a finite number > 0")
     hold = t.get("holdout", [])
     if not isinstance(hold, list) or not all(isinstance(f, str) for f in hold):
         raise ConfigError(f"{where}: tuning.holdout must be a list of scenario file names, e.g. [\"walk-fast.toml\"]")

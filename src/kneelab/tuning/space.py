@@ -28,7 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConfigError
-from ..schema import Vector, _safe, _short, spec_fields
+from ..schema import Vector, spec_fields
+from ..text import brief, printable_key
 
 LOG_RATIO = 10.0  #: high/low from which a bound with low > 0 is searched on a log scale
 ON_BOUND = 0.01  #: a result within this fraction of the range of a bound is flagged "on a bound"
@@ -79,13 +80,13 @@ def element_names(ctrl) -> dict[str, tuple[str, int]]:
 def _pair(v, where):
     if (not isinstance(v, (list, tuple)) or len(v) != 2
             or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
-        raise ConfigError(f"{where} = {_short(v)} must be [low, high], two numbers")
+        raise ConfigError(f"{where} = {brief(v)} must be [low, high], two numbers")
     try:
         lo, hi = float(v[0]), float(v[1])
     except OverflowError:
-        raise ConfigError(f"{where} = {_short(v)} holds a number too large for a float; give finite bounds") from None
+        raise ConfigError(f"{where} = {brief(v)} holds a number too large for a float; give finite bounds") from None
     if not (math.isfinite(lo) and math.isfinite(hi)):
-        raise ConfigError(f"{where} = {_short(v)} must be finite")
+        raise ConfigError(f"{where} = {brief(v)} must be finite")
     if not lo < hi:
         raise ConfigError(f"{where} = [{lo:g}, {hi:g}]: low must be below high; swap them or widen the range")
     return lo, hi
@@ -127,7 +128,7 @@ class SearchSpace:
         coords: list[Coordinate] = []
         taken: dict[tuple[str, int], str] = {}
         for key, v in bounds.items():
-            where = f"tuning.bounds.{_safe(key)}"
+            where = f"tuning.bounds.{printable_key(key)}"
             if key in numeric:
                 n = numeric[key].size
                 if isinstance(v, (list, tuple)) and v and all(isinstance(x, (list, tuple)) for x in v):

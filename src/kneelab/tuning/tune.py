@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
-from ..schema import _short as _shown
+from ..text import brief as _shown
 from .problem import COST_PARTS, Problem, fingerprint_diff, load_problem
 from .store import STORE_NAME, LogLock, Store, bad_state, read_evals, read_fingerprint, read_log
 
@@ -129,7 +129,7 @@ def _check_store(out, fp, resume) -> bool:
     old = read_fingerprint(store)
     diff = fingerprint_diff(old, fp)
     if diff:
-        detail = "; ".join(f"{k}: log {_short(old.get(k))} vs now {_short(fp.get(k))}" for k in diff)
+        detail = "; ".join(f"{k}: log {brief(old.get(k))} vs now {brief(fp.get(k))}" for k in diff)
         raise ConfigError(f"--resume: the log in {str(out)!r} is of a different problem ({', '.join(diff)} differ: {detail}); "
                           "rerun with the same file and options, or choose another --out")
     return True
@@ -183,7 +183,7 @@ def _check_evals(problem, opts, gens, store_path):
         out = ~np.all(np.isfinite(x) & (x >= lo - slack) & (x <= hi + slack), axis=1)
         if out.any():
             i = int(np.argmax(out))
-            raise bad(i, f"has gains {_short(x[i].tolist())} outside the bounds")
+            raise bad(i, f"has gains {brief(x[i].tolist())} outside the bounds")
         if not np.all(np.isfinite(c)):
             raise bad(int(np.argmax(~np.isfinite(c))), "has a cost that is not a finite number")
         prev = np.concatenate([[1], g[:-1]])
@@ -197,7 +197,7 @@ def _check_evals(problem, opts, gens, store_path):
             raise bad(i, f"has the lowest cost {c[i]:.6g}, but the state's best is {opt.best_f:.6g}")
 
 
-def _short(v, n=100) -> str:
+def brief(v, n=100) -> str:
     t = json.dumps(v)
     return t if len(t) <= n else t[: n - 1] + "…"
 
