@@ -16,7 +16,7 @@ SAT_S1 = (0.0, 1.0, -1.0, 0.0, 0.0, 1.0, 1.0, -1.0, -1.0)
 SAT_S2 = (0.0, 0.0, 0.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def resolve(pp, x1, x2, v1, v2, f1, f2, t1, t2, B12, B21, lim):
     """Saturated torque u = sat(tau0 + B qdd) with qdd the plant's actual acceleration and
     B = [[0, B12], [B21, 0]] (the per-link law's algebraic loop), solved exactly.
@@ -25,6 +25,12 @@ def resolve(pp, x1, x2, v1, v2, f1, f2, t1, t2, B12, B21, lim):
     joint is either free (|u_j| <= lim, u_j = (c + W u)_j) or clamped at +-lim with the law pushing
     beyond it; the first of the nine cases that is consistent is the solution (for the per-link
     law I - W = diag(M) M^-1 is a P-matrix, so there is exactly one).
+
+    Inlined into the loop (``inline="always"``): LLVM then computes M(x_k) and C qd + G at x_k
+    once for this and the first RK4 stage, as the C baseline does (the per-link form ran at
+    1.26-1.34x C before, benchmarks/bench_engine.py; the same bits). The loop passes the plant as
+    its tuple ``pq``, not the array: numba reference-counts an array passed into an inlined helper
+    in a build that counts references.
     """
     M11, M12, M22, n1, n2 = terms(pp, x1, x2, v1, v2)
     det = M11 * M22 - M12 * M12

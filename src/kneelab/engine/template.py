@@ -202,7 +202,7 @@ def run(pp, pc, cs, c_used, pr, ps, ss, rs, {dargs}x0, dt, N, nsub, Tc, lim, vma
                 n1 = clip(t1, lim)
                 n2 = clip(t2, lim)
             else:
-                n1, n2 = resolve(pp, x1, x2, v1, v2, f1, f2, t1, t2, b12, b21, lim)
+                n1, n2 = resolve(pq, x1, x2, v1, v2, f1, f2, t1, t2, b12, b21, lim)
             if k > 0:
                 d1 = (n1 - u1) * inv_tc
                 d2 = (n2 - u2) * inv_tc
