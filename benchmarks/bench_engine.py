@@ -5,10 +5,12 @@
 The baseline is benchmarks/c/loop.c: the engine's loop (src/kneelab/engine/template.py) for one
 10 s run at 1 kHz (RK4 at dt = 1 ms, controller sampled every step with zero-order hold,
 saturation at 100 N m, constant load, sine reference, Table I leg), with a C twin of every
-built-in controller at its default parameters (C_TWINS), built here with ``cc -O2`` into a shared
-library and called through ctypes. Every twin's result, with perfect and with noisy sensors, is
-checked against kneelab.simulate on the same scenario before anything is timed (bit for bit; a
-difference is printed as a MISMATCH).
+built-in controller at its default parameters (C_TWINS) and of the paper's per-link form,
+``kneelab.scenarios.paper("bc")`` and ``paper("abc")`` as they are (PER_LINK_TWINS: their gains,
+gamma, law, initial state and load; the law's algebraic loop solved as kneelab's engine solves it),
+built here with ``cc -O2 -ffp-contract=off`` into a shared library and called through ctypes.
+Every twin's result, with perfect and with noisy sensors, is checked against kneelab.simulate on
+the same scenario before anything is timed (bit for bit; a difference is printed as a MISMATCH).
 
 The machine may be shared and noisy, so every ratio is measured once per round, round after round
 (a slow spell is spread over all of them), C and kneelab alternate within a round (ABBA order),
@@ -17,9 +19,10 @@ the batch lines spread widely on a 2-core VM (up to +-5 % between quartiles), so
 also prints a 95 % confidence interval of its median (order statistics, no assumption on the
 spread's shape); with 60 rounds (the default) it was 1-4 points wide here. Printed, one line each:
 
-* simulate() of that run / C: against the C loop that logs every sample as simulate() does (the
-  target; the issue's original C loop logged too), and, for context, against the metrics-only
-  C loop (kneelab's metrics-only path is simulate_batch);
+* simulate() of that run (BC, vector form) / C: against the C loop that logs every sample as
+  simulate() does (the target; the issue's original C loop logged too), and, for context, against
+  the metrics-only C loop (kneelab's metrics-only path is simulate_batch);
+* simulate(paper("bc")) and simulate(paper("abc")) / their per-link twins logging every sample;
 * simulate_batch per run (--batch runs on all cores) / C's per-run time when it too runs --batch
   runs on all cores (one thread per core), for every registered controller against its C twin
   (NAME_run), with perfect sensors and with noisy ones (NAME_run_noisy: position noise 1 mrad,
@@ -27,6 +30,9 @@ spread's shape); with 60 rounds (the default) it was 1-4 points wide here. Print
   controller without a twin is timed against BC's and the line says so; a batch in which runs
   diverged is flagged, since a run that stops early is cheap. (On the sine the impedance FSM
   stays in its first phase: its line times the impedance law and the transition tests.);
+* the same per run for paper("bc") and paper("abc") against their per-link twins, as they are
+  and with a gain sweep (``params={"gains": ...}``: run i's gains the paper's times 0.5 to 1.5,
+  SWEEP_LOW, SWEEP_HIGH; the C twin is handed each run's gains, NAME_run_gains);
 * for context, the same per-run ratio on one thread on each side (numba.set_num_threads(1)
   against one C thread), for BC: the loop itself, without the two cores' sharing;
 * the Python-interpreted engine and scipy's solve_ivp (RK45, rtol 1e-8, continuous controller
@@ -36,7 +42,9 @@ spread's shape); with 60 rounds (the default) it was 1-4 points wide here. Print
 ``--check`` runs the agreement checks alone, once each, and times nothing (what the tests run): BC's
 C loop against simulate() (final state, logs) and simulate_batch (metrics), then every controller's
 twin against simulate(), perfect and noisy, one line each ("C twin vs simulate(): ..."; a difference
-is a MISMATCH, a controller without a twin says so); the exit code is 1 if any check failed.
+is a MISMATCH, a controller without a twin says so), then each per-link twin against paper(which)
+("per-link C twin vs kneelab: ...": simulate's final state and logs, simulate's and simulate_batch's
+metrics, and a gain sweep of 4 runs against simulate_batch); the exit code is 1 if any check failed.
 """
 
 from __future__ import annotations
@@ -66,8 +74,18 @@ NOISY_KEYS = {"adaptive-backstepping": dict(gamma=10.0)}
 #: compared with BC's loop, and the line says so.
 C_TWINS = {"backstepping": "bc", "adaptive-backstepping": "abc", "computed-torque": "ct", "sliding-mode": "smc",
            "backstepping-sliding-mode": "bsmc", "pid": "pid", "impedance-fsm": "imp"}
+#: The paper's per-link scenarios (kneelab.scenarios.paper(which), as they are: their initial state, load and
+#: gains) and their twins in loop.c (NAME_run, NAME_run_gains, NAME_run_log).
+PER_LINK_TWINS = {"bc": "bcpl", "abc": "abcpl"}
+#: the gain sweep of a per-link batch: run i's gains are the paper's times SWEEP_LOW + (SWEEP_HIGH - SWEEP_LOW) i / (n - 1)
+SWEEP_LOW, SWEEP_HIGH = 0.5, 1.5
+#: the largest difference an agreement check accepts: none (bit for bit). loop.c is built with
+#: -ffp-contract=off, so that a compiler that would fuse a multiply and an add (gcc on a CPU with FMA)
+#: rounds as numba does.
+SAME = 0.0
 NACC_C = 14  #: the C loop's accumulator: kneelab's (engine.template.NACC), in the same order
-TARGET_SINGLE = 1.1
+TARGET_SINGLE = 1.1  #: simulate() / C, the paper's per-link form
+TARGET_SINGLE_VECTOR = 1.05  #: simulate() / C, the vector form
 TARGET_BATCH = 1.0
 TARGET_STARTUP = 1.0  #: [s]
 
@@ -94,7 +112,7 @@ class CLoop:
     def __init__(self, workdir):
         so = Path(workdir) / "loop.so"
         cc = os.environ.get("CC", "cc")
-        subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", str(so), str(C_SOURCE), "-lm"], check=True)
+        subprocess.run([cc, "-O2", "-ffp-contract=off", "-shared", "-fPIC", "-o", str(so), str(C_SOURCE), "-lm"], check=True)
         self.lib = lib = ctypes.CDLL(str(so))
         vp, d, lng = ctypes.c_void_p, ctypes.c_double, ctypes.c_long
         self._fn = {}
@@ -138,13 +156,9 @@ class CLoop:
         """n_runs runs on every core: one thread per core, each with its own buffers, calling the C
         loop (ctypes releases the GIL during the call, so the threads run in parallel). The C side
         of a per-run comparison with the parallel batch: both pay for sharing the machine."""
-        if self._pool is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self._pool = ThreadPoolExecutor(self.cores)
         k = self.cores
         shares = [n_runs // k + (1 if i < n_runs % k else 0) for i in range(k)]
-        list(self._pool.map(self._runs, [(m, n_steps, noisy, ctrl) for m in shares]))
+        list(self.pool().map(self._runs, [(m, n_steps, noisy, ctrl) for m in shares]))
 
     def run_serial(self, n_runs, n_steps=10_000, noisy=False, ctrl="bc"):
         """n_runs runs one after another on this thread (the one-thread context line)."""
@@ -165,6 +179,14 @@ class CLoop:
             else:
                 f(*head, n_steps, *tail)
 
+    def pool(self):
+        """A pool of one thread per core (made once)."""
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(self.cores)
+        return self._pool
+
     def close(self):
         if self._pool is not None:
             self._pool.shutdown()
@@ -184,6 +206,78 @@ class CLoop:
         lg, ptrs = self.logs(n_steps)
         self.lib.bc_run_log(*self._head, n_steps, *self._tail, *ptrs)
         return lg
+
+
+class PerLinkTwin:
+    """The twin in loop.c of ``kneelab.scenarios.paper(which)`` (PER_LINK_TWINS), the paper's per-link
+    form with its loop solved exactly, called with that scenario's initial state and load."""
+
+    def __init__(self, c, which):
+        import kneelab
+        from kneelab.scenarios import PAPER_DISTURBANCE
+
+        self.c, self.which = c, which
+        self.sc = kneelab.scenarios.paper(which)
+        name = PER_LINK_TWINS[which]
+        vp, d, lng = ctypes.c_void_p, ctypes.c_double, ctypes.c_long
+        self._run, self._gains, self._log = (getattr(c.lib, f"{name}_run{x}") for x in ("", "_gains", "_log"))
+        self._run.argtypes = [vp, d, d, lng, vp, vp]
+        self._gains.argtypes = [vp, d, d, lng, vp, vp, vp]
+        self._log.argtypes = [vp, d, d, lng, vp, vp] + [vp] * 6
+        self._run.restype = self._gains.restype = self._log.restype = lng
+        self.x0 = np.ascontiguousarray(self.sc.x0(), dtype=float)
+        self.load = tuple(float(v) for v in PAPER_DISTURBANCE)
+        self.acc, self.out_x = np.empty(NACC_C), np.empty(4)
+        self.n_steps = self.sc.n_steps
+
+    def _head(self):
+        return (self.x0.ctypes.data, *self.load)
+
+    def run(self):
+        """Metrics only, the paper's gains; returns the accumulator and the final state."""
+        self._run(*self._head(), self.n_steps, self.acc.ctypes.data, self.out_x.ctypes.data)
+        return self.acc, self.out_x
+
+    def run_log(self):
+        """Metrics and every sample logged; returns the logs by name (t, x, r, u, f, y)."""
+        lg, ptrs = self.c.logs(self.n_steps)
+        self._log(*self._head(), self.n_steps, self.acc.ctypes.data, self.out_x.ctypes.data, *ptrs)
+        return lg
+
+    def sweep(self, n):
+        """The gain sweep's rows (n, 6) for the C side: c1..c4 (SWEEP_LOW..SWEEP_HIGH times the paper's),
+        then the controller's gamma (zeros for BC); ``rows[:, :4]`` are kneelab's ``params["gains"]``."""
+        ctrl = self.sc.controller
+        scale = SWEEP_LOW + (SWEEP_HIGH - SWEEP_LOW) * np.arange(n) / max(n - 1, 1)
+        rows = np.zeros((n, 6))
+        rows[:, :4] = scale[:, None] * np.asarray(ctrl.gains, dtype=float)[None, :]
+        rows[:, 4:] = getattr(ctrl, "gamma", (0.0, 0.0))
+        return rows
+
+    def run_rows(self, rows, acc=None, out_x=None):
+        """One run per row of gains (sweep), one after another on this thread; with ``acc`` (n, NACC_C)
+        and ``out_x`` (n, 4) each run's accumulator and final state are kept."""
+        head = self._head()
+        a, x = np.empty(NACC_C), np.empty(4)
+        for i in range(rows.shape[0]):
+            ai = a if acc is None else acc[i]
+            xi = x if out_x is None else out_x[i]
+            self._gains(*head, self.n_steps, ai.ctypes.data, xi.ctypes.data, rows[i].ctypes.data)
+
+    def _runs(self, m):
+        head, a, x = self._head(), np.empty(NACC_C), np.empty(4)
+        for _ in range(m):
+            self._run(*head, self.n_steps, a.ctypes.data, x.ctypes.data)
+
+    def run_both(self, n_runs):
+        """n_runs runs of the paper's gains on every core, one thread per core (as CLoop.run_both)."""
+        k = self.c.cores
+        list(self.c.pool().map(self._runs, [n_runs // k + (1 if i < n_runs % k else 0) for i in range(k)]))
+
+    def run_both_rows(self, rows):
+        """The sweep's runs (a row of gains each) on every core, one thread per core, each its share of rows."""
+        k = self.c.cores
+        list(self.c.pool().map(self.run_rows, [np.ascontiguousarray(rows[i::k]) for i in range(k)]))
 
 
 def noisy_constants():
@@ -214,16 +308,71 @@ def agreement(c, sc):
     acc, x = c.run(sc.n_steps)
     dx = float(np.max(np.abs(x - r.x[-1])))
     st = c_stats(acc)
-    batch = {"rms_error": kb.rms_error[0], "max_abs_error": kb.max_error[0], "rms_torque": kb.rms_torque[0],
-             "rms_torque_rate": kb.rms_torque_rate[0], "saturated_fraction": kb.saturated_fraction[0],
-             "rms_knee_error": kb.rms_knee_error[0]}
-    dm = max(float(np.max(np.abs(st[k] - ref[k]) / np.maximum(np.abs(ref[k]), 1e-300)))
-             for ref in (r.stats, batch) for k in st)
-    lg = c.run_log(sc.n_steps)
+    dm = float(np.max([relative_difference(st, ref) for ref in (r.stats, batch_metrics(kb, 0))]))
+    return dx, dm, log_difference(c.run_log(sc.n_steps), r)
+
+
+def same(*differences):
+    """Whether every difference is at most SAME (a NaN is not)."""
+    return all(d <= SAME for d in differences)
+
+
+def log_difference(lg, r):
+    """The largest difference between a C loop's logs (by name) and a Result's."""
     pairs = [(lg["t"], r.t), (lg["x"], r.x), (lg["r"][:, :2], r.q_ref), (lg["r"][:, 2:], r.qd_ref), (lg["u"], r.tau),
              (lg["f"], r.disturbance), (lg["y"], r.measured)]
-    dl = max(float(np.max(np.abs(a - b))) for a, b in pairs)
-    return dx, dm, dl
+    return float(np.max([np.max(np.abs(a - b)) for a, b in pairs]))  # np.max: a NaN is kept
+
+
+def batch_metrics(kb, i):
+    """Run i's metrics of a BatchResult, by c_stats' names."""
+    return {"rms_error": kb.rms_error[i], "max_abs_error": kb.max_error[i], "rms_torque": kb.rms_torque[i],
+            "rms_torque_rate": kb.rms_torque_rate[i], "saturated_fraction": kb.saturated_fraction[i],
+            "rms_knee_error": kb.rms_knee_error[i]}
+
+
+def relative_difference(st, ref):
+    """The largest relative difference between two dicts of metrics (c_stats' names)."""
+    return float(np.max([np.max(np.abs(st[k] - ref[k]) / np.maximum(np.abs(ref[k]), 1e-300)) for k in st]))
+
+
+def agreement_per_link(tw, n_sweep=4):
+    """A per-link twin against kneelab on ``paper(which)``: max differences of the final state (simulate),
+    the metrics (relative; simulate's stats and simulate_batch's), the logs, and the metrics and final
+    states of a gain sweep of n_sweep runs (simulate_batch with params={"gains": ...} against
+    NAME_run_gains run by run, and its last run against simulate() of those gains); the sweep's
+    number of diverged runs too."""
+    import kneelab
+
+    sc = tw.sc
+    r = kneelab.simulate(sc)
+    kb = kneelab.simulate_batch(sc, seeds=np.arange(1))
+    acc, x = tw.run()
+    st = c_stats(acc)
+    dx = float(np.max(np.abs(x - r.x[-1])))
+    dm = float(np.max([relative_difference(st, ref) for ref in (r.stats, batch_metrics(kb, 0))]))
+    dl = log_difference(tw.run_log(), r)
+    rows = tw.sweep(n_sweep)
+    ks = kneelab.simulate_batch(sc, params={"gains": rows[:, :4]})
+    accs, xs = np.empty((n_sweep, NACC_C)), np.empty((n_sweep, 4))
+    tw.run_rows(rows, accs, xs)
+    last = kneelab.simulate(sc.replace(controller=sc.controller.replace(gains=rows[-1, :4])), throw=False)
+    ds = float(np.max([*(relative_difference(c_stats(accs[i]), batch_metrics(ks, i)) for i in range(n_sweep)),
+                       np.max(np.abs(xs[-1] - last.x[-1]))]))
+    return dx, dm, dl, ds, int(np.sum(~ks.success))
+
+
+def check_per_link(c):
+    """The per-link twins' agreement (agreement_per_link), one line each; returns the number of mismatches."""
+    bad = 0
+    for which in PER_LINK_TWINS:
+        dx, dm, dl, ds, div = agreement_per_link(PerLinkTwin(c, which))
+        ok = same(dx, dl, dm, ds)
+        bad += int(not ok)
+        label = f'per-link C twin vs kneelab: paper("{which}")'
+        print(f"  {label:<60} final state {dx:.1e}, metrics {dm:.1e}, logs {dl:.1e}, gain sweep {ds:.1e}"
+              + (f" ({div} runs diverged)" if div else "") + ("" if ok else "  MISMATCH with its C twin"))
+    return bad
 
 
 def agreement_twin(c, sc, twin, noisy):
@@ -237,9 +386,7 @@ def agreement_twin(c, sc, twin, noisy):
         sc = sc.replace(sensors=kneelab.Sensors(**NOISY), seed=3)
     r = kneelab.simulate(sc)
     acc, x = c.run_noisy(sc.n_steps, seed32(sc.seed), ctrl=twin) if noisy else c.run(sc.n_steps, ctrl=twin)
-    st = c_stats(acc)
-    dm = max(float(np.max(np.abs(st[k] - r.stats[k]) / np.maximum(np.abs(r.stats[k]), 1e-300))) for k in st)
-    return float(np.max(np.abs(x - r.x[-1]))), dm
+    return float(np.max(np.abs(x - r.x[-1]))), relative_difference(c_stats(acc), r.stats)
 
 
 def _one_thread(fn, *args, **kw):
@@ -370,7 +517,7 @@ def check(c, sc):
     from kneelab.controllers import CONTROLLERS
 
     dx, dm, dl = agreement(c, sc)
-    bad = int(not (max(dx, dl) <= 1e-9 and dm <= 1e-9))
+    bad = int(not same(dx, dl, dm))
     print("kneelab vs plain C (cc -O2, benchmarks/c/loop.c), agreement only (--check: nothing is timed)")
     print(f"  BC in C vs kneelab, max differences: final state {dx:.1e}, metrics {dm:.1e} (relative, simulate and "
           f"simulate_batch), logs {dl:.1e}" + ("  MISMATCH: the C loop is not the same run" if bad else ""))
@@ -386,10 +533,10 @@ def check(c, sc):
                 print(f"  {label:<60} (no C twin in loop.c)")
                 continue
             ex, em = agreement_twin(c, sc.replace(controller=cls(**keys)), twin, noisy)
-            ok = ex <= 1e-9 and em <= 1e-9
+            ok = same(ex, em)
             bad += int(not ok)
             print(f"  {label:<60} final state {ex:.1e}, metrics {em:.1e}" + ("" if ok else "  MISMATCH with its C twin"))
-    return bad
+    return bad + check_per_link(c)
 
 
 def main(argv=None):
@@ -418,7 +565,7 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as d:
         c = CLoop(d)
         dx, dm, dl = agreement(c, sc)
-        mism = "" if max(dx, dl) <= 1e-9 and dm <= 1e-9 else "  MISMATCH: the C loop is not the same run"
+        mism = "" if same(dx, dl, dm) else "  MISMATCH: the C loop is not the same run"
         print(f"kneelab vs plain C (cc -O2, benchmarks/c/loop.c): 10 s at 1 kHz, RK4 dt = 1 ms; "
               f"{os.cpu_count()} cores, numba {numba.__version__} ({numba.get_num_threads()} threads); "
               f"medians of {rounds} alternating rounds; batches of {nbatch} runs" + (" (--quick: indicative only)" if args.quick else ""))
@@ -443,7 +590,7 @@ def main(argv=None):
                 if twin is not None:  # the C twin must be the same run before it is timed
                     ex, em = agreement_twin(c, s, twin, noisy)
                     worst = (max(worst[0], ex), max(worst[1], em))
-                    agree = "" if ex <= 1e-9 and em <= 1e-9 else f"MISMATCH with its C twin ({ex:.1e}, {em:.1e}): "
+                    agree = "" if same(ex, em) else f"MISMATCH with its C twin ({ex:.1e}, {em:.1e}): "
                 s = s.replace(sensors=kneelab.Sensors(**NOISY)) if noisy else s
                 b = kneelab.simulate_batch(s, seeds=seeds)
                 shown = "".join(f" ({k} {v:g})" for k, v in keys.items())
@@ -462,14 +609,43 @@ def main(argv=None):
                                     lambda s=s: _one_thread(kneelab.simulate_batch, s, seeds=seeds), per=nbatch, c_per=nbatch)))
         print(f"  every controller's C twin vs simulate(), perfect and noisy sensors (seed 3), max differences: "
               f"final state {worst[0]:.1e}, metrics {worst[1]:.1e}")
+        # the paper's per-link form, kneelab.scenarios.paper(which) as it is, against its twin (checked first)
+        per_link_single, per_link_batches = [], []
+        for which in PER_LINK_TWINS:
+            tw = PerLinkTwin(c, which)
+            dx, dm, dl, ds, div = agreement_per_link(tw)
+            agree = "" if same(dx, dm, dl, ds) else "MISMATCH with its C twin: "
+            print(f'  per-link C twin vs kneelab on paper("{which}"), max differences: final state {dx:.1e}, metrics '
+                  f"{dm:.1e}, logs {dl:.1e}, gain sweep {ds:.1e}" + ("" if not agree else "  " + agree.rstrip(": ")))
+            per_link_single.append((f'simulate(paper("{which}")) / C logging every sample', agree,
+                                    Pair(tw.run_log, lambda s=tw.sc: kneelab.simulate(s), c_reps=5, k_reps=5)))
+            rows = tw.sweep(nbatch)
+            gains = np.ascontiguousarray(rows[:, :4])
+            for sweep in (False, True):
+                b = kneelab.simulate_batch(tw.sc, params={"gains": gains}) if sweep else kneelab.simulate_batch(tw.sc, seeds=seeds)
+                bad = int(np.sum(~b.success))
+                note = agree + (f"({bad}/{nbatch} runs diverged: not comparable)" if bad else "")
+                label = f'per-link batch / C twin, per run on all cores: paper("{which}")' + (
+                    f", gains x {SWEEP_LOW:g}-{SWEEP_HIGH:g}" if sweep else "")
+                if sweep:
+                    pair = Pair(lambda tw=tw, rows=rows: tw.run_both_rows(rows),
+                                lambda s=tw.sc, g=gains: kneelab.simulate_batch(s, params={"gains": g}), per=nbatch, c_per=nbatch)
+                else:
+                    pair = Pair(lambda tw=tw: tw.run_both(nbatch), lambda s=tw.sc: kneelab.simulate_batch(s, seeds=seeds),
+                                per=nbatch, c_per=nbatch)
+                per_link_batches.append((label, note, pair))
         load0 = os.getloadavg()[0]
-        run_rounds([single, single_log] + [p for _, _, p in batches] + [p for _, p in one], rounds)
-        line("simulate() / C logging every sample", single_log.ratio,
-             f"{verdict(single_log.ratio, TARGET_SINGLE)}  (C {single_log.c_time * 1e3:.3f} ms, kneelab "
+        run_rounds([single, single_log] + [p for _, _, p in per_link_single] + [p for _, _, p in batches]
+                   + [p for _, _, p in per_link_batches] + [p for _, p in one], rounds)
+        line("simulate() / C logging every sample, BC vector form", single_log.ratio,
+             f"{verdict(single_log.ratio, TARGET_SINGLE_VECTOR)}  (C {single_log.c_time * 1e3:.3f} ms, kneelab "
              f"{single_log.k_time * 1e3:.3f} ms)")
+        for label, note, pair in per_link_single:
+            line(label, pair.ratio, (note + verdict(pair.ratio, TARGET_SINGLE) + f"  (C {pair.c_time * 1e3:.3f} ms, "
+                                     f"kneelab {pair.k_time * 1e3:.3f} ms)"))
         line("simulate() / C metrics only", single.ratio,
              f"(context: simulate() logs, this C does not; C {single.c_time * 1e3:.3f} ms)")
-        for label, note, pair in batches:
+        for label, note, pair in batches + per_link_batches:
             lo, hi = pair.ratio_ci
             line(label, pair.ratio, (note + "  " + verdict(pair.ratio, TARGET_BATCH) + f"  (95 % CI {lo:.2f}-{hi:.2f})").strip())
 

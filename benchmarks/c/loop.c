@@ -19,14 +19,21 @@
  *               sums of tau^2, sum of ((tau_k - tau_{k-1})/T)^2 and its count, saturated
  *               counts, samples, divergence time (NaN if none), sum of the knee's (e1 - e2)^2
  *
- * Entry points, loaded with ctypes by the benchmark (cc -O2 -shared -fPIC), for each controller
+ * Entry points, loaded with ctypes by the benchmark (cc -O2 -ffp-contract=off -shared -fPIC: no fused
+ * multiply-add, as numba compiles), for each controller
  * NAME in bc, abc, ct, smc, bsmc, pid, imp (ENTRIES below):
  *   NAME_run       metrics only (compare with kneelab.simulate_batch, which logs nothing)
  *   NAME_run_noisy metrics only, with kneelab's noisy sensors (position noise from kneelab's random
  *                  stream, differentiated velocity): a controller's model is then evaluated at y,
  *                  apart from the plant's at x
  * and bc_run_log, BC that also logs every sample into caller-provided row-major arrays, as
- * simulate() does. All return the number of steps taken before a divergence, or -1 for a
+ * simulate() does. The paper's per-link form (kneelab.scenarios.paper("bc") and paper("abc"): the
+ * law's algebraic loop with the plant solved exactly, kneelab.engine._core.resolve) has its own
+ * twins, NAME in bcpl, abcpl (perfect sensors only):
+ *   NAME_run       metrics only, the paper's gains (and, for ABC, its gamma and law) compiled in
+ *   NAME_run_gains metrics only, the gains given per call (a gain sweep: kneelab's simulate_batch
+ *                  with params={"gains": ...})
+ *   NAME_run_log   metrics and every sample logged, as bc_run_log All return the number of steps taken before a divergence, or -1 for a
  * completed run, and leave the final state in out_x. The benchmark checks that every one gives
  * kneelab's final state and metrics bit for bit before it times anything.
  *
@@ -160,7 +167,7 @@ HOT double standard_normal(Rng g) {
  * the measured state y, the reference sample (the same on both links) and the nominal model at y
  * (which, with perfect sensors, is the plant's first RK4 stage at x, computed once: model_at),
  * keeps its state in a struct of locals, and returns the unsaturated torque (tau1, tau2). */
-enum { BC, ABC, ABC10, CT, SMC, BSMC, PID, IMP };
+enum { BC, ABC, ABC10, CT, SMC, BSMC, PID, IMP, BCPL, ABCPL };
 
 typedef struct {
     double qr, qdr, qddr; /* q_d, qd_d, qdd_d: the sine on both links */
@@ -300,9 +307,83 @@ HOT void imp(CState *c, double t, double y1, double y2, double y3, double y4, do
     *t2 = -(IMP_K[k] * (IMP_EQ[k] - knee) - IMP_B[k] * knee_rate);
 }
 
+/* The paper's per-link form (bs_core with per_link, kneelab.controllers.backstepping): each link
+ * uses its own diagonal inertia, tau_i = M^_ii v_i + n^_i + M^_ij qdd_j, the last term left to the
+ * loop solver (the acceleration gains b12 = b21 = M^12). g: c1, c2, c3, c4, then ABC's gamma1,
+ * gamma2 (the paper's law, sign corrected: dF^/dt = -gamma e2; F^(0) = 0). */
+HOT void bs_per_link(const double *g, double y1, double y2, double y3, double y4, Ref r, Terms T, double *e21,
+                     double *e22, double *t1, double *t2) {
+    double c1 = g[0], c2 = g[1], c3 = g[2], c4 = g[3];
+    double e11 = y1 - r.qr, e12 = y2 - r.qr, ed1 = y3 - r.qdr, ed2 = y4 - r.qdr;
+    *e21 = ed1 + c1 * e11;
+    *e22 = ed2 + c3 * e12;
+    double w1 = r.qddr - c1 * ed1 - e11 - c2 * *e21;
+    double w2 = r.qddr - c3 * ed2 - e12 - c4 * *e22;
+    *t1 = M11 * w1 + T.n1;
+    *t2 = M22 * w2 + T.n2;
+}
+
+HOT void abc_per_link(CState *c, const double *g, double y1, double y2, double y3, double y4, Ref r, Terms T,
+                      double *t1, double *t2) {
+    double e21, e22;
+    bs_per_link(g, y1, y2, y3, y4, r, T, &e21, &e22, t1, t2);
+    double d1 = -g[4] * e21, d2 = -g[5] * e22;
+    double F1 = c->z[0], F2 = c->z[1];
+    c->z[0] = F1 + TC * d1;
+    c->z[1] = F2 + TC * d2;
+    *t1 += F1;
+    *t2 += F2;
+}
+
+/* kneelab.engine._core.resolve: u = sat(tau0 + B qdd) with qdd the plant's acceleration at x_k
+ * (T: the plant's M12 and n there, shared with the first RK4 stage), B = [[0, B12], [B21, 0]],
+ * F the load; the first of the nine cases (joint free, or clamped at +-LIM) that is consistent. */
+static const double SAT_S1[9] = {0.0, 1.0, -1.0, 0.0, 0.0, 1.0, 1.0, -1.0, -1.0};
+static const double SAT_S2[9] = {0.0, 0.0, 0.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0};
+
+HOT void resolve(Terms T, double f1, double f2, double t1, double t2, double B12, double B21, double *o1,
+                 double *o2) {
+    const double M12 = T.m12;
+    const double det = M11 * M22 - M12 * M12;
+    const double W11 = -B12 * M12 / det, W12 = B12 * M11 / det;
+    const double W21 = B21 * M22 / det, W22 = -B21 * M12 / det;
+    const double b1 = T.n1 + f1, b2 = T.n2 + f2;
+    const double c1 = t1 - (W11 * b1 + W12 * b2), c2 = t2 - (W21 * b1 + W22 * b2);
+    const double A11 = 1.0 - W11, A22 = 1.0 - W22;
+    for (int i = 0; i < 9; i++) {
+        const double s1 = SAT_S1[i], s2 = SAT_S2[i];
+        double u1, u2;
+        if (s1 == 0.0 && s2 == 0.0) {
+            const double dA = A11 * A22 - W12 * W21;
+            u1 = (A22 * c1 + W12 * c2) / dA;
+            u2 = (A11 * c2 + W21 * c1) / dA;
+        } else if (s1 == 0.0) {
+            u2 = s2 * LIM;
+            u1 = (c1 + W12 * u2) / A11;
+        } else if (s2 == 0.0) {
+            u1 = s1 * LIM;
+            u2 = (c2 + W21 * u1) / A22;
+        } else {
+            u1 = s1 * LIM;
+            u2 = s2 * LIM;
+        }
+        const double g1 = c1 + W11 * u1 + W12 * u2, g2 = c2 + W21 * u1 + W22 * u2;
+        const int ok1 = s1 == 0.0 ? fabs(u1) <= LIM : s1 * g1 >= LIM;
+        const int ok2 = s2 == 0.0 ? fabs(u2) <= LIM : s2 * g2 >= LIM;
+        if (ok1 && ok2) {
+            *o1 = u1;
+            *o2 = u2;
+            return;
+        }
+    }
+    const double dA = A11 * A22 - W12 * W21;
+    *o1 = clip((A22 * c1 + W12 * c2) / dA);
+    *o2 = clip((A11 * c2 + W21 * c1) / dA);
+}
+
 HOT long run_core(const double *x0, double F1, double F2, long N, double *acc, double *out_x, int log,
                   double *t_log, double *x_log, double *r_log, double *u_log, double *f_log, double *y_log,
-                  const int ctrl, const int noisy, Rng g, double sigma, double a_f) {
+                  const int ctrl, const int noisy, Rng g, double sigma, double a_f, const double *gains) {
     const double h = 0.5 * DT, h6 = DT / 6.0, lim_s = LIM * (1.0 - 1e-12), inv_tc = 1.0 / TC;
     double x1 = x0[0], x2 = x0[1], v1 = x0[2], v2 = x0[3];
     double u1 = 0.0, u2 = 0.0;
@@ -367,10 +448,23 @@ HOT long run_core(const double *x0, double F1, double F2, long N, double *acc, d
             case PID:
                 pid(&cs, a_d, y1, y2, y3, y4, r, &T0, noisy, &c1t, &c2t);
                 break;
+            case BCPL:
+                bs_per_link(gains, y1, y2, y3, y4, r, model_at(y1, y2, y3, y4, &T0, noisy), &e21, &e22, &c1t, &c2t);
+                break;
+            case ABCPL:
+                abc_per_link(&cs, gains, y1, y2, y3, y4, r, model_at(y1, y2, y3, y4, &T0, noisy), &c1t, &c2t);
+                break;
             default:
                 imp(&cs, t, y1, y2, y3, y4, &c1t, &c2t);
             }
-            double n1 = clip(c1t), n2 = clip(c2t);
+            double n1, n2;
+            if (ctrl == BCPL || ctrl == ABCPL) { /* b12 = b21 = M^12 at y; the plant at x_k: T0 */
+                const double b = model_at(y1, y2, y3, y4, &T0, noisy).m12;
+                resolve(T0, F1, F2, c1t, c2t, b, b, &n1, &n2);
+            } else {
+                n1 = clip(c1t);
+                n2 = clip(c2t);
+            }
             if (k > 0) {
                 double d1 = (n1 - u1) * inv_tc, d2 = (n2 - u2) * inv_tc;
                 sr1 += d1 * d1;
@@ -442,12 +536,12 @@ static const Rng NO_RNG = {0, 0, 0, 0};
  * both metrics only. */
 #define ENTRIES(name, id, id_noisy)                                                                                   \
     long name##_run(const double *x0, double F1, double F2, long N, double *acc, double *out_x) {                      \
-        return run_core(x0, F1, F2, N, acc, out_x, 0, 0, 0, 0, 0, 0, 0, id, 0, NO_RNG, 0.0, 0.0);                     \
+        return run_core(x0, F1, F2, N, acc, out_x, 0, 0, 0, 0, 0, 0, 0, id, 0, NO_RNG, 0.0, 0.0, 0);                     \
     }                                                                                                                  \
     long name##_run_noisy(const double *x0, double F1, double F2, long N, double *acc, double *out_x, uint64_t *st,    \
                           const uint64_t *ki, const double *wi, const double *fi, double sigma, double a_f) {          \
         Rng g = {st, ki, wi, fi};                                                                                      \
-        return run_core(x0, F1, F2, N, acc, out_x, 0, 0, 0, 0, 0, 0, 0, id_noisy, 1, g, sigma, a_f);                  \
+        return run_core(x0, F1, F2, N, acc, out_x, 0, 0, 0, 0, 0, 0, 0, id_noisy, 1, g, sigma, a_f, 0);                  \
     }
 
 ENTRIES(bc, BC, BC)
@@ -462,5 +556,29 @@ ENTRIES(imp, IMP, IMP)
  * measured y (N+1, 4) */
 long bc_run_log(const double *x0, double F1, double F2, long N, double *acc, double *out_x, double *t_log,
                 double *x_log, double *r_log, double *u_log, double *f_log, double *y_log) {
-    return run_core(x0, F1, F2, N, acc, out_x, 1, t_log, x_log, r_log, u_log, f_log, y_log, BC, 0, NO_RNG, 0.0, 0.0);
+    return run_core(x0, F1, F2, N, acc, out_x, 1, t_log, x_log, r_log, u_log, f_log, y_log, BC, 0, NO_RNG, 0.0, 0.0,
+                    0);
 }
+
+/* The per-link twins: the paper's gains (BC: Table II's 9, 9, 9, 9; ABC: 11, 12, 15, 20 with
+ * kneelab.scenarios.PAPER_GAMMA and the law "paper"), and the same loop with the gains given. */
+static const double BCPL_GAINS[6] = {9.0, 9.0, 9.0, 9.0, 0.0, 0.0};
+static const double ABCPL_GAINS[6] = {11.0, 12.0, 15.0, 20.0, 765.1, 989.0};
+
+#define PER_LINK_ENTRIES(name, id, gains)                                                                         \
+    long name##_run(const double *x0, double F1, double F2, long N, double *acc, double *out_x) {                  \
+        return run_core(x0, F1, F2, N, acc, out_x, 0, 0, 0, 0, 0, 0, 0, id, 0, NO_RNG, 0.0, 0.0, gains);           \
+    }                                                                                                              \
+    /* g (6): c1, c2, c3, c4, gamma1, gamma2 (BC reads the first four) */                                           \
+    long name##_run_gains(const double *x0, double F1, double F2, long N, double *acc, double *out_x,             \
+                          const double *g) {                                                                       \
+        return run_core(x0, F1, F2, N, acc, out_x, 0, 0, 0, 0, 0, 0, 0, id, 0, NO_RNG, 0.0, 0.0, g);               \
+    }                                                                                                              \
+    long name##_run_log(const double *x0, double F1, double F2, long N, double *acc, double *out_x, double *t_log, \
+                        double *x_log, double *r_log, double *u_log, double *f_log, double *y_log) {               \
+        return run_core(x0, F1, F2, N, acc, out_x, 1, t_log, x_log, r_log, u_log, f_log, y_log, id, 0, NO_RNG,    \
+                        0.0, 0.0, gains);                                                                          \
+    }
+
+PER_LINK_ENTRIES(bcpl, BCPL, BCPL_GAINS)
+PER_LINK_ENTRIES(abcpl, ABCPL, ABCPL_GAINS)
