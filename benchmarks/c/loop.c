@@ -34,8 +34,9 @@
  *   NAME_run_gains metrics only, the gains given per call (a gain sweep: kneelab's simulate_batch
  *                  with params={"gains": ...})
  *   NAME_run_log   metrics and every sample logged, as bc_run_log.
- * All return the number of steps taken before a divergence, or -1 for a completed run, and leave the final state in out_x. The benchmark checks that every one gives
- * kneelab's final state and metrics bit for bit before it times anything.
+ * All return the number of steps taken before a divergence, or -1 for a completed run, and leave
+ * the final state in out_x. The benchmark checks that every one gives kneelab's final state and
+ * metrics bit for bit before it times anything.
  *
  * Where it differs from a literal transcription of the template (all exact rewrites): the
  * controller and the first RK4 stage share one evaluation of M(q) and C qd + G at x_k when the
