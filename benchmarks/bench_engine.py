@@ -37,7 +37,10 @@ spread's shape); with 60 rounds (the default) it was 1-4 points wide here. Print
   against one C thread), for BC: the loop itself, without the two cores' sharing;
 * the Python-interpreted engine and scipy's solve_ivp (RK45, rtol 1e-8, continuous controller
   in the right-hand side) / C, for context, over a few rounds;
-* start-up: the first simulate() in a fresh process whose cache is warm.
+* start-up: the first simulate() in a fresh process whose cache is warm;
+* cold start: the whole process of ``kneelab simulate examples/scenarios/paper-bc.toml`` with a
+  fresh KNEELAB_CACHE_DIR (cold_start), and where its seconds go: compiling the engine, the rest
+  of the command (reading, the run, writing), importing kneelab and starting the interpreter.
 
 ``--check`` runs the agreement checks alone, once each, and times nothing (what the tests run): BC's
 C loop against simulate() (final state, logs) and simulate_batch (metrics), then every controller's
@@ -88,6 +91,8 @@ TARGET_SINGLE = 1.1  #: simulate() / C, the paper's per-link form
 TARGET_SINGLE_VECTOR = 1.05  #: simulate() / C, the vector form
 TARGET_BATCH = 1.0
 TARGET_STARTUP = 1.0  #: [s]
+TARGET_COLD = 3.0  #: [s] the whole ``kneelab simulate`` process with a fresh KNEELAB_CACHE_DIR
+COLD_SCENARIO = HERE.parent / "examples" / "scenarios" / "paper-bc.toml"
 
 
 def bc_scenario(duration=10.0):
@@ -510,6 +515,50 @@ def startup():
     return out  # [fill run, warm run]
 
 
+COLD_CHILD = """
+import time
+t0 = time.perf_counter()
+import json
+import sys
+import kneelab.cli
+from kneelab.engine import codegen
+t1 = time.perf_counter()
+spent = [0.0]
+build = codegen.build
+def timed_build(*args, **kw):  # the engine: generated, then compiled by numba (or loaded from its cache)
+    s = time.perf_counter()
+    try:
+        return build(*args, **kw)
+    finally:
+        spent[0] += time.perf_counter() - s
+codegen.build = timed_build
+code = kneelab.cli.main(["simulate", sys.argv[1], "--out", sys.argv[2], "--quiet"])
+t2 = time.perf_counter()
+print(json.dumps({"exit": code, "import": t1 - t0, "compile": spent[0], "main": t2 - t1}))
+"""
+
+
+def cold_start(path=COLD_SCENARIO):
+    """``kneelab simulate path`` (the CLI's main, in a fresh process) with a fresh KNEELAB_CACHE_DIR, then
+    again with the cache it filled: for each, the whole process [s] and its parts (import of kneelab's
+    CLI, building the engine, the rest of main: reading the file, the run, writing its outputs).
+    numba's caches of kneelab's own helpers (next to the installed package) are as they are: warm
+    after any earlier run on this installation."""
+    out = []
+    with tempfile.TemporaryDirectory() as d:
+        env = dict(os.environ, KNEELAB_CACHE_DIR=str(Path(d) / "cache"))
+        for i in range(2):
+            t0 = time.perf_counter()
+            res = subprocess.run([sys.executable, "-c", COLD_CHILD, str(path), str(Path(d) / f"out{i}")], env=env,
+                                 check=True, capture_output=True, text=True)
+            r = json.loads(res.stdout.strip().splitlines()[-1])
+            r["process"] = time.perf_counter() - t0
+            if r["exit"] != 0:
+                raise RuntimeError(f"kneelab simulate {path} exited with {r['exit']}: {res.stderr.strip()}")
+            out.append(r)
+    return out  # [fresh cache, the cache it filled]
+
+
 def check(c, sc):
     """The agreement checks of a timing run, once each and untimed: BC's C loop against simulate()
     and simulate_batch, then every registered controller's twin (perfect and NOISY sensors) against
@@ -672,6 +721,13 @@ def main(argv=None):
     print(f"  {'start-up: first simulate(), fresh process, warm cache':<60} {t:8.3f} s   target < {TARGET_STARTUP:g} s: "
           f"{ok}  (import kneelab {warm['import']:.2f} s, whole process {warm['process']:.2f} s; "
           f"cache-filling run {fill['first_simulate']:.2f} s)")
+    cold, warm = cold_start()
+    rest = cold["main"] - cold["compile"]
+    label = f"cold start: kneelab simulate {COLD_SCENARIO.relative_to(HERE.parent)}"
+    print(f"  {label:<60} {cold['process']:8.3f} s   {verdict(cold['process'], TARGET_COLD)}  (fresh KNEELAB_CACHE_DIR: "
+          f"compiling the engine {cold['compile']:.2f} s, reading, running and writing {rest:.2f} s, import {cold['import']:.2f} s, "
+          f"interpreter {cold['process'] - cold['main'] - cold['import']:.2f} s; with the cache it filled "
+          f"{warm['process']:.2f} s, of which the engine {warm['compile']:.2f} s)")
     print(f"  load average {load0:.2f} before the rounds, {os.getloadavg()[0]:.2f} at the end (this machine has "
           f"{os.cpu_count()} cores; other processes slow the batches most)")
 
