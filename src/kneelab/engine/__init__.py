@@ -132,10 +132,14 @@ def _load_batch_run(mod, sc, p):
         _BATCH_READY.add(mod.__name__)
 
 
-def _engine(sc, compiled: bool = True):
+def _engine(sc, compiled: bool = True, batch: bool = False):
     """``(packed scenario, engine module)``, built once per scenario object (again if a component
     class's kernel was replaced); with ``compiled``, ``run`` is compiled (or loaded from numba's
-    cache) too."""
+    cache) too: for the arguments simulate() passes it, or with ``batch`` for those ``batch`` passes
+    it (:func:`_batch_run_signature`), so that a process that only runs batches never compiles
+    simulate()'s overload (nor loads it: a second copy of the loop, about 2-3 s of a cold start).
+    Either overload proves that the build compiles; the other one is compiled when it is first
+    called."""
     p = sc.__dict__.get("_packed")
     e = None if p is None else p.engine
     if e is not None and (e[1] or not compiled):
@@ -148,7 +152,8 @@ def _engine(sc, compiled: bool = True):
     kernels = _kernels(sc)  # a missing or non-numba kernel is reported before anything else
     p = _packed(sc)
     try:
-        mod = codegen.build(*kernels, knee=p.knee, nsub1=p.nsub1, signature=(lambda: _run_signature(sc, p)) if compiled else None)
+        sig = _batch_run_signature if batch else _run_signature
+        mod = codegen.build(*kernels, knee=p.knee, nsub1=p.nsub1, signature=(lambda: sig(sc, p)) if compiled else None)
     except Exception as exc:  # a kernel numba cannot type: one sentence naming its component (kneelab.check)
         from ..contract import engine_error
 
@@ -584,7 +589,7 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
     else:
         seeds32 = np.array([_seed32_cached(int(s), seed32) for s in seeds_int.tolist()], dtype=np.uint32)
     out = np.empty((n, NACC))
-    mod = _engine(sc)[1]
+    mod = _engine(sc, batch=True)[1]
     if codegen.jit_disabled():  # NUMBA_DISABLE_JIT=1: the Python engine's batch, one run after another
         with np.errstate(over="ignore"):  # the random stream's uint64 arithmetic wraps by design (simulate)
             mod.batch(np.ascontiguousarray(pp), np.ascontiguousarray(pc), p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0,
