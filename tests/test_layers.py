@@ -149,11 +149,7 @@ def test_the_layer_check_sees_an_upward_import():
 
 
 #: private names another module still imports, with what removes each
-PRIVATE_KNOWN = {
-    ("kneelab.runtime.sil", "kneelab.engine", "_engine"): "the tick-by-tick leg builds its engine module: a public builder",
-    ("kneelab.runtime.sil", "kneelab.engine", "_packed"): "and its packed vectors: the same builder",
-    ("kneelab.engine", "kneelab.model.params", "_FIELDS_DOC"): "the plant keys' documentation: a public name in model.params",
-}
+PRIVATE_KNOWN: dict = {}  #: none left
 
 
 def private_imports() -> set:

@@ -699,3 +699,45 @@ def test_the_builtin_sensors_are_the_registered_default_and_written_without_a_ty
     p.write_text('[controller]\ntype = "backstepping"\n[sensors]\ntype = "nope"\n')
     with pytest.raises(ConfigError, match=r"sensors.type"):
         kneelab.load_scenario(p)
+
+
+def _const_controller(c, name):
+    """A controller class from a factory: its kernel returns the closure's constant ``c``."""
+    @njit
+    def const_kernel(p, s, t, y, r, Tc, lim):
+        return c, c, 0.0, 0.0
+
+    cls = kneelab.register("controller", name)(dataclass(frozen=True, eq=False)(type("Const", (kneelab.Controller,), {})))
+    cls.kernel = const_kernel
+    return cls
+
+
+def test_two_kernels_from_one_factory_each_run_their_own_compiled_engine():
+    """Same module, name and source, other closure values: each gets a key and an engine of its
+    own (before, the second ran the first's compiled code), in either order."""
+    from kneelab.engine.codegen import kernel_key
+
+    A, B = _const_controller(0.0, "test-const-a"), _const_controller(5.0, "test-const-b")
+    assert kernel_key(A.kernel, "controller") != kernel_key(B.kernel, "controller")
+    assert kernel_key(A.kernel, "controller") == kernel_key(A.kernel, "controller")
+    base = kneelab.scenarios.paper("bc").replace(duration=0.05)
+    for cls, want in ((B, 5.0), (A, 0.0), (B, 5.0)):
+        r = kneelab.simulate(base.replace(controller=cls()), throw=False)
+        np.testing.assert_array_equal(r.tau[:, 0], want)
+        b = kneelab.simulate_batch(base.replace(controller=cls()), seeds=[1, 2])
+        np.testing.assert_array_equal(b.rms_torque, np.full((2, 2), want))
+
+
+def test_a_kernel_that_raises_inside_simulate_or_a_batch_is_one_config_error_naming_it():
+    """Compiled, the exception reaches Python through numba (from a parallel batch as a
+    SystemError): one ConfigError naming the exception and the user's component; the interpreted
+    engine lets the kernel's own exception through, traceback and all."""
+    cls = _ctrl_class("RaisesInRun", _raises_later)
+    sc = kneelab.scenarios.paper("bc").replace(controller=cls(), duration=0.5)
+    want = r"^paper-bc: a kernel raised ValueError: gain schedule out of range during the run \(the kernels of RaisesInRun\)"
+    with pytest.raises(ConfigError, match=want):
+        kneelab.simulate(sc)
+    with pytest.raises(ConfigError, match=want):
+        kneelab.simulate_batch(sc, seeds=[1, 2, 3])
+    with pytest.raises(ValueError, match="gain schedule out of range"):
+        kneelab.simulate(sc, engine="python")

@@ -120,13 +120,17 @@ def _said(exc) -> str:
 @contextlib.contextmanager
 def _compiled(where: str):
     """A kernel that raises inside a compiled run is one ConfigError naming it."""
+    from .contract import KernelRaised
+
     try:
         yield
+    except KernelRaised as exc:  # the engine's one line, said as the check's
+        raise ConfigError(f"{where}: its kernel raised {exc.said} in a compiled run; run it with "
+                          "kneelab.simulate(scenario, engine='python') to step into it, and fix the kernel") from None
     except (ConfigError, SimulationError):
         raise
-    except Exception as exc:  # the check reports any failure of the user's kernel
-        cause = exc.__cause__ or exc.__context__ if isinstance(exc, SystemError) else exc
-        raise ConfigError(f"{where}: its kernel raised {_said(cause or exc)} in a compiled run; run it with "
+    except Exception as exc:  # the check reports any failure of the user's kernel (called from Python: step)
+        raise ConfigError(f"{where}: its kernel raised {_said(exc)} in a compiled run; run it with "
                           "kneelab.simulate(scenario, engine='python') to step into it, and fix the kernel") from None
 
 

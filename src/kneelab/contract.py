@@ -76,3 +76,28 @@ def engine_error(sc, exc):
     names = ", ".join(sorted({class_label(type(c)) for c in comps if not own_kernel(type(c).kernel)})) or "kneelab's own"
     return ConfigError(f"the engine of {sc.name!r} does not compile with the kernels of {names}: {numba_first_line(exc)}; "
                        "run kneelab.check_component on each of your components")
+
+
+class KernelRaised(ConfigError):
+    """A component's kernel raised during a compiled run (``said``: the exception, as one line)."""
+
+    def __init__(self, message: str, said: str):
+        super().__init__(message)
+        self.said = said
+
+
+def kernel_raised(sc, exc):
+    """The :class:`ConfigError` to raise instead of ``exc``, an exception that a component's kernel
+    raised in the middle of a compiled run of scenario ``sc`` (a parallel batch hands it on as a
+    ``SystemError`` whose cause is the kernel's exception): one line naming the exception and the
+    components whose kernels are the user's, and how to step into them."""
+    cause = exc
+    if isinstance(exc, SystemError) and (exc.__cause__ or exc.__context__) is not None:
+        cause = exc.__cause__ or exc.__context__
+    text = " ".join(str(cause).split())
+    text = f"{type(cause).__name__}: {text[:157] + '...' if len(text) > 160 else text}" if text else type(cause).__name__
+    comps = (sc.controller, sc.reference, sc.sensors, *sc.disturbances)
+    names = ", ".join(sorted({class_label(type(c)) for c in comps if not own_kernel(type(c).kernel)})) or "kneelab's own"
+    return KernelRaised(f"{sc.name}: a kernel raised {text} during the run (the kernels of {names}); run "
+                        "kneelab.simulate(scenario, engine='python') to step into it, or kneelab.check_component on it", text)
+

@@ -29,6 +29,7 @@ helpers too.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 
 import numpy as np
@@ -133,6 +134,22 @@ def _load_batch_run(mod, sc, p):
         _BATCH_READY.add(mod.__name__)
 
 
+@contextlib.contextmanager
+def _kernels_raise(sc, compiled: bool = True):
+    """A kernel that raises during a compiled run is one ConfigError naming it (the interpreted
+    engine lets the exception through as it is, with its traceback into the kernel)."""
+    try:
+        yield
+    except (ConfigError, SimulationError, MemoryError):
+        raise
+    except Exception as exc:  # a user's kernel raised inside the compiled loop
+        if not compiled:
+            raise
+        from ..contract import kernel_raised
+
+        raise kernel_raised(sc, exc) from None
+
+
 def _engine(sc, compiled: bool = True, batch: bool = False):
     """``(packed scenario, engine module)``, built once per scenario object (again if a component
     class's kernel was replaced); with ``compiled``, ``run`` is compiled (or loaded from numba's
@@ -180,6 +197,13 @@ def _python_engine(sc):
     mod = codegen.python_engine(*kernels, knee=p.knee, nsub1=p.nsub1)
     p.py_engine = (mod, class_kernels)
     return p, mod
+
+
+def leg_engine(scenario):
+    """``(packed scenario, engine module)`` for the tick-by-tick leg (:mod:`kneelab.runtime.sil`),
+    which calls only the module's ``measure`` and ``advance`` (each compiled when first called):
+    ``run`` is not compiled for it."""
+    return _engine(scenario, compiled=False)
 
 
 def engine_module(scenario, engine: str = "compiled"):
@@ -336,8 +360,9 @@ def simulate(scenario, *, engine: str = "compiled", throw: bool = True, progress
     every = p.every
     seed = p.seed32
     if compiled and N < CHUNK_STEPS and not (progress and N >= PROGRESS_STEPS):  # one call, no progress bar
-        rows, fail = fn(p.pp, p.pc, cs, cu, p.pr, p.ps, ss, rs, *p.pds, p.x0, *p.args, seed, every,
-                        0, N + 1, carry, 0, logs, M, acc, out_x)
+        with _kernels_raise(sc):
+            rows, fail = fn(p.pp, p.pc, cs, cu, p.pr, p.ps, ss, rs, *p.pds, p.x0, *p.args, seed, every,
+                            0, N + 1, carry, 0, logs, M, acc, out_x)
     else:
         chunk = CHUNK_STEPS if compiled else 2_000
         bar = _progress(N, progress and N >= PROGRESS_STEPS)
@@ -345,7 +370,7 @@ def simulate(scenario, *, engine: str = "compiled", throw: bool = True, progress
         # errstate: run as Python under NUMBA_DISABLE_JIT, the random stream's uint64 arithmetic (modulo
         # 2^64 by design) would warn of its wrap-around; compiled, nothing warns
         try:
-            with np.errstate(over="ignore"):
+            with np.errstate(over="ignore"), _kernels_raise(sc, compiled):
                 while k0 <= N and fail < 0:
                     k1 = min(k0 + chunk, N + 1)
                     rows, fail = fn(p.pp, p.pc, cs, cu, p.pr, p.ps, ss, rs, *p.pds, p.x0, *p.args, seed, every,
@@ -493,7 +518,7 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
     Under ``NUMBA_DISABLE_JIT=1`` the runs are the Python engine's, one after another (the same numbers).
     """
     from ..model._kernels import PLANT_KEYS
-    from ..model.params import _FIELDS_DOC
+    from ..model.params import FIELDS_DOC
     from ..scenario import seed32
 
     _check_scenario(scenario)
@@ -569,7 +594,7 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
             i = int(np.flatnonzero(bad)[0])
             rng = f"from {low[key]:g} to {high[key]:g}" if key == "g" else f"above 0 (at least {low[key]:g}) and at most {high[key]:g}"
             raise ConfigError(f"simulate_batch: {what}[{i}] = {_show(float(a[i]))} is not a physical value; give the "
-                              f"{_FIELDS_DOC[key].split(' [')[0]}, {rng}")
+                              f"{FIELDS_DOC[key].split(' [')[0]}, {rng}")
         pp[:, PLANT_KEYS.index(key)] = a
     for r, L in ((6, 4), (7, 5)):
         over = np.flatnonzero(pp[:, r] > pp[:, L])
@@ -592,7 +617,7 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
     out = np.empty((n, NACC))
     mod = _engine(sc, batch=True)[1]
     if codegen.jit_disabled():  # NUMBA_DISABLE_JIT=1: the Python engine's batch, one run after another
-        with np.errstate(over="ignore"):  # the random stream's uint64 arithmetic wraps by design (simulate)
+        with np.errstate(over="ignore"), _kernels_raise(sc, False):  # the stream's uint64 arithmetic wraps by design
             mod.batch(np.ascontiguousarray(pp), np.ascontiguousarray(pc), p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0,
                       *p.args, seeds32, out)
     else:
@@ -603,8 +628,9 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
         _load_batch_run(mod, sc, p)
         old_chunk = numba.set_parallel_chunksize(1)
         try:
-            mod.batch(np.ascontiguousarray(pp), np.ascontiguousarray(pc), p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0,
-                      *p.args, seeds32, out)
+            with _kernels_raise(sc):
+                mod.batch(np.ascontiguousarray(pp), np.ascontiguousarray(pc), p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0,
+                          *p.args, seeds32, out)
         finally:
             numba.set_parallel_chunksize(old_chunk)
     st = stats(out)

@@ -114,8 +114,60 @@ def python_function(kernel):
     return getattr(kernel, "py_func", kernel)
 
 
-def kernel_key(kernel, what: str) -> str:
-    """A stable key for a kernel: module, qualified name and a hash of its module's source."""
+def _value_text(v, depth: int = 0) -> str | None:
+    """What numba freezes of a value a kernel reads (a closure cell or a global), as text: numbers,
+    strings, None, numpy scalars and arrays (by their bytes), tuples of these, and other kernels
+    (by their key). None for what numba does not freeze as a value (modules, classes, functions)."""
+    import numpy as np
+
+    if isinstance(v, (bool, int, float, complex, str, bytes, type(None), np.generic)):
+        return f"{type(v).__name__}:{v!r}"
+    if isinstance(v, np.ndarray):
+        return f"array:{v.dtype.str}{v.shape}:{hashlib.sha256(np.ascontiguousarray(v).tobytes()).hexdigest()[:16]}"
+    if isinstance(v, tuple):
+        items = [_value_text(x, depth) for x in v]
+        return None if any(x is None for x in items) else "(" + ",".join(items) + ")"
+    if depth < 4 and getattr(v, "py_func", None) is not None and hasattr(v, "signatures"):
+        return "kernel:" + kernel_key(v, "helper", depth + 1)
+    return None
+
+
+def frozen_values(py, depth: int = 0) -> str:
+    """A digest of the values a kernel's Python function reads that its source does not say: its
+    closure's cells and the module globals it names (numba compiles them in as constants). Two
+    kernels from one factory (``make(0.0)``, ``make(5.0)``), or a global computed at import, then
+    get keys of their own, so that neither runs the other's compiled engine."""
+    parts = []
+    code = py.__code__
+    for name, cell in zip(code.co_freevars, py.__closure__ or ()):
+        try:
+            parts.append(f"{name}={_value_text(cell.cell_contents, depth)}")
+        except ValueError:  # an empty cell
+            parts.append(f"{name}=<empty>")
+    g = getattr(py, "__globals__", {})
+    seen = set()
+    stack = [code]
+    while stack:  # the globals of the function and of the code objects nested in it
+        c = stack.pop()
+        for name in c.co_names:
+            if name in g and name not in seen:
+                seen.add(name)
+                t = _value_text(g[name], depth)
+                if t is not None:
+                    parts.append(f"{name}:{t}")
+        stack.extend(k for k in c.co_consts if inspect.iscode(k))
+    return hashlib.sha256("|".join(sorted(parts)).encode()).hexdigest()[:12] if parts else "-"
+
+
+_KEYS: dict = {}  #: id(kernel) -> (kernel, key): a kernel's values are frozen at its first compile
+
+
+def kernel_key(kernel, what: str, depth: int = 0) -> str:
+    """A stable key for a kernel: module, qualified name, a hash of its module's source, and
+    :func:`frozen_values` (the closure's and the globals' values numba compiles in)."""
+    hit = _KEYS.get(id(kernel))
+    if hit is not None and hit[0] is kernel:
+        return hit[1]
     py = getattr(kernel, "py_func", None)
     if py is None and inspect.isfunction(kernel) and jit_disabled():  # @njit returned the function itself
         py = kernel
@@ -132,7 +184,11 @@ def kernel_key(kernel, what: str) -> str:
             src = _file_hash(inspect.getsourcefile(py))
         except TypeError:
             src = "nosource"
-    return f"{mod}:{py.__qualname__}:{src}"
+    key = f"{mod}:{py.__qualname__}:{src}:{frozen_values(py, depth)}"
+    if len(_KEYS) > 4096:
+        _KEYS.clear()
+    _KEYS[id(kernel)] = (kernel, key)
+    return key
 
 
 def cache_dir() -> Path:

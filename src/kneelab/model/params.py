@@ -23,7 +23,7 @@ from ..text import brief
 MIN_VALUE = {"m1": 1e-6, "m2": 1e-6, "I1": 1e-12, "I2": 1e-12, "L1": 1e-6, "L2": 1e-6, "r1": 1e-9, "r2": 1e-9, "g": 0.0}
 MAX_VALUE = {"m1": 1e4, "m2": 1e4, "I1": 1e5, "I2": 1e5, "L1": 10.0, "L2": 10.0, "r1": 10.0, "r2": 10.0, "g": 100.0}
 
-_FIELDS_DOC = {
+FIELDS_DOC = {
     "m1": "thigh mass [kg], 1e-6 to 1e4",
     "m2": "shank (+ foot) mass [kg], 1e-6 to 1e4",
     "I1": "thigh moment of inertia about its centre of mass [kg m^2], 1e-12 to 1e5",
@@ -58,26 +58,26 @@ class LegParams(metaclass=CheckedCall):
     g: float = 9.81  #: [m/s^2]
 
     def __post_init__(self):
-        for name in _FIELDS_DOC:
+        for name in FIELDS_DOC:
             value = getattr(self, name)
             if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
                 raise ConfigError(
-                    f"LegParams.{name} = {brief(value)} is not a number; give the {_FIELDS_DOC[name]}"
+                    f"LegParams.{name} = {brief(value)} is not a number; give the {FIELDS_DOC[name]}"
                 )
             try:
                 value = float(value)
             except OverflowError:
-                raise ConfigError(f"LegParams.{name} = {brief(value)} is too large; give the {_FIELDS_DOC[name]}") from None
+                raise ConfigError(f"LegParams.{name} = {brief(value)} is too large; give the {FIELDS_DOC[name]}") from None
             object.__setattr__(self, name, value)
             if not math.isfinite(value):
-                raise ConfigError(f"LegParams.{name} = {value} is not finite; give a finite {_FIELDS_DOC[name]}")
+                raise ConfigError(f"LegParams.{name} = {value} is not finite; give a finite {FIELDS_DOC[name]}")
             if name != "g" and 0 < value < MIN_VALUE[name]:
                 raise ConfigError(
-                    f"LegParams.{name} = {value:g} is below any leg (at least {MIN_VALUE[name]:g}); give the {_FIELDS_DOC[name]}"
+                    f"LegParams.{name} = {value:g} is below any leg (at least {MIN_VALUE[name]:g}); give the {FIELDS_DOC[name]}"
                 )
             if value > MAX_VALUE[name]:
                 raise ConfigError(
-                    f"LegParams.{name} = {value:g} is beyond any leg (at most {MAX_VALUE[name]:g}); give the {_FIELDS_DOC[name]}"
+                    f"LegParams.{name} = {value:g} is beyond any leg (at most {MAX_VALUE[name]:g}); give the {FIELDS_DOC[name]}"
                 )
             if name == "g":
                 if value < 0:
@@ -86,7 +86,7 @@ class LegParams(metaclass=CheckedCall):
                         "with gravity='up' or 'down'"
                     )
             elif value <= 0:
-                raise ConfigError(f"LegParams.{name} = {value} must be positive ({_FIELDS_DOC[name]})")
+                raise ConfigError(f"LegParams.{name} = {value} must be positive ({FIELDS_DOC[name]})")
         for r, L in (("r1", "L1"), ("r2", "L2")):
             if getattr(self, r) > getattr(self, L):
                 raise ConfigError(
@@ -101,10 +101,10 @@ class LegParams(metaclass=CheckedCall):
 
     def replace(self, **changes) -> "LegParams":
         """A copy with some fields changed (validated again)."""
-        unknown = sorted(set(changes) - set(_FIELDS_DOC), key=str)
+        unknown = sorted(set(changes) - set(FIELDS_DOC), key=str)
         if unknown:
-            raise ArgumentError(f"LegParams has no field {brief(unknown[0], 40)}{closest(unknown[0], _FIELDS_DOC)}; "
-                                f"allowed: {', '.join(_FIELDS_DOC)}")
+            raise ArgumentError(f"LegParams has no field {brief(unknown[0], 40)}{closest(unknown[0], FIELDS_DOC)}; "
+                                f"allowed: {', '.join(FIELDS_DOC)}")
         return dataclasses.replace(self, **changes)
 
     def as_dict(self) -> dict:

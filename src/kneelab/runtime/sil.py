@@ -66,12 +66,11 @@ class SimulatedLeg:
     """The scenario's plant behind an actuator interface (see the module docstring)."""
 
     def __init__(self, scenario):
-        from ..engine import _engine, _packed
+        from ..engine import leg_engine
         from ..seeds import seed32
 
         self.scenario = sc = scenario
-        p = _packed(sc)
-        self._mod = _engine(sc)[1]
+        p, self._mod = leg_engine(sc)  # measure and advance: the loop's run is not compiled for the leg
         self._pp = np.ascontiguousarray(p.pp)
         self._pr = p.pr
         self._ps = p.ps
