@@ -499,3 +499,23 @@ def test_the_loop_keeps_arrays_not_python_objects_per_tick():
     assert len(log.t) == len(log.f) == ticks and log.cs.shape == (ticks, 2)
     assert log.nbytes() == ticks * 8 * (1 + 4 + 4 + 2 + 2 + 2 + 2 + 1 + 1)
     assert peak < log.nbytes() + 2**20  # the old lists took about 1.5 kB a tick (15 MB here)
+
+
+def test_simulate_of_a_supervised_scenario_is_estimated_tick_by_tick(tmp_path, capsys, monkeypatch):
+    """kneelab simulate of a [[fault]] file runs tick by tick: its refusal uses the tick-by-tick
+    estimate (a row per tick, about 1 KB), not the compiled engine's logs (about 8 times less), and
+    names no log_every, which a tick-by-tick run does not take."""
+    from kneelab.cli import estimate_bytes, main
+    from kneelab.runtime import sil
+
+    stuck = ROOT / "examples" / "faults" / "stuck.toml"
+    exp = kneelab.load_experiment(stuck).replace(duration=400.0)
+    assert sil.memory_estimate(exp) > 3 * estimate_bytes(exp.scenario)
+    budget = (sil.memory_estimate(exp) + estimate_bytes(exp.scenario)) // 2  # between the two estimates
+    p = tmp_path / "long.toml"
+    p.write_text(stuck.read_text().replace("duration = 4.0", "duration = 400.0"))
+    monkeypatch.setattr(sil, "simulate_sil", lambda *a, **k: pytest.fail("the run started although it cannot fit"))
+    assert main(["simulate", str(p), "--out", str(tmp_path / "o"), "--max-memory", str(budget), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "a row per tick, behind the supervisor" in err and "log_every" not in err, err
+    assert not (tmp_path / "o").exists()

@@ -60,7 +60,16 @@ def _cmd_simulate(args) -> int:
     experiment = load_experiment(args.scenario)
     scenario = experiment.scenario
     budget = _bytes(args.max_memory, "--max-memory")
-    need = estimate_bytes(scenario)
+    if experiment.supervised:  # tick by tick (kneelab.runtime.sil): a row per tick, its own estimate
+        from .runtime import sil
+
+        need = sil.memory_estimate(experiment)
+    else:
+        need = estimate_bytes(scenario)
+    if need > budget and experiment.supervised:
+        raise ConfigError(
+            f"{scenario.name}: this run needs about {need / 2**30:.2f} GiB (a row per tick, behind the supervisor), more "
+            f"than --max-memory {budget / 2**30:.2f} GiB; shorten the run or raise --max-memory")
     if need > budget:
         raise ConfigError(
             f"{scenario.name}: this run needs about {need / 2**30:.2f} GiB (its logs), more than --max-memory "
