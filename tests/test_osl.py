@@ -77,6 +77,9 @@ class PlantLeg:
         self.u[0] = 0.0
         self.u[1] = float(tau[1])
 
+    def load(self):
+        return np.zeros(2)  # no disturbance
+
     def _f(self, t, q2, v2):
         r = self.kern(self.pr, t)
         return v2, accel_knee(self.p, r[0], q2, r[2], v2, self.u[1], r[4])

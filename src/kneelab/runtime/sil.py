@@ -4,7 +4,8 @@ actuator interface, tick by tick, on an injected clock.
 * :class:`SimulatedLeg` is the actuator: ``read()`` gives what the sensors measure now (the
   scenario's sensor model, its noise stream), ``command(tau)`` holds a torque, ``advance()``
   integrates the leg over one control period (the engine's RK4, its disturbances, its knee-only
-  mode). It also reads a redundant angle per joint (a motor-side encoder: the true angle), which
+  mode), ``f`` is the load at the first step of the last ``advance`` and ``load()`` the load now. It
+  also reads a redundant angle per joint (a motor-side encoder: the true angle), which
   the supervisor uses only with ``redundant_encoder = true`` (the default).
 * :func:`run_loop` is the loop a device runs: read, (inject faults), ``ctl.step``, command, wait
   for the next tick. With :class:`SimClock` it runs as fast as the machine allows; with
@@ -286,7 +287,7 @@ def result_of(scenario, log: LoopLog, ctl, leg, faults=()):
     f = log.f[: len(t)]
     if leg.knee:  # the wearer's hip torque at each tick, as the compiled engine logs it in tau1
         tau = tau.copy()
-        tau[:, 0] = _hip_torques(leg._pp, x, ref6[:, 4], tau[:, 1], f)
+        tau[:, 0] = _hip_torques(np.ascontiguousarray(scenario.true_plant.packed()), x, ref6[:, 4], tau[:, 1], f)
     ok = leg.failed is None
     msg = f"completed {scenario.duration:g} s (tick by tick, {1 / leg.period:g} Hz)" if ok else (
         f"diverged at t = {leg.failed[0]:.6g} s, state {leg.failed[1].tolist()}")
