@@ -55,15 +55,19 @@ def _modules() -> dict:
     return out
 
 
+def _source(mod: str, is_pkg: bool, node) -> str:
+    """The absolute module an ``ImportFrom`` node of module ``mod`` imports from."""
+    if not node.level:
+        return node.module or ""
+    base = mod.split(".") if is_pkg else mod.split(".")[:-1]
+    base = base[: len(base) - (node.level - 1)]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
 def _targets(mod: str, is_pkg: bool, node, mods) -> set:
     if isinstance(node, ast.Import):
         return {a.name for a in node.names}
-    if node.level:
-        base = mod.split(".") if is_pkg else mod.split(".")[:-1]
-        base = base[: len(base) - (node.level - 1)]
-        m = ".".join(base + ([node.module] if node.module else []))
-    else:
-        m = node.module or ""
+    m = _source(mod, is_pkg, node)
     subs = {f"{m}.{a.name}" for a in node.names if f"{m}.{a.name}" in mods}
     return subs if len(subs) == len(node.names) else subs | {m}
 
@@ -162,12 +166,7 @@ def private_imports() -> set:
         for node in ast.walk(ast.parse(path.read_text())):
             if not isinstance(node, ast.ImportFrom):
                 continue
-            if node.level:
-                base = mod.split(".") if is_pkg else mod.split(".")[:-1]
-                base = base[: len(base) - (node.level - 1)]
-                src = ".".join(base + ([node.module] if node.module else []))
-            else:
-                src = node.module or ""
+            src = _source(mod, is_pkg, node)
             if not src.startswith("kneelab"):
                 continue
             for a in node.names:

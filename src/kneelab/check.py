@@ -13,7 +13,7 @@ import contextlib
 
 import numpy as np
 
-from .contract import compile_kernel, engine_error  # noqa: F401  (kneelab.check.compile_kernel, as before)
+from .contract import compile_kernel, engine_error, exception_text  # noqa: F401  (kneelab.check.compile_kernel, as before)
 from .errors import ConfigError, SimulationError
 from .schema import KERNEL_SIGNATURES, KINDS, REGISTRY, check_class, from_table, spec_fields, to_table
 from .text import class_label
@@ -112,11 +112,6 @@ def check_controller(controller, scenario=None, duration: float = 0.5) -> list[s
     return passed
 
 
-def _said(exc) -> str:
-    text = " ".join(str(exc).split())
-    return f"{type(exc).__name__}: {text[:117] + '...' if len(text) > 120 else text}" if text else type(exc).__name__
-
-
 @contextlib.contextmanager
 def _compiled(where: str):
     """A kernel that raises inside a compiled run is one ConfigError naming it."""
@@ -130,7 +125,7 @@ def _compiled(where: str):
     except (ConfigError, SimulationError):
         raise
     except Exception as exc:  # the check reports any failure of the user's kernel (called from Python: step)
-        raise ConfigError(f"{where}: its kernel raised {_said(exc)} in a compiled run; run it with "
+        raise ConfigError(f"{where}: its kernel raised {exception_text(exc, 120)} in a compiled run; run it with "
                           "kneelab.simulate(scenario, engine='python') to step into it, and fix the kernel") from None
 
 
@@ -149,7 +144,7 @@ def _interpreted_first(where: str, sc):
         while frame is not None and frame.tb_next is not None:
             frame = frame.tb_next
         at = "" if frame is None else f" (at {frame.tb_frame.f_code.co_filename.rsplit('/', 1)[-1]}:{frame.tb_lineno})"
-        raise ConfigError(f"{where}: its kernel raised {_said(exc)}{at} in the "
+        raise ConfigError(f"{where}: its kernel raised {exception_text(exc, 120)}{at} in the "
                           "interpreted engine, which checks array bounds (compiled, an index out of bounds corrupts "
                           "memory); fix the kernel") from None
 

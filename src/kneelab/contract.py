@@ -78,6 +78,14 @@ def engine_error(sc, exc):
                        "run kneelab.check_component on each of your components")
 
 
+def exception_text(exc, limit: int = 160) -> str:
+    """An exception as one line for a message: ``Type: its text``, whitespace folded, cut to ``limit``."""
+    text = " ".join(str(exc).split())
+    if not text:
+        return type(exc).__name__
+    return f"{type(exc).__name__}: {text[:limit - 3] + '...' if len(text) > limit else text}"
+
+
 class KernelRaised(ConfigError):
     """A component's kernel raised during a compiled run (``said``: the exception, as one line)."""
 
@@ -94,8 +102,7 @@ def kernel_raised(sc, exc):
     cause = exc
     if isinstance(exc, SystemError) and (exc.__cause__ or exc.__context__) is not None:
         cause = exc.__cause__ or exc.__context__
-    text = " ".join(str(cause).split())
-    text = f"{type(cause).__name__}: {text[:157] + '...' if len(text) > 160 else text}" if text else type(cause).__name__
+    text = exception_text(cause)
     comps = (sc.controller, sc.reference, sc.sensors, *sc.disturbances)
     names = ", ".join(sorted({class_label(type(c)) for c in comps if not own_kernel(type(c).kernel)})) or "kneelab's own"
     return KernelRaised(f"{sc.name}: a kernel raised {text} during the run (the kernels of {names}); run "
