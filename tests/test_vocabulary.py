@@ -51,3 +51,29 @@ def test_one_stats_function_for_one_run_and_for_a_batch():
             assert np.array_equal(np.asarray(one[k]), many[k][i])
     assert np.array_equal(many["rms_error"], np.sqrt(acc[:, 0:2] / 1000.0))
     assert np.array_equal(many["rms_torque_rate"], np.sqrt(acc[:, 6:8] / 500.0))
+
+
+def test_the_layouts_named_indices_are_their_names():
+    """The template and the kernels read kneelab.layout's names (acc[A_FAIL_T], LOG_X * M, p[P_KNEE]):
+    each name is the slot its table says, so that a reordered table cannot silently move a metric."""
+    from kneelab import layout
+    from kneelab.model._kernels import pack
+
+    assert [getattr(layout, "A_" + name.upper()) for name in ACC] == list(range(NACC))
+    assert layout.LOG_AT == {"t": 0, "x": 1, "r": 5, "u": 9, "f": 11, "y": 13, "c": layout.LOG_ROW_DOUBLES}
+    assert (layout.LOG_X, layout.LOG_R, layout.LOG_U, layout.LOG_F, layout.LOG_Y, layout.LOG_C) == (1, 5, 9, 11, 13, 17)
+    p = pack(kneelab.LegParams.paper(), "up", "knee")
+    assert p.shape == (layout.NPACK,) and p[layout.P_KNEE] == 1.0 and p[layout.PACK.index("s")] == 1.0
+    assert pack(kneelab.LegParams.paper(), "down")[layout.P_KNEE] == 0.0
+
+
+def test_a_result_cuts_its_log_where_the_layout_says():
+    """Result's arrays are the log block cut at kneelab.layout.LOG_AT: the logged state is the state
+    (the reference's first row is the reference's, not the state's)."""
+    x0 = np.array([0.3, -0.2, 0.1, 0.05])  # off the reference
+    sc = kneelab.scenarios.paper("bc").replace(duration=0.05, initial_state=tuple(x0))
+    r = kneelab.simulate(sc)
+    assert np.array_equal(r.q[0], x0[:2]) and np.array_equal(r.qd[0], x0[2:])
+    ref0 = sc.reference(0.0)
+    assert np.array_equal(r.q_ref[0], ref0.q) and np.array_equal(r.qd_ref[0], ref0.qd)
+    assert not np.allclose(r.q_ref[0], r.q[0])

@@ -9,6 +9,7 @@ import numpy as np
 
 from ._validate import scalar
 from .errors import ConfigError
+from .layout import LOG_ROW_DOUBLES
 from .model import TwoLinkLeg
 from .references import Sine
 from .seeds import seed32  # noqa: F401  (kneelab.scenario.seed32, as before)
@@ -24,7 +25,6 @@ WARN_STEPS = 1e8
 STEPS_PER_SECOND = 1e7  #: the compiled engine's rough speed, for the estimates in messages
 # MAX_ANGLE (kneelab.schema, 4 pi rad): the |angle| an initial state may have; beyond +-pi is warned about
 MAX_LOG_ROWS = 20_000_001  #: rows a run may log (about 20 doubles per row: 3.2 GB); use log_every beyond
-LOG_ROW_DOUBLES = 17  #: doubles per logged row, plus one per controller state
 
 
 def _ratio(a: float, b: float, what: str) -> int:

@@ -37,6 +37,7 @@ from numba import njit
 from ..model._kernels import terms
 from ..schema import Choice, Vector, param, register
 from .base import Controller
+from ..layout import P_KNEE
 
 FORMS = ("vector", "per-link")
 ADAPTIVE_LAWS = ("lyapunov", "paper", "paper-printed")
@@ -60,7 +61,7 @@ def bs_core(p, g, per_link, y, r):
     w1 = r[4] - c1 * ed1 - e11 - c2 * e21  # alpha_dot - e1 - K2 e2
     w2 = r[5] - c3 * ed2 - e12 - c4 * e22
     M11, M12, M22, n1, n2 = terms(p, y[0], y[1], y[2], y[3])
-    if p[10] != 0.0:  # knee-only: the thigh's acceleration is the reference's
+    if p[P_KNEE] != 0.0:  # knee-only: the thigh's acceleration is the reference's
         return e21, e22, 0.0, M22 * w2 + M12 * r[4] + n2, 0.0, 0.0, M11, M12, M22
     if per_link:
         return e21, e22, M11 * w1 + n1, M22 * w2 + n2, M12, M12, M11, M12, M22
@@ -143,7 +144,7 @@ def adaptive_backstepping_kernel(p, s, t, y, r, Tc, lim):
     g1 = p[_AGM]
     g2 = p[_AGM + 1]
     law = p[_AL]
-    knee = p[10] != 0.0
+    knee = p[P_KNEE] != 0.0
     if law == 0.0:
         if per_link or knee:
             d1 = -g1 * e21 / M11

@@ -15,6 +15,7 @@ from numba import njit
 from ..model._kernels import terms
 from ..schema import Vector, param, register
 from .base import Controller
+from ..layout import P_KNEE
 
 
 @register("controller", "computed-torque")
@@ -35,7 +36,7 @@ def computed_torque_kernel(p, s, t, y, r, Tc, lim):
     v1 = r[4] - p[_CKD] * (y[2] - r[2]) - p[_CKP] * (y[0] - r[0])
     v2 = r[5] - p[_CKD + 1] * (y[3] - r[3]) - p[_CKP + 1] * (y[1] - r[1])
     M11, M12, M22, n1, n2 = terms(p, y[0], y[1], y[2], y[3])
-    if p[10] != 0.0:
+    if p[P_KNEE] != 0.0:
         return 0.0, M22 * v2 + M12 * r[4] + n2, 0.0, 0.0
     return M11 * v1 + M12 * v2 + n1, M12 * v1 + M22 * v2 + n2, 0.0, 0.0
 

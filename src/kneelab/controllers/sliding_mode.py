@@ -37,6 +37,7 @@ from ..model._kernels import terms
 from ..schema import Choice, Vector, param, register
 from .backstepping import GAINS, bs_core
 from .base import Controller
+from ..layout import P_KNEE
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -77,7 +78,7 @@ def sliding_mode_kernel(p, s, t, y, r, Tc, lim):
     v1 = r[4] - p[_SL] * ed1
     v2 = r[5] - p[_SL + 1] * ed2
     M11, M12, M22, n1, n2 = terms(p, y[0], y[1], y[2], y[3])
-    if p[10] != 0.0:
+    if p[P_KNEE] != 0.0:
         return 0.0, M22 * v2 + M12 * r[4] + n2 - k2, 0.0, 0.0
     return M11 * v1 + M12 * v2 + n1 - k1, M12 * v1 + M22 * v2 + n2 - k2, 0.0, 0.0
 
@@ -111,7 +112,7 @@ def backstepping_sliding_mode_kernel(p, s, t, y, r, Tc, lim):
     e21, e22, t1, t2, b12, b21, M11, M12, M22 = bs_core(p, _MG, False, y, r)
     L1 = p[_ML]
     L2 = p[_ML + 1]
-    knee = p[10] != 0.0
+    knee = p[P_KNEE] != 0.0
     # generalised momentum-like term L M^ qd (knee-only: joint 2's own part)
     if knee:
         m1 = 0.0

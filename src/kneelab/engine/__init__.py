@@ -40,7 +40,7 @@ from ..schema import spec_fields
 from ..text import brief
 from . import codegen
 from .rng import WORDS
-from ..layout import NACC, stats
+from ..layout import LOG, LOG_ROW_DOUBLES, NACC, P_KNEE, stats
 
 ENGINES = ("compiled", "python", "auto")
 
@@ -241,7 +241,7 @@ class _Packed:
         self.ss0 = sc.sensors.initial_state(self.x0)
         self.pds = tuple(d.pack() for d in sc.disturbances)
         self.args = (sc.dt, sc.n_steps, sc.steps_per_control, sc.control_period, sc.torque_limit, sc.max_velocity)
-        self.knee = bool(self.pp[10] != 0.0)  #: compiled into the engine (simulate_batch cannot vary it)
+        self.knee = bool(self.pp[P_KNEE] != 0.0)  #: compiled into the engine (simulate_batch cannot vary it)
         self.nsub1 = sc.steps_per_control == 1
         self.seed32 = np.uint32(seed32_of(sc))
         self.rows = sc.n_log_rows
@@ -297,14 +297,11 @@ def _progress(total, show):
     return tqdm(total=total, unit="step", unit_scale=True, desc="simulating", leave=False)
 
 
-_LOG_WIDTHS = (1, 4, 4, 2, 2, 4)  #: t, x, r, u, f, y (scenario.LOG_ROW_DOUBLES is their sum)
-
-
 def _log_layout(M, nc):
     """``(size, [(start, stop, shape or None), ...])``: where :func:`_log_arrays` cuts its block."""
     cuts = []
     i = 0
-    for width in (*_LOG_WIDTHS, nc):
+    for width in (*(w for _, w in LOG), nc):
         cuts.append((i, i + width * M, None if width == 1 and i == 0 else (M, width)))
         i += width * M
     return i, cuts
@@ -661,7 +658,7 @@ def memory_estimate(scenario, csv: bool = False) -> int:
 
     rows = scenario.n_log_rows
     nc = len(scenario.controller.state_names)
-    logs = rows * (sum(_LOG_WIDTHS) + nc) * 8 + 64 * 1024
+    logs = rows * (LOG_ROW_DOUBLES + nc) * 8 + 64 * 1024
     if not csv:
         return int(logs)
     gait = getattr(scenario.reference, "cycle_period", None) is not None

@@ -5,8 +5,10 @@ Why source generation: numba specialises a function on the *identity* of a jitte
 passed to it as an argument, and such a specialisation cannot be cached, so every process would
 pay about a second of compilation per component combination. A generated module that names its
 kernels as globals is an ordinary cacheable numba function: the second process loads it from
-disk. The module's name is a hash of the kernels' identities and of their modules' source, so
-an edited kernel gets a new engine and a stale cache is never used.
+disk. The module's name is a hash of the kernels' identities and of the source files they and the
+loop can reach (:func:`reach_hash`, :func:`loop_hash`), so an edited kernel or helper gets a new
+engine and a stale cache is never used, while an edit elsewhere (a report, the CLI, a docstring in
+another module) recompiles nothing.
 
 The cache folder is ``$KNEELAB_CACHE_DIR`` or ``$XDG_CACHE_HOME/kneelab`` (default
 ``~/.cache/kneelab``), falling back to the temporary directory if that is not writable.
@@ -89,16 +91,108 @@ def _file_hash(path: str | None) -> str:
     return _SOURCE_HASH[path]
 
 
-def _package_hash() -> str:
-    """One hash of kneelab's own sources (kernels inline helpers from several modules)."""
-    key = "<kneelab>"
+#: top-level packages whose code a kernel may reach but that kneelab does not hash: numba keys its
+#: cache on its own version, and these change only with an installed version (numba's own
+#: cache index then sees a new interpreter environment or source stamp)
+_NOT_HASHED = frozenset({"numba", "numpy", "llvmlite", "math", "cmath", "builtins", "operator", "scipy", "typing",
+                         "collections", "functools", "abc", "enum", "dataclasses", "inspect"})
+
+
+def _hashed_module(mod) -> str | None:
+    """The source file of a module a kernel reaches, or None for one that is not hashed."""
+    name = getattr(mod, "__name__", None) or ""
+    if name.split(".")[0] in _NOT_HASHED or name.startswith("kneelab_"):  # generated modules: their text is their key
+        return None
+    f = getattr(mod, "__file__", None)
+    return f if f and f.endswith(".py") else None
+
+
+def _reach(py, files: dict, seen: set, depth: int = 0) -> None:
+    """Collect into ``files`` (path -> hash) the source file of the Python function ``py`` and of
+    every module whose code it can reach: the numba functions it calls (by a global, a closure cell
+    or a default argument), recursively, and every module it names (all of that module's code
+    counted, since ``module.helper`` may be any of it). Numba compiles what a kernel calls into the
+    kernel's machine code, and its own cache watches only the caller's file: so these files, and
+    only these, are what an engine's key must hash (an unrelated edit recompiles nothing)."""
+    if id(py) in seen or depth > 40:
+        return
+    seen.add(id(py))
+    mod = sys.modules.get(getattr(py, "__module__", None) or "")
+    if mod is not None and _hashed_module(mod) is None and not getattr(mod, "__name__", "").startswith("kneelab_"):
+        return  # numba's, numpy's, the standard library's
+    try:
+        f = inspect.getsourcefile(py)
+    except TypeError:
+        f = None
+    if f is not None and not (getattr(mod, "__name__", "") or "").startswith("kneelab_"):
+        files.setdefault(f, _file_hash(f))
+    code = getattr(py, "__code__", None)
+    if code is None:
+        return
+    g = getattr(py, "__globals__", {})
+    values = [cell.cell_contents for cell in (py.__closure__ or ()) if _filled(cell)]
+    values += list(py.__defaults__ or ())
+    stack = [code]
+    while stack:
+        c = stack.pop()
+        values += [g[n] for n in c.co_names if n in g]
+        stack.extend(k for k in c.co_consts if inspect.iscode(k))
+    for v in values:
+        _reach_value(v, files, seen, depth)
+
+
+def _filled(cell) -> bool:
+    try:
+        _ = cell.cell_contents
+    except ValueError:
+        return False
+    return True
+
+
+def _reach_value(v, files: dict, seen: set, depth: int) -> None:
+    if getattr(v, "py_func", None) is not None:  # a numba dispatcher
+        _reach(v.py_func, files, seen, depth + 1)
+    elif inspect.isfunction(v):
+        _reach(v, files, seen, depth + 1)
+    elif inspect.ismodule(v):
+        f = _hashed_module(v)
+        if f is None or id(v) in seen:
+            return
+        seen.add(id(v))
+        files.setdefault(f, _file_hash(f))
+        for item in list(vars(v).values()):
+            if getattr(item, "__module__", None) == v.__name__ and (inspect.isfunction(item) or hasattr(item, "py_func")):
+                _reach_value(item, files, seen, depth + 1)
+    elif isinstance(v, tuple):
+        for x in v:
+            _reach_value(x, files, seen, depth + 1)
+
+
+def reach_hash(*functions) -> str:
+    """One hash of the source files the given functions (kernels, or a generated loop's helpers)
+    can reach (:func:`_reach`), in a stable order."""
+    files: dict = {}
+    seen: set = set()
+    for fn in functions:
+        _reach_value(fn, files, seen, 0)
+    h = hashlib.sha256()
+    for path in sorted(files):
+        h.update(Path(path).name.encode())
+        h.update(files[path].encode())
+    return h.hexdigest()[:16]
+
+
+def loop_hash() -> str:
+    """:func:`reach_hash` of the generated loop's own helpers (what :mod:`.template` imports: the
+    plant's kernels, the solver, the random stream) and of the template and this generator: part of
+    every engine's and tick module's key, so that an edited helper recompiles them and an edited
+    report, CLI or docstring elsewhere does not."""
+    key = "<loop>"
     if key not in _SOURCE_HASH:
-        root = Path(__file__).resolve().parents[1]
-        h = hashlib.sha256()
-        for p in sorted(root.rglob("*.py")):
-            h.update(str(p.relative_to(root)).encode())
-            h.update(p.read_bytes())
-        _SOURCE_HASH[key] = h.hexdigest()[:16]
+        from ..model import _kernels as plant
+        from . import _core, rng
+
+        _SOURCE_HASH[key] = reach_hash(plant, _core, rng) + _file_hash(template.__file__) + _file_hash(__file__)
     return _SOURCE_HASH[key]
 
 
@@ -177,14 +271,7 @@ def kernel_key(kernel, what: str, depth: int = 0) -> str:
             "(see docs/architecture.md)"
         )
     mod = py.__module__ or "?"
-    if mod.startswith("kneelab.") or mod == "kneelab":
-        src = _package_hash()
-    else:
-        try:
-            src = _file_hash(inspect.getsourcefile(py))
-        except TypeError:
-            src = "nosource"
-    key = f"{mod}:{py.__qualname__}:{src}:{frozen_values(py, depth)}"
+    key = f"{mod}:{py.__qualname__}:{reach_hash(py)}:{frozen_values(py, depth)}"
     if len(_KEYS) > 4096:
         _KEYS.clear()
     _KEYS[id(kernel)] = (kernel, key)
@@ -324,7 +411,7 @@ def render(ctrl_key: str, ref_key: str, sens_key: str, dist_keys: list[str], key
     dist_globals = "\n".join(f"D{i} = {slot(3 + i, k)}" for i, k in enumerate(dist_keys))
     pq = "(" + ", ".join(f"pp[{i}]" for i in range(NPACK)) + ")"
     src = template.SOURCE.format(key=key, ctrl=slot(0, ctrl_key), ref=slot(1, ref_key), sens=slot(2, sens_key),
-                                 dist_globals=dist_globals, dargs=dargs, nacc=template.NACC,
+                                 dist_globals=dist_globals, dargs=dargs,
                                  knee=bool(knee), nsub1=bool(nsub1), pq=pq, run_options=run_options,
                                  accel=template.ACCEL, rk4=template.RK4,
                                  accept_run=template.ACCEPT_RUN, accept_advance=template.ACCEPT_ADVANCE)
@@ -372,7 +459,7 @@ def _ident(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, knee, nsub1, buil
     how = {"fast": f"fast[{options.lstrip(', ')}]:", "inline": "inline:", "safe": "safe"}[build]
     if build != "safe":
         how += "".join("1" if i else "0" for i in inline)
-    ident = "|".join([template.TEMPLATE_VERSION, *keys, f"knee={bool(knee)}|nsub1={bool(nsub1)}|{how}"])
+    ident = "|".join([template.TEMPLATE_VERSION, loop_hash(), *keys, f"knee={bool(knee)}|nsub1={bool(nsub1)}|{how}"])
     return keys, kernels, inline, options, ident, hashlib.sha256(ident.encode()).hexdigest()[:20]
 
 
@@ -412,7 +499,7 @@ def python_engine(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, *, knee: b
         return module
     keys = [kernel_key(ctrl_kernel, "controller"), kernel_key(ref_kernel, "reference"), kernel_key(sens_kernel, "sensor")]
     keys += [kernel_key(k, "disturbance") for k in dist_kernels]
-    ident = "|".join([template.TEMPLATE_VERSION, *keys, f"knee={bool(knee)}|nsub1={bool(nsub1)}|python"])
+    ident = "|".join([template.TEMPLATE_VERSION, loop_hash(), *keys, f"knee={bool(knee)}|nsub1={bool(nsub1)}|python"])
     digest = hashlib.sha256(ident.encode()).hexdigest()[:20]
     for k, fn in zip(keys, (ctrl_kernel, ref_kernel, sens_kernel, *dist_kernels)):
         KERNELS[PYTHON_KEY + k] = python_function(fn)  # read by the module as it is imported, next line

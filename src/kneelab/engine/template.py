@@ -22,21 +22,18 @@ nsub = control_period/dt, measure y = SENS(t_k, x_k), run the controller on y, s
 algebraic loop (if any) with the plant, saturate, and hold the torque (zero-order hold). Log row
 k (every ``every``-th row), accumulate the metrics over every k, then take one RK4 step of the
 plant with the held torque and the disturbance evaluated at the RK4 stages. In knee-only mode
-(``pp[10] == 1``, compiled in as ``KNEE``) the thigh's angle and velocity are the reference's at
+(``pp[P_KNEE] == 1``, :mod:`kneelab.layout`, compiled in as ``KNEE``) the thigh's angle and velocity are the reference's at
 every stage, its acceleration is the reference's, only the knee torque is applied, and the
 logged tau1 is the hip torque the wearer supplies.
 
-The metrics accumulator ``acc`` (length NACC): 0-1 sum of e^2, 2-3 max |e|, 4-5 sum of tau^2,
-6-7 sum of ((tau_k - tau_{k-1}) / T)^2 over control samples, 8 the number of those, 9-10 the
-number of samples with the applied torque at its limit, 11 the number of samples, 12 the time
-the run diverged (NaN if it did not), 13 the sum of the knee angle's squared error (e1 - e2)^2.
+The metrics accumulator ``acc`` and the log block are laid out by name in :mod:`kneelab.layout`
+(``ACC``, ``LOG``), which the generated module imports: the loop reads ``acc[A_FAIL_T]``, ``LOG_X * M``.
 Within a call the sums are kept in local variables and written back to ``acc`` at its end, so a
 run taken in chunks [k0, k1) gives the same bits as one call.
 """
 
-from ..layout import NACC  # noqa: E402, F401  (codegen reads template.NACC; the layout is named in kneelab.layout)
 
-TEMPLATE_VERSION = "11"
+TEMPLATE_VERSION = "12"
 
 
 #: The plant's acceleration at a step and its RK4 step: one text, used by ``run`` and ``advance``
@@ -114,12 +111,14 @@ from kneelab.engine._core import clip, resolve
 from kneelab.engine.rng import WORDS, seed_stream
 from kneelab.engine.codegen import KERNELS, NoAliasCompiler, inline_copy
 from kneelab.model._kernels import accel, accel_knee, hip_torque
+from kneelab.layout import (NACC, A_E2_1, A_E2_2, A_EMAX_1, A_EMAX_2, A_TAU2_1, A_TAU2_2, A_RATE2_1, A_RATE2_2,
+                            A_N_RATE, A_SAT_1, A_SAT_2, A_N, A_FAIL_T, A_KNEE_E2, LOG_X, LOG_R, LOG_U, LOG_F, LOG_Y,
+                            LOG_C)
 
 CTRL = {ctrl}
 REF = {ref}
 SENS = {sens}
 {dist_globals}
-NACC = {nacc}
 KNEE = {knee}
 NSUB1 = {nsub1}
 U1 = np.uint64(1)
@@ -138,7 +137,7 @@ def run(pp, pc, cs, c_used, pr, ps, ss, rs, {dargs}x0, dt, N, nsub, Tc, lim, vma
             c_used[j] = cs[j]
         for j in range(NACC):
             acc[j] = 0.0
-        acc[12] = np.nan
+        acc[A_FAIL_T] = np.nan
         for j in range(4):
             carry[j] = x0[j]
         for j in range(4, 10):
@@ -153,31 +152,31 @@ def run(pp, pc, cs, c_used, pr, ps, ss, rs, {dargs}x0, dt, N, nsub, Tc, lim, vma
     y2 = carry[7]
     y3 = carry[8]
     y4 = carry[9]
-    s0 = acc[0]
-    s1 = acc[1]
-    s2 = acc[2]
-    s3 = acc[3]
-    s4 = acc[4]
-    s5 = acc[5]
-    s6 = acc[6]
-    s7 = acc[7]
-    s8 = acc[8]
-    s9 = acc[9]
-    s10 = acc[10]
-    s11 = acc[11]
-    s13 = acc[13]
+    s0 = acc[A_E2_1]
+    s1 = acc[A_E2_2]
+    s2 = acc[A_EMAX_1]
+    s3 = acc[A_EMAX_2]
+    s4 = acc[A_TAU2_1]
+    s5 = acc[A_TAU2_2]
+    s6 = acc[A_RATE2_1]
+    s7 = acc[A_RATE2_2]
+    s8 = acc[A_N_RATE]
+    s9 = acc[A_SAT_1]
+    s10 = acc[A_SAT_2]
+    s11 = acc[A_N]
+    s13 = acc[A_KNEE_E2]
     h = 0.5 * dt
     lim_s = lim * (1.0 - 1e-12)
     inv_tc = 1.0 / Tc
     row = row0
-    # the logs: one block of M rows, (M,) t, then (M, 4) x, (M, 4) r, (M, 2) u, (M, 2) f, (M, 4) y and
-    # (M, nc) controller state, each row-major (the engine's Result views them)
-    ox = M
-    orr = 5 * M
-    ou = 9 * M
-    of = 11 * M
-    oy = 13 * M
-    oc = 17 * M
+    # the logs: one block of M rows, kneelab.layout.LOG (t, x, r, u, f, y, then the controller's state),
+    # each row-major (the engine's Result views them)
+    ox = LOG_X * M
+    orr = LOG_R * M
+    ou = LOG_U * M
+    of = LOG_F * M
+    oy = LOG_Y * M
+    oc = LOG_C * M
     nlog = -1  # the next k to log (k % every == 0)
     if every > 0:
         nlog = ((k0 + every - 1) // every) * every
@@ -263,21 +262,21 @@ def run(pp, pc, cs, c_used, pr, ps, ss, rs, {dargs}x0, dt, N, nsub, Tc, lim, vma
             break
 {rk4}
 {accept_run}
-    acc[0] = s0
-    acc[1] = s1
-    acc[2] = s2
-    acc[3] = s3
-    acc[4] = s4
-    acc[5] = s5
-    acc[6] = s6
-    acc[7] = s7
-    acc[8] = s8
-    acc[9] = s9
-    acc[10] = s10
-    acc[11] = s11
-    acc[13] = s13
+    acc[A_E2_1] = s0
+    acc[A_E2_2] = s1
+    acc[A_EMAX_1] = s2
+    acc[A_EMAX_2] = s3
+    acc[A_TAU2_1] = s4
+    acc[A_TAU2_2] = s5
+    acc[A_RATE2_1] = s6
+    acc[A_RATE2_2] = s7
+    acc[A_N_RATE] = s8
+    acc[A_SAT_1] = s9
+    acc[A_SAT_2] = s10
+    acc[A_N] = s11
+    acc[A_KNEE_E2] = s13
     if fail >= 0:
-        acc[12] = fail * dt
+        acc[A_FAIL_T] = fail * dt
         return row, fail
     carry[0] = x1
     carry[1] = x2

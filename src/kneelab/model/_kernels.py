@@ -19,8 +19,9 @@ import numpy as np
 from numba import njit
 
 
-NPACK = 11  #: length of a packed model
-PLANT_KEYS = ("m1", "m2", "I1", "I2", "L1", "L2", "r1", "r2", "g")  #: their indices in the packed vector
+from ..layout import NPACK, PACK  # noqa: E402, F401  (the packed layout, named there)
+
+PLANT_KEYS = PACK[:9]  #: Table I's parameters: their indices in the packed vector
 
 
 def pack(params, gravity: str, actuated: str = "both") -> np.ndarray:

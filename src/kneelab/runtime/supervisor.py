@@ -65,6 +65,7 @@ from numba import njit
 from ..errors import ConfigError
 from ..model._kernels import NPACK, accel, accel_knee
 from ..schema import Component, Flag, Integer, Real, Vector, param
+from ..layout import P_KNEE
 
 EVENT_KINDS = ("none", "nan", "dropout", "spike", "stuck", "drift", "controller-error", "deadline-miss", "joint-limit",
                "velocity-limit")
@@ -146,7 +147,7 @@ def _safe(sp, st, v1, v2, knee):
 def check_sample(sp, st, t, q1, q2, v1, v2, qa1, qa2):
     """Checks 1-5 on the sample, before the controller sees it: (kind, joint, value, action);
     kind 0 = the sample may be used. A first stale sample returns action HELD."""
-    knee = sp[10] != 0.0
+    knee = sp[P_KNEE] != 0.0
     init = st[S_INIT] != 0.0
     dts = t - st[S_T]
     if sp[P_RED] == 0.0:  # redundant_encoder = false: no second reading, whatever is passed
@@ -224,7 +225,7 @@ def check_sample(sp, st, t, q1, q2, v1, v2, qa1, qa2):
 def finish(sp, st, t, q1, q2, v1, v2, tau1, tau2, ctrl_ok, late, kind, joint, value, action):
     """Checks 6-8 and the command: (out1, out2, kind, joint, value, action). ``kind``... are
     :func:`check_sample`'s verdict; ``st`` is updated."""
-    knee = sp[10] != 0.0
+    knee = sp[P_KNEE] != 0.0
     if kind != 0 and action == HELD:  # a first stale sample: repeat the last command
         if st[S_LATCH] != 0.0:
             o1, o2 = _safe(sp, st, st[S_V1], st[S_V2], knee)

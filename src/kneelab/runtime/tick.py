@@ -84,7 +84,7 @@ def module_for(ctrl_kernel, ref_kernel, knee: bool):
     for k, fn in zip(keys, (ctrl_kernel, ref_kernel)):
         codegen.KERNELS[k] = fn
     own = codegen.inlinable(ctrl_kernel), codegen.inlinable(ref_kernel)
-    ident = "|".join([VERSION, *keys, f"knee={bool(knee)}", "".join("1" if o else "0" for o in own),
+    ident = "|".join([VERSION, codegen.loop_hash(), *keys, f"knee={bool(knee)}", "".join("1" if o else "0" for o in own),
                       codegen.kernel_key(_supervisor_kernel(), "supervisor")])
     if codegen.jit_disabled():  # NUMBA_DISABLE_JIT=1: @njit returns the plain functions, the tick runs as Python
         ident += "|nojit"

@@ -1,0 +1,103 @@
+"""The compiled engine's cache key hashes what the kernels and the loop can reach, and nothing else
+(engine/codegen.py: reach_hash, loop_hash): an edited helper gets a new engine (never a stale cache),
+an edit elsewhere recompiles nothing."""
+
+import importlib
+import sys
+import textwrap
+
+import pytest
+
+import kneelab
+from kneelab.engine import codegen
+
+HELPER = """
+from numba import njit
+
+@njit(cache=False)
+def gain():
+    return {value}
+"""
+KERNEL = """
+from numba import njit
+import reachpkg_helper
+
+@njit(cache=False)
+def kernel(p, t):
+    return reachpkg_helper.gain() * t
+"""
+OTHER = '"""{text}"""\n'
+
+
+@pytest.fixture
+def package(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(tmp_path))
+
+    def write(name, text):
+        (tmp_path / f"{name}.py").write_text(textwrap.dedent(text), encoding="utf-8")
+
+    def key():
+        codegen._SOURCE_HASH.clear()
+        codegen._KEYS.clear()
+        for name in ("reachpkg_helper", "reachpkg_kernel"):
+            sys.modules.pop(name, None)
+        mod = importlib.import_module("reachpkg_kernel")
+        return codegen.kernel_key(mod.kernel, "reference")
+
+    write("reachpkg_helper", HELPER.format(value=1.0))
+    write("reachpkg_kernel", KERNEL)
+    write("reachpkg_other", OTHER.format(text="one"))
+    yield write, key
+    for name in ("reachpkg_helper", "reachpkg_kernel", "reachpkg_other"):
+        sys.modules.pop(name, None)
+    codegen._SOURCE_HASH.clear()
+    codegen._KEYS.clear()
+
+
+def test_an_edited_helper_changes_the_key_and_an_unrelated_file_does_not(package):
+    write, key = package
+    k1 = key()
+    write("reachpkg_other", OTHER.format(text="two"))
+    assert key() == k1
+    write("reachpkg_helper", HELPER.format(value=2.0))
+    assert key() != k1
+
+
+def _controller_kernel(name):
+    c = kneelab.scenarios.paper(name).controller
+    k = type(c).kernel
+    return k if hasattr(k, "py_func") else c.kernel
+
+
+def test_a_kneelab_kernel_reaches_its_helpers_and_not_the_cli():
+    files = {}
+    codegen._reach_value(_controller_kernel("abc"), files, set(), 0)
+    names = {p.replace("\\", "/").split("/src/kneelab/")[-1] for p in files}
+    assert "controllers/backstepping.py" in names
+    assert "model/_kernels.py" in names  # the plant's terms, compiled into the controller
+    assert not names & {"cli.py", "compare.py", "report/__init__.py", "scenario.py", "schema.py"}
+
+
+def test_the_loop_hash_follows_the_plant_kernels_and_not_the_reports():
+    from kneelab import compare
+    from kneelab.model import _kernels
+
+    codegen._SOURCE_HASH.clear()
+    base = codegen.loop_hash()
+    codegen._SOURCE_HASH.clear()
+    codegen._SOURCE_HASH[compare.__file__] = "edited"
+    assert codegen.loop_hash() == base
+    codegen._SOURCE_HASH.clear()
+    codegen._SOURCE_HASH[_kernels.__file__] = "edited"
+    assert codegen.loop_hash() != base
+    codegen._SOURCE_HASH.clear()
+
+
+def test_an_engines_name_changes_with_the_loop_hash(monkeypatch):
+    ctrl = _controller_kernel("bc")
+    args = (ctrl, ctrl, ctrl, [])  # any kernels: only the identity's dependence on the loop is tested
+    codegen._SOURCE_HASH.clear()
+    codegen._KEYS.clear()
+    d1 = codegen._ident(*args, False, False, "safe")[-1]
+    monkeypatch.setattr(codegen, "loop_hash", lambda: "another loop")
+    assert codegen._ident(*args, False, False, "safe")[-1] != d1
