@@ -1,6 +1,8 @@
 """One vocabulary: a Result and a BatchResult name the same metric the same way, with the same
 bits for the same run, and kneelab.metrics gives the same numbers."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -77,3 +79,28 @@ def test_a_result_cuts_its_log_where_the_layout_says():
     ref0 = sc.reference(0.0)
     assert np.array_equal(r.q_ref[0], ref0.q) and np.array_equal(r.qd_ref[0], ref0.qd)
     assert not np.allclose(r.q_ref[0], r.q[0])
+
+
+@pytest.mark.parametrize("n_dist", [0, 1, 3])
+def test_run_arguments_are_named_once(n_dist):
+    """simulate() builds run()'s arguments with one function, in the order of one tuple of names
+    (engine.RUN_ARGS), and that order is the generated loop's ``def run`` line; the batch overload's
+    constants are found by name, not by position."""
+    import re
+
+    from kneelab import engine
+    from kneelab.engine import codegen
+
+    src = codegen.render("c", "r", "s", [f"d{i}" for i in range(n_dist)], "key")
+    m = re.search(r"^def run\(([^)]*)\):", src, re.M | re.S)
+    params = tuple(a.strip() for a in m.group(1).replace("\n", " ").split(",") if a.strip())
+    assert params == engine.run_arg_names(n_dist)
+    sc = kneelab.scenarios.paper("bc")
+    if n_dist:
+        sc = kneelab.load_scenario(Path(__file__).parents[1] / "examples/scenarios/walk-knee-free.toml")
+    p, _ = engine._engine(sc, compiled=False)
+    names = engine.run_arg_names(len(p.pds))
+    plain, batch = engine._run_signature(sc, p), engine._run_signature(sc, p, batch=True)
+    assert len(plain) == len(names)
+    changed = {names[i] for i in range(len(names)) if plain[i] != batch[i]}
+    assert changed == set(engine.BATCH_CONSTANTS)

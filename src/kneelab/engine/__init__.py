@@ -92,26 +92,46 @@ def _kernels(sc):
     return ctrl, ref, sens, dist
 
 
-def _run_signature(sc, p):
-    """numba types of run()'s arguments as simulate() passes them (simulate_batch's are the same)."""
-    from numba import typeof
+#: run()'s arguments by name, in the order of the template's ``def run`` (``pd*``: one packed vector per
+#: disturbance term, pd0, pd1, ...); :func:`_run_args` builds them, and a test reads the template's line
+RUN_ARGS = ("pp", "pc", "cs", "c_used", "pr", "ps", "ss", "rs", "pd*", "x0", "dt", "N", "nsub", "Tc", "lim", "vmax", "seed",
+            "every", "k0", "k1", "carry", "row0", "logs", "M", "acc", "out_x")
+#: the arguments ``batch`` passes run() as the constant 0 (no logs, the whole run in one call)
+BATCH_CONSTANTS = ("every", "k0", "row0", "M")
+
+
+def _run_args(p, cs, cu, ss, rs, seed, every, k0, k1, carry, row0, logs, M, acc, out_x) -> tuple:
+    """run()'s arguments (:data:`RUN_ARGS`) for the packed scenario ``p`` and a run's own buffers."""
+    return (p.pp, p.pc, cs, cu, p.pr, p.ps, ss, rs, *p.pds, p.x0, *p.args, seed, every, k0, k1, carry, row0, logs, M,
+            acc, out_x)
+
+
+def run_arg_names(n_dist: int) -> tuple:
+    """:data:`RUN_ARGS` with ``pd*`` written out for ``n_dist`` disturbance terms."""
+    i = RUN_ARGS.index("pd*")
+    return RUN_ARGS[:i] + tuple(f"pd{j}" for j in range(n_dist)) + RUN_ARGS[i + 1:]
+
+
+def _run_signature(sc, p, batch: bool = False):
+    """numba types of run()'s arguments as simulate() passes them (simulate_batch's are the same);
+    with ``batch``, as ``batch`` passes them: the :data:`BATCH_CONSTANTS` typed as numba types a
+    constant, ``Literal[int](0)``."""
+    from numba import typeof, types
 
     e = np.empty
-    args = (p.pp, p.pc, p.cs0, p.cs0, p.pr, p.ps, p.ss0, np.empty(WORDS, dtype=np.uint64), *p.pds, p.x0, *p.args,
-            p.seed32, sc.log_every, 0, 1, e(10), 0, e(0), p.rows, e(NACC), e(4))
-    return tuple(typeof(a) for a in args)
+    args = _run_args(p, p.cs0, p.cs0, p.ss0, np.empty(WORDS, dtype=np.uint64), p.seed32, sc.log_every, 0, 1, e(10), 0,
+                     e(0), p.rows, e(NACC), e(4))
+    sig = [typeof(a) for a in args]
+    if batch:
+        names = run_arg_names(len(p.pds))
+        for name in BATCH_CONSTANTS:
+            sig[names.index(name)] = types.literal(0)
+    return tuple(sig)
 
 
 def _batch_run_signature(sc, p):
-    """numba types of run()'s arguments as ``batch`` passes them: simulate()'s, with the four
-    arguments that batch gives as the constant 0 (``every``, ``k0``, ``row0`` and ``M``: no logs)
-    typed as numba does a constant, ``Literal[int](0)``."""
-    from numba import types
-
-    sig = list(_run_signature(sc, p))
-    for i in (-9, -8, -5, -3):  # every, k0, row0, M (the signature ends ..., k1, carry, row0, logs, M, acc, out_x)
-        sig[i] = types.literal(0)
-    return tuple(sig)
+    """:func:`_run_signature` as ``batch`` calls run()."""
+    return _run_signature(sc, p, batch=True)
 
 
 #: engine modules whose batch-called run() has been loaded in this process (_load_batch_run)
@@ -358,8 +378,7 @@ def simulate(scenario, *, engine: str = "compiled", throw: bool = True, progress
     seed = p.seed32
     if compiled and N < CHUNK_STEPS and not (progress and N >= PROGRESS_STEPS):  # one call, no progress bar
         with _kernels_raise(sc):
-            rows, fail = fn(p.pp, p.pc, cs, cu, p.pr, p.ps, ss, rs, *p.pds, p.x0, *p.args, seed, every,
-                            0, N + 1, carry, 0, logs, M, acc, out_x)
+            rows, fail = fn(*_run_args(p, cs, cu, ss, rs, seed, every, 0, N + 1, carry, 0, logs, M, acc, out_x))
     else:
         chunk = CHUNK_STEPS if compiled else 2_000
         bar = _progress(N, progress and N >= PROGRESS_STEPS)
@@ -370,8 +389,8 @@ def simulate(scenario, *, engine: str = "compiled", throw: bool = True, progress
             with np.errstate(over="ignore"), _kernels_raise(sc, compiled):
                 while k0 <= N and fail < 0:
                     k1 = min(k0 + chunk, N + 1)
-                    rows, fail = fn(p.pp, p.pc, cs, cu, p.pr, p.ps, ss, rs, *p.pds, p.x0, *p.args, seed, every,
-                                    k0, k1, carry, rows, logs, M, acc, out_x)
+                    rows, fail = fn(*_run_args(p, cs, cu, ss, rs, seed, every, k0, k1, carry, rows, logs, M, acc,
+                                               out_x))
                     if bar is not None:
                         bar.update(k1 - k0)
                     k0 = k1
@@ -613,10 +632,11 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
         seeds32 = np.array([_seed32_cached(int(s), seed32) for s in seeds_int.tolist()], dtype=np.uint32)
     out = np.empty((n, NACC))
     mod = _engine(sc, batch=True)[1]
+    args = (np.ascontiguousarray(pp), np.ascontiguousarray(pc), p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0, *p.args, seeds32,
+            out)  # the template's ``def batch``
     if codegen.jit_disabled():  # NUMBA_DISABLE_JIT=1: the Python engine's batch, one run after another
         with np.errstate(over="ignore"), _kernels_raise(sc, False):  # the stream's uint64 arithmetic wraps by design
-            mod.batch(np.ascontiguousarray(pp), np.ascontiguousarray(pc), p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0,
-                      *p.args, seeds32, out)
+            mod.batch(*args)
     else:
         # one run at a time per thread (numba's default hands each thread an equal share up front): a
         # thread that is slowed, or whose runs diverge early, leaves the rest to the others
@@ -626,8 +646,7 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
         old_chunk = numba.set_parallel_chunksize(1)
         try:
             with _kernels_raise(sc):
-                mod.batch(np.ascontiguousarray(pp), np.ascontiguousarray(pc), p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0,
-                          *p.args, seeds32, out)
+                mod.batch(*args)
         finally:
             numba.set_parallel_chunksize(old_chunk)
     st = stats(out)
