@@ -101,6 +101,21 @@ def test_in_sample_fit_reproduces_every_class_within_the_documented_tolerance(mo
         assert r["fit_max_knee_deg"] <= IN_SAMPLE_TOLERANCE_DEG and r["loso_rms_knee_deg"] is not None
 
 
+def test_a_model_of_some_classes_is_their_fit_on_the_five_classes_speed_range():
+    m = fit_gait_model(classes=("fast", "slow", "very-fast", "very-slow"))
+    assert m.order == 2 and m.speed_range == fit_gait_model().speed_range
+    data = schwartz_data()
+    loso = leave_one_speed_out(2)
+    c = data.cycles[2]  # free, which it has not seen
+    q = np.column_stack(m.angles(c.percent / 100, data.speeds[2]))
+    knee = ((q[:, 0] - q[:, 1]) - (c.theta[:, 0] - c.theta[:, 1])) / DEG
+    assert np.sqrt(np.mean(knee**2)) == pytest.approx(loso[2, 1], rel=1e-12)
+    with pytest.raises(ConfigError, match="unknown one \\('jog'\\)"):
+        fit_gait_model(classes=("jog",))
+    with pytest.raises(ConfigError, match="cannot fit|can fit"):
+        fit_gait_model(order=2, classes=("free", "fast"))
+
+
 def test_order_four_interpolates_the_five_per_class_fits():
     """With as many speed terms as classes the joint fit is each class's own Fourier fit."""
     m4 = fit_gait_model(order=4)

@@ -410,20 +410,31 @@ def select_order(data: SpeedData | None = None, harmonics: int | None = None) ->
 
 
 @lru_cache(maxsize=None)
-def fit_gait_model(order: int | None = None, harmonics: int | None = None, leg_length: float = LEG_LENGTH) -> GaitModel:
-    """The speed-continuous model of the five Schwartz 2008 classes (speed in m/s for ``leg_length``).
-    ``order`` (speed polynomial degree, 0 .. 4) defaults to :func:`select_order`'s; ``harmonics`` to the
-    fewest within 0.5 deg at every class."""
+def fit_gait_model(order: int | None = None, harmonics: int | None = None, leg_length: float = LEG_LENGTH,
+                   classes: tuple | None = None) -> GaitModel:
+    """The speed-continuous model of the Schwartz 2008 classes (speed in m/s for ``leg_length``).
+    ``order`` (speed polynomial degree) defaults to :func:`select_order`'s; ``harmonics`` to the
+    fewest within 0.5 deg at every class; ``classes`` (names) to all five. The speed range is the
+    five classes' whichever are fitted, so a model fitted without an end class extrapolates to it:
+    this is how a walker the model has not seen is simulated (``leave_one_speed_out``)."""
     data = schwartz_data(leg_length)
-    if harmonics is not None and not (isinstance(harmonics, int) and 1 <= harmonics <= 20):
+    if harmonics is not None and not (isinstance(harmonics, int) and not isinstance(harmonics, bool) and 1 <= harmonics <= 20):
         raise ConfigError(f"harmonics = {harmonics!r} is not an integer in 1 .. 20; give the number of Fourier harmonics")
     H = harmonics or _harmonics(data)
-    n = len(data.names)
+    if classes is None:
+        use = list(range(len(data.names)))
+    else:
+        bad = [c for c in classes if c not in data.names]
+        if bad or not classes:
+            raise ConfigError(f"classes = {classes!r} names no speed class or an unknown one ({bad[0] if bad else 'empty'!r}); "
+                              f"use some of {', '.join(data.names)}")
+        use = sorted({data.names.index(c) for c in classes})
+    n = len(use)
     if order is None:
-        order = select_order(data, H)
+        order = select_order(data, H) if n == len(data.names) else min(select_order(data, H), n - 1)
     if not (isinstance(order, int) and not isinstance(order, bool) and 0 <= order <= n - 1):
         raise ConfigError(f"order = {order!r} is not a speed polynomial degree the {n} speeds can fit; use 0 .. {n - 1}")
-    return _model(data, range(n), H, order)
+    return _model(data, use, H, order)
 
 
 def fit_table(model: GaitModel | None = None) -> list:
