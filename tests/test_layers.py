@@ -22,7 +22,7 @@ LAYERS = [
     ("kneelab.errors", "kneelab.layout", "kneelab.cliutil", "kneelab.seeds", "kneelab.csvtext", "kneelab.text", "kneelab.model._kernels",
      "kneelab.engine.rng", "kneelab._io", "kneelab.report.figures"),
     ("kneelab.schema", "kneelab._validate", "kneelab.contract", "kneelab.model", "kneelab.kernels"),
-    ("kneelab.controllers", "kneelab.references", "kneelab.disturbances", "kneelab.sensors"),
+    ("kneelab.controllers", "kneelab.references", "kneelab.disturbances", "kneelab.sensors", "kneelab.phase"),
     ("kneelab.scenario", "kneelab.result", "kneelab.metrics"),
     ("kneelab.scenarios", "kneelab.keydocs"),
     ("kneelab.engine",),
