@@ -97,7 +97,7 @@ def test_in_sample_fit_reproduces_every_class_within_the_documented_tolerance(mo
         assert np.sqrt(np.mean(knee**2)) <= 1.5 and np.sqrt(np.mean(thigh**2)) <= 1.0, name
     rows = fit_table(model)
     assert [r["speed"] for r in rows] == list(SPEEDS)
-    for r, i in zip(rows, range(5)):
+    for r in rows:
         assert r["fit_max_knee_deg"] <= IN_SAMPLE_TOLERANCE_DEG and r["loso_rms_knee_deg"] is not None
 
 
@@ -155,7 +155,7 @@ def test_kernel_derivatives_are_the_finite_differences(a, b):
 def test_the_model_is_periodic_in_phase(s, k, name):
     m = fit_gait_model()
     a, b = m.evaluate(s, name), m.evaluate(s + k, name)
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=True):
         np.testing.assert_allclose(x, y, atol=1e-9)
 
 
@@ -202,13 +202,22 @@ def test_outside_the_data_range_the_kernel_holds_the_end_and_python_refuses(mode
         fit_gait_model(order=5)
 
 
+def test_the_model_is_frozen_and_checks_its_arrays(model):
+    with pytest.raises(ValueError, match="read-only"):
+        model.coef[0, 0, 0] = 1.0
+    with pytest.raises(ConfigError, match=r"GaitModel.coef has shape \(2, 4, 1\)"):
+        GaitModel(np.zeros((2, 4, 1)), (0.0, 0.0), (1.0, 1.0), (0.0, 0.0))
+    with pytest.raises(ConfigError, match="speed_range = \\(2.0, 1.0\\) is not a range of speeds"):
+        GaitModel(np.zeros((2, 3, 1)), (0.0, 0.0), (2.0, 1.0), (0.0, 0.0))
+
+
 def test_at_speed_is_the_model_at_that_speed(model):
     v = 0.9
     f = model.at_speed(v)
     assert f.fixed and not model.fixed and f.nominal_speed == v
     s = np.linspace(0, 1, 41)
     a, b = model.evaluate(s, v), f.evaluate(s)
-    for x, y in zip(a[:3], b[:3]):
+    for x, y in zip(a[:3], b[:3], strict=True):
         np.testing.assert_allclose(x, y, atol=1e-12)
     np.testing.assert_array_equal(b.q_v, 0.0)
     assert f.period() == pytest.approx(model.period(v), rel=1e-14)

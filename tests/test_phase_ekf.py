@@ -256,7 +256,7 @@ def test_wrap_invariance(s, k, dtheta, domega):
     p = ekf.pack()
     x = ekf.initial_state(0.0, speed="free")
     x[0] = s
-    y = np.array(m.angles(s, "free")[0] + dtheta), domega
+    y = m.angles(s, "free")[0] + dtheta, domega
     a, b = x.copy(), x.copy()
     b[0] = s + k
     ra, rb = phase_ekf_kernel(p, a, 0.002, *y), phase_ekf_kernel(p, b, 0.002, *y)

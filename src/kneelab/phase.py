@@ -233,7 +233,8 @@ class PhaseEKF:
 
     def __post_init__(self):
         if not isinstance(self.model, GaitModel):
-            raise ConfigError(f"model = {type(self.model).__name__} is not a GaitModel; give kneelab.references.gait_model.fit_gait_model() or GaitModel.from_cycle(...)")
+            raise ConfigError(f"model = {type(self.model).__name__} is not a GaitModel; give "
+                              "kneelab.references.gait_model.fit_gait_model() or GaitModel.from_cycle(...)")
         _positive(self.phase_noise, "phase_noise", "cycles/sqrt(s)")
         _positive(self.rate_noise, "rate_noise", "cycles/s/sqrt(s)")
         _positive(self.speed_noise, "speed_noise", "(m/s)/sqrt(s)")
@@ -264,12 +265,12 @@ class PhaseEKF:
     def initial_state(self, phase: float = 0.0, speed=None, rate: float | None = None,
                       phase_sd: float = 0.1, rate_sd: float = 0.2, speed_sd: float = 0.3) -> np.ndarray:
         """The flat state: ``phase`` [cycles], ``speed`` (m/s or a named speed; default the model's
-        mid-range, or a fixed cycle's), ``rate`` [cycles/s] (default 1 / period at that speed), and a
-        diagonal covariance of the given SDs [cycles, cycles/s, m/s]."""
+        mid-range; a fixed cycle's own, whatever is given), ``rate`` [cycles/s] (default 1 / period at
+        that speed), and a diagonal covariance of the given SDs [cycles, cycles/s, m/s]."""
         if isinstance(phase, bool) or not isinstance(phase, (int, float, np.floating)) or not math.isfinite(phase):
             raise ConfigError(f"phase = {phase!r} is not a finite number; give the initial phase in cycles")
-        for name, sd in (("phase_sd", phase_sd), ("rate_sd", rate_sd), ("speed_sd", speed_sd)):
-            _positive(sd, name, "the state's unit")
+        for name, sd, unit in (("phase_sd", phase_sd, "cycles"), ("rate_sd", rate_sd, "cycles/s"), ("speed_sd", speed_sd, "m/s")):
+            _positive(sd, name, unit)
         m = self.model
         if m.fixed:
             v = m.speed_range[0]

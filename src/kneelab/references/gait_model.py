@@ -54,8 +54,8 @@ from .gait import DEG, LEG_LENGTH, SPEEDS, Cycle, choose_harmonics, dataset_cycl
 
 G = 9.81  #: [m/s^2] the gravity of the Hof (1996) scaling, as in gait.py
 MAX_ORDER = 3  #: the highest speed order the leave-one-speed-out selection tries (four speeds fit at most a cubic)
-#: [deg] the in-sample fit reproduces every sample of every speed within this (measured: 1.8 deg thigh,
-#: 3.0 deg knee at D = 2; RMS per speed 0.26-0.78 deg thigh, 0.45-1.2 deg knee)
+#: [deg] the in-sample fit reproduces every sample of every speed within this (measured at D = 2: at most
+#: 1.80 deg thigh, 3.09 deg knee, both at "slow"; RMS per speed 0.26-0.78 deg thigh, 0.44-1.20 deg knee)
 IN_SAMPLE_TOLERANCE_DEG = 3.5
 #: the first floats of a packed model: H, D, the speed map u = a v + b, v_lo, v_hi, the period's p0, p1,
 #: the nominal speed of a fixed cycle (0.0 when it has none)
@@ -210,6 +210,22 @@ class GaitModel:
     leg_length: float = LEG_LENGTH
     source: str = ""
 
+    def __post_init__(self):
+        c = np.array(self.coef, dtype=np.float64)  # a copy, read-only: the model is frozen, its arrays too
+        if c.ndim != 3 or c.shape[0] != 2 or c.shape[1] % 2 != 1 or c.shape[2] < 1 or not np.all(np.isfinite(c)):
+            raise ConfigError(f"GaitModel.coef has shape {c.shape}; give finite coefficients (2, 2H+1, D+1): "
+                              "per angle, per phase basis function, per power of the speed")
+        c.flags.writeable = False
+        object.__setattr__(self, "coef", c)
+        for name, n in (("speed_map", 2), ("speed_range", 2), ("period_coef", 2)):
+            v = tuple(float(x) for x in getattr(self, name))
+            if len(v) != n or not all(math.isfinite(x) for x in v):
+                raise ConfigError(f"GaitModel.{name} = {getattr(self, name)!r} is not {n} finite numbers; give {n}")
+            object.__setattr__(self, name, v)
+        lo, hi = self.speed_range
+        if lo > hi or lo < 0.0 or (self.period_coef[1] != 0.0 and lo <= 0.0):
+            raise ConfigError(f"GaitModel.speed_range = {self.speed_range!r} is not a range of speeds; give 0 < low <= high in m/s")
+
     @property
     def harmonics(self) -> int:
         return (self.coef.shape[1] - 1) // 2
@@ -224,8 +240,9 @@ class GaitModel:
         return self.order == 0 and self.period_coef[1] == 0.0
 
     def pack(self) -> np.ndarray:
-        """The float64 vector :func:`gait_model_kernel` reads (``HEADER`` floats, then theta1's
-        coefficients f-major, d-minor, then theta2's)."""
+        """The float64 vector :func:`gait_model_kernel` reads: ``[H, D, a, b, v_lo, v_hi, p0, p1,
+        nominal_speed]`` (``HEADER`` floats; ``u = a v + b``), then theta1's coefficients (2H+1 rows of
+        D+1, phase basis major, power minor), then theta2's."""
         head = [float(self.harmonics), float(self.order), *map(float, self.speed_map), *map(float, self.speed_range),
                 *map(float, self.period_coef), float(self.nominal_speed)]
         return np.concatenate([np.array(head), self.coef[0].ravel(), self.coef[1].ravel()]).astype(np.float64)
