@@ -73,7 +73,13 @@ def test_leave_one_speed_out_knee_error_meets_the_target_for_the_middle_speeds(m
         assert loso[i, 0] <= LOSO_TARGET_DEG, f"{name}: LOSO thigh RMS {loso[i, 0]:.2f} deg"
     # the two ends are extrapolated: worse, and reported (fit_table), not promised
     assert loso[0, 1] > max(loso[1:4, 1]) and loso[4, 1] > max(loso[1:4, 1])
-    assert np.all(np.abs(loso[:, 2]) < 0.02)  # the period's power law predicts a held-out class within 2 %
+    # the period's power law fitted on the four others predicts a held-out class within 2 %
+    data = schwartz_data()
+    for i in range(5):
+        others = [j for j in range(5) if j != i]
+        slope, icept = np.polyfit(np.log(data.speeds[others]), np.log(data.periods[others]), 1)
+        assert loso[i, 2] == pytest.approx(np.exp(icept) * data.speeds[i] ** slope / data.periods[i] - 1, abs=1e-12)
+    assert np.all(np.abs(loso[:, 2]) < 0.02)
 
 
 def test_the_order_is_the_one_with_the_smallest_leave_one_speed_out_error(model):
