@@ -217,10 +217,12 @@ class PhaseEKF:
     ``angle_noise`` 1 deg covers the model's fit error (0.3-0.8 deg RMS thigh) and the sensor's
     0.03 deg; ``velocity_noise`` 0.3 rad/s the differentiated velocity's noise (about 0.18 rad/s
     for 0.0005 rad position noise through the 40 Hz filter) and the model's. The process noises were
-    chosen on a grid (phase 0.01-0.05, rate 0.3-1, speed 0.3-0.5) by the worst phase error over
-    the five speed classes started at four phases, the slow-to-fast ramp and the 20 % speed step
-    (``tests/test_phase_ekf.py``): a smaller phase noise let a very-slow walk started half a cycle
-    off lock onto a wrong rate; a rate noise of 1 let the noise through (8 % worst case)."""
+    chosen on a grid (phase 0.01, 0.02, 0.03, 0.05; rate 0.3, 0.5, 1; speed 0.3, 0.5) by the worst RMS
+    phase error over the five speed classes each started at four phases, the slow-to-fast ramp and
+    the 20 % speed step (the walks of ``tests/phase_walks.py``): every setting kept the ramp and the
+    step within 0.7 %; phase noise 0.01 with speed noise 0.3 let a very-slow walk started half a
+    cycle off lock onto a wrong rate (20 %), and a rate noise of 1 gave 8 % in the worst start; the
+    chosen one gave 0.9 % worst, and its neighbours on the grid at most 1.3 %."""
 
     model: GaitModel  #: the measurement model; a fixed-cycle model gives the two-state filter
     phase_noise: float = 0.03  #: [cycles/sqrt(s)] phase process noise
