@@ -325,3 +325,13 @@ def test_one_toml_reader_for_scenario_suite_and_tuning_files(tmp_path, reader, c
         fn(p)
     text = str(info.value)
     assert msg in text and "bad.toml" in text and "\n" not in text, text
+
+
+def test_a_long_path_is_shown_by_its_end(tmp_path):
+    """An error cuts a long path at its start, not at its end: the file's name is what tells which file."""
+    deep = tmp_path / ("d" * 60) / ("e" * 60)
+    deep.mkdir(parents=True)
+    with pytest.raises(ConfigError) as info:
+        load_scenario(deep / "my-walk.toml")
+    text = str(info.value)
+    assert "…" in text and "e/my-walk.toml' does not exist" in text and "\n" not in text, text

@@ -169,9 +169,10 @@ def experiment_from_dict(d: dict, name: str = "scenario", base_dir=None):
 
 
 def _show_path(path) -> str:
-    """A path as an error message shows it: one line, at most 80 characters and '…'."""
+    """A path as an error message shows it: one line, at most 80 characters: a longer one keeps its
+    end (the file's name, what tells the user which file it is) behind a leading '…'."""
     s = str(path)
-    return s if len(s) <= 80 else s[:80] + "…"
+    return s if len(s) <= 80 else "…" + s[-79:]
 
 
 def load_scenario(path) -> Scenario:
