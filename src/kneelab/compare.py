@@ -38,9 +38,20 @@ from .uncertainty import Uncertainty
 SUITE_TOP = ("suite", "controller", "uncertainty")
 SUITE_KEYS = ("name", "scenarios", "seeds", "description")
 DEG = 180.0 / math.pi
-SUMMARY_COLUMNS = ("controller", "scenario", "runs", "diverged", "rms_q1_deg_p50", "rms_q1_deg_p95", "rms_q2_deg_p50",
-                   "rms_q2_deg_p95", "max_err_q2_deg_p95", "rms_knee_deg_p50", "rms_knee_deg_p95", "rms_torque_Nm_p50",
-                   "rms_torque_rate_Nm_s_p50", "saturated_fraction_p50")
+#: summary.csv's first columns (a contract: these names in this order)
+SUMMARY_BASE_COLUMNS = ("controller", "scenario", "runs", "diverged", "rms_q1_deg_p50", "rms_q1_deg_p95", "rms_q2_deg_p50",
+                        "rms_q2_deg_p95", "max_err_q2_deg_p95", "rms_knee_deg_p50", "rms_knee_deg_p95", "rms_torque_Nm_p50",
+                        "rms_torque_rate_Nm_s_p50", "saturated_fraction_p50")
+#: the percentile columns: ``<metric>_p50`` / ``<metric>_p95``
+STAT_COLUMNS = tuple(c for c in SUMMARY_BASE_COLUMNS if c.endswith(("_p50", "_p95")))
+#: after them, each percentile's 95 % bootstrap interval: ``<metric>_p50_lo``, ``<metric>_p50_hi``, ...
+SUMMARY_CI_COLUMNS = tuple(f"{c}_{end}" for c in STAT_COLUMNS for end in ("lo", "hi"))
+SUMMARY_COLUMNS = SUMMARY_BASE_COLUMNS + SUMMARY_CI_COLUMNS  #: every column of summary.csv, in order
+#: pairs.csv's columns: the first nine are a contract
+PAIRS_COLUMNS = ("scenario", "controller_a", "controller_b", "metric", "diff_p50", "diff_lo", "diff_hi", "p_value", "p_holm",
+                 "n", "runs", "diverged_a", "diverged_b")
+#: the metrics pairs.csv compares: the knee's on every scenario, the thigh's (q1) too where both joints are driven
+PAIR_METRICS = ("rms_knee_deg", "rms_q1_deg")
 RUN_METRICS = ("rms_q1_deg", "rms_q2_deg", "max_err_q1_deg", "max_err_q2_deg", "rms_knee_deg", "rms_torque_Nm",
                "rms_torque_rate_Nm_s", "saturated_fraction")
 
@@ -146,11 +157,14 @@ def suite_from_dict(d: dict, path, extra_top=()):
 
 
 def plan(scenarios, seeds, controllers, unc):
-    """The jobs: for each scenario the same plants and noise seeds for every controller."""
+    """The jobs: for each scenario the same plants and noise seeds for every controller. The plants
+    are drawn from ``unc`` (else the scenario's own ``[uncertainty]``) around the scenario's
+    simulated leg, its ``[plant]`` if it has one."""
     jobs, meta = [], []
     for slabel, sc in scenarios:
         u = unc if unc is not None else sc.uncertainty
-        plants = u.draw(sc.model, seeds) if u is not None else {}
+        # around the scenario's simulated leg ([plant], else [model]): the controller keeps [model]
+        plants = u.draw(sc.true_plant, seeds) if u is not None else {}
         noise = child_seeds(sc.seed, seeds)
         for clabel, ctrl in controllers:
             s2 = sc.replace(controller=ctrl).scenario
@@ -182,21 +196,71 @@ def _pct(a, q):
 
 
 def summarize(results, meta) -> list[dict]:
+    """A row per controller and scenario (:data:`SUMMARY_COLUMNS`). Every percentile is over the runs
+    that did not diverge (and whose metric is finite); ``diverged`` counts the others. Its 95 %
+    interval is :func:`kneelab.report.stats.percentile_ci`'s over those same runs (resampled
+    together for every metric), seeded by the scenario's seed, the scenario and the controller."""
+    from .report.stats import generator, percentile_ci
+
+    by_metric = {}
+    for c in STAT_COLUMNS:
+        by_metric.setdefault(c[:-4], []).append(c)
     rows = []
     for b, (clabel, slabel, sc) in zip(results, meta):
         m = run_table(b, sc)
         ok = b.success
-        rows.append({
-            "controller": clabel, "scenario": slabel, "runs": len(b), "diverged": int(np.sum(~ok)),
-            "rms_q1_deg_p50": _pct(m["rms_q1_deg"][ok], 50), "rms_q1_deg_p95": _pct(m["rms_q1_deg"][ok], 95),
-            "rms_q2_deg_p50": _pct(m["rms_q2_deg"][ok], 50), "rms_q2_deg_p95": _pct(m["rms_q2_deg"][ok], 95),
-            "max_err_q2_deg_p95": _pct(m["max_err_q2_deg"][ok], 95),
-            "rms_knee_deg_p50": _pct(m["rms_knee_deg"][ok], 50), "rms_knee_deg_p95": _pct(m["rms_knee_deg"][ok], 95),
-            "rms_torque_Nm_p50": _pct(m["rms_torque_Nm"][ok], 50),
-            "rms_torque_rate_Nm_s_p50": _pct(m["rms_torque_rate_Nm_s"][ok], 50),
-            "saturated_fraction_p50": _pct(m["saturated_fraction"][ok], 50),
-        })
+        row = {"controller": clabel, "scenario": slabel, "runs": len(b), "diverged": int(np.sum(~ok))}
+        for c in STAT_COLUMNS:
+            row[c] = _pct(m[c[:-4]][ok], int(c[-2:]))
+        # the metrics with the same finite runs are resampled together (usually all of them)
+        groups = {}
+        for metric in by_metric:
+            keep = ok & np.isfinite(m[metric])
+            groups.setdefault(keep.tobytes(), (keep, []))[1].append(metric)
+        for keep, metrics in groups.values():
+            x = np.stack([m[k][keep] for k in metrics])
+            lo, hi = percentile_ci(x, (50, 95), generator(sc.seed, "summary", slabel, clabel, *metrics))
+            for j, metric in enumerate(metrics):
+                for c in by_metric[metric]:
+                    qi = 0 if c.endswith("_p50") else 1
+                    row[f"{c}_lo"], row[f"{c}_hi"] = float(lo[qi, j]), float(hi[qi, j])
+        rows.append(row)
     return rows
+
+
+def _knee_only(sc) -> bool:
+    return sc.model.actuated == "knee"
+
+
+def pairs_rows(results, meta, rows) -> list[dict]:
+    """pairs.csv (:data:`PAIRS_COLUMNS`): for every scenario and every pair of controllers (a
+    before b in the suite), the paired differences a - b of a metric over the plants where neither
+    run diverged (``n`` of ``runs``; a negative difference: a's error is smaller), their median, the
+    median's 95 % percentile-bootstrap interval, the Wilcoxon signed-rank p-value, and Holm's
+    adjustment over every row of the file (all scenarios and metrics: one family). The knee's RMS
+    everywhere; the thigh's (``rms_q1_deg``) too where both joints are driven."""
+    from .report.stats import generator, holm, percentile_ci, wilcoxon_p
+
+    div = {(r["scenario"], r["controller"]): r["diverged"] for r in rows}
+    by_sc = {}
+    for b, (clabel, slabel, sc) in zip(results, meta):
+        by_sc.setdefault(slabel, []).append((clabel, b, sc, run_table(b, sc)))
+    out = []
+    for slabel, items in by_sc.items():
+        metrics = PAIR_METRICS[:1] if _knee_only(items[0][2]) else PAIR_METRICS
+        for i, (ca, ba, sc, ma) in enumerate(items):
+            for cb, bb, _sc, mb in items[i + 1:]:
+                for metric in metrics:
+                    keep = ba.success & bb.success & np.isfinite(ma[metric]) & np.isfinite(mb[metric])
+                    d = ma[metric][keep] - mb[metric][keep]
+                    lo, hi = percentile_ci(d, (50,), generator(sc.seed, "pairs", slabel, ca, cb, metric))
+                    out.append({"scenario": slabel, "controller_a": ca, "controller_b": cb, "metric": metric,
+                                "diff_p50": float(np.median(d)) if d.size else float("nan"),
+                                "diff_lo": float(lo[0]), "diff_hi": float(hi[0]), "p_value": wilcoxon_p(d),
+                                "n": int(d.size), "runs": len(ba), "diverged_a": div[(slabel, ca)], "diverged_b": div[(slabel, cb)]})
+    for r, ph in zip(out, holm([r["p_value"] for r in out])):
+        r["p_holm"] = float(ph)
+    return out
 
 
 def _fmt(v):
@@ -229,35 +293,150 @@ def runs_rows(results, meta) -> tuple[list[dict], list[str]]:
     return rows, cols
 
 
-def report_md(name, rows, seeds, unc_desc) -> str:
+#: the fewest paired plants with which the exact two-sided Wilcoxon test can give p < 0.05 (its least p is 2 / 2^n)
+WILCOXON_MIN_N = 6
+METRIC_NAMES = {"rms_knee_deg": "knee RMS", "rms_q1_deg": "thigh (q1) RMS"}
+
+
+def _ci(r, c) -> str:
+    lo, hi = r[f"{c}_lo"], r[f"{c}_hi"]
+    v = _fmt(r[c])
+    if not v or math.isnan(lo):
+        return v
+    return f"{v} ({lo:.3g}-{hi:.3g})"
+
+
+def _detectable(p) -> int:
+    """-1 if controller_a's error is detectably smaller, +1 if controller_b's, 0 if neither: the
+    median difference's interval excludes 0 and the Holm-adjusted p-value is below 0.05."""
+    from .report.stats import ALPHA
+
+    lo, hi, ph = p["diff_lo"], p["diff_hi"], p["p_holm"]
+    if math.isnan(lo) or math.isnan(ph) or not ph < ALPHA:
+        return 0
+    return -1 if hi < 0 else (1 if lo > 0 else 0)
+
+
+def _effect(p, flip=False) -> str:
+    """``knee RMS A - B -1.2 deg (95 % CI -1.5 to -0.9, Holm p = 0.004, 8 plants)``; ``flip`` reads it as B - A."""
+    a, b = p["controller_a"], p["controller_b"]
+    d, lo, hi = p["diff_p50"], p["diff_lo"], p["diff_hi"]
+    if flip:
+        a, b, d, lo, hi = b, a, -d, -hi, -lo
+    name = METRIC_NAMES.get(p["metric"], p["metric"])
+    if p["n"] == 0:
+        return f"{name}: no plant on which both completed"
+    if math.isnan(lo):
+        return f"{name} {a} - {b} {d:+.3g} deg on the only plant both completed (too few for an interval or a test)"
+    return (f"{name} {a} - {b} {d:+.3g} deg (paired median; 95 % CI {lo:+.3g} to {hi:+.3g}, Holm p = {p['p_holm']:.2g}, "
+            f"{p['n']} plants)")
+
+
+def verdict(ps) -> tuple[str | None, str]:
+    """Who is better in one pair of controllers on one scenario, from its pairs.csv rows ``ps`` (one
+    per judged metric): ``(winner or None, sentence)``. The rules (docs/compare.md):
+
+    * a controller that diverged in more runs than the other is never declared better than it;
+    * a difference counts when the paired median's 95 % interval excludes 0 and Holm's p < 0.05;
+    * a controller is better when it is detectably better on at least one judged metric (the knee;
+      and the thigh where both joints are driven) and detectably worse on none, or when it diverged
+      in fewer runs and is detectably worse on none;
+    * otherwise "no detectable difference", or a trade-off (better on one joint and worse on the
+      other, or closer tracking bought with more divergence), which names no winner.
+    """
+    p0 = ps[0]
+    a, b, da, db, runs = p0["controller_a"], p0["controller_b"], p0["diverged_a"], p0["diverged_b"], p0["runs"]
+    signs = {p["metric"]: _detectable(p) for p in ps}
+    tracking = set(signs.values()) - {0}
+    t = None if not tracking else (a if tracking == {-1} else b if tracking == {1} else "split")
+    div = "" if da == db else f" {a} diverged in {da} of {runs} runs, {b} in {db}."
+    robust = None if da == db else (a if da < db else b)
+    if robust is not None and t in (None, robust):
+        w = robust
+    elif robust is None and t in (a, b):
+        w = t
+    else:
+        w = None
+    effects = "; ".join(_effect(p, flip=(w == b)) for p in ps)
+    if w is not None:
+        why = "" if t == w else " (fewer divergences; tracking on the common plants: no detectable difference)"
+        loser = b if w == a else a
+        return w, f"**{w}** is better than {loser}{why}: {effects}.{div}"
+    if t == "split":
+        good = [METRIC_NAMES.get(m, m) for m, sg in signs.items() if sg == -1]
+        bad = [METRIC_NAMES.get(m, m) for m, sg in signs.items() if sg == 1]
+        return None, (f"{a} and {b} trade off: {a} is better on {', '.join(good)}, {b} on {', '.join(bad)} ({effects}); "
+                      f"neither is declared better.{div}")
+    if robust is not None:  # t is the controller that diverged more
+        return None, (f"{t} tracks closer than {robust} where both completed ({effects}), but diverged in more runs:"
+                      f"{div} Neither is declared better.")
+    return None, f"{a} and {b}: no detectable difference ({effects})."
+
+
+def report_md(name, rows, seeds, unc_desc, pairs=()) -> str:
+    from .report.stats import RESAMPLES
+
     lines = [f"# kneelab compare: {name}", "", f"{seeds} Monte Carlo run(s) per controller and scenario; {unc_desc}.",
              "Every controller saw the same plants and the same sensor noise. Percentiles are over the runs that",
-             "did not diverge; diverged runs are counted, never dropped silently.", ""]
-    by_sc = {}
+             "did not diverge; diverged runs are counted, never dropped silently.",
+             f"Intervals are 95 % percentile-bootstrap intervals ({RESAMPLES} resamples, seeded by the scenario's seed)",
+             "over the same completed runs. Who is better is judged on the same plants, paired: the median of the",
+             "per-plant differences of the RMS error, its 95 % interval, and the Wilcoxon signed-rank test with Holm's",
+             f"correction over all {len(pairs)} comparisons of `pairs.csv`; a plant on which either controller diverged",
+             "is left out of that pair, and a controller that diverged in more runs is never declared better.", ""]
+    if seeds < 20:
+        lines += [f"With {seeds} runs (fewer than 20) p95 is no tail estimate: it lies between the two largest runs",
+                  "(numpy's linear interpolation), so read it as the maximum; its interval's upper end is the maximum itself.", ""]
+    by_sc, pairs_by = {}, {}
     for r in rows:
         by_sc.setdefault(r["scenario"], []).append(r)
+    for p in pairs:
+        pairs_by.setdefault(p["scenario"], {}).setdefault((p["controller_a"], p["controller_b"]), []).append(p)
     for sname, rs in by_sc.items():
-        lines += [f"## {sname}", "", "| controller | runs | diverged | knee RMS p50 [deg] | knee RMS p95 | q2 RMS p50 | RMS torque p50 [N m] | torque rate p50 [N m/s] | saturated p50 |",
-                  "|---|---|---|---|---|---|---|---|---|"]
+        sp = pairs_by.get(sname, {})
+        both = any(p["metric"] == "rms_q1_deg" for ps in sp.values() for p in ps)
+        q1h, q1s = (" q1 RMS p50 (95 % CI) |", "---|") if both else ("", "")
+        lines += [f"## {sname}", "", f"| controller | runs | diverged | knee RMS p50 [deg] (95 % CI) | knee RMS p95 (95 % CI) |{q1h} "
+                  "q2 RMS p50 | RMS torque p50 [N m] | torque rate p50 [N m/s] | saturated p50 |",
+                  f"|---|---|---|---|---|{q1s}---|---|---|---|"]
         for r in rs:
-            lines.append(f"| {r['controller']} | {r['runs']} | {r['diverged']} | {_fmt(r['rms_knee_deg_p50'])} | {_fmt(r['rms_knee_deg_p95'])} | "
-                         f"{_fmt(r['rms_q2_deg_p50'])} | {_fmt(r['rms_torque_Nm_p50'])} | {_fmt(r['rms_torque_rate_Nm_s_p50'])} | "
+            q1 = f" {_ci(r, 'rms_q1_deg_p50')} |" if both else ""
+            lines.append(f"| {r['controller']} | {r['runs']} | {r['diverged']} | {_ci(r, 'rms_knee_deg_p50')} | {_ci(r, 'rms_knee_deg_p95')} |"
+                         f"{q1} {_fmt(r['rms_q2_deg_p50'])} | {_fmt(r['rms_torque_Nm_p50'])} | {_fmt(r['rms_torque_rate_Nm_s_p50'])} | "
                          f"{_fmt(r['saturated_fraction_p50'])} |")
-        ok = [r for r in rs if r["diverged"] < r["runs"] and not math.isnan(r["rms_knee_deg_p50"])]
-        ok.sort(key=lambda r: r["rms_knee_deg_p50"])
         lines.append("")
-        if len(ok) >= 2:
-            a, b = ok[0], ok[1]
-            lines.append(f"**{a['controller']}** keeps the knee closest to the reference here: median RMS {a['rms_knee_deg_p50']:.3g} deg "
-                         f"(p95 {a['rms_knee_deg_p95']:.3g}), {b['rms_knee_deg_p50'] / a['rms_knee_deg_p50']:.3g}x better than the next, "
-                         f"{b['controller']} ({b['rms_knee_deg_p50']:.3g} deg, p95 {b['rms_knee_deg_p95']:.3g}).")
-        elif ok:
-            lines.append(f"Only {ok[0]['controller']} completed its runs.")
-        bad = [r for r in rs if r["diverged"]]
-        for r in bad:
-            lines.append(f"- {r['controller']}: {r['diverged']} of {r['runs']} runs diverged.")
+        few = [r["controller"] for r in rs if seeds >= 20 and 0 < r["runs"] - r["diverged"] < 20]
+        if few:
+            lines += [f"{', '.join(few)} completed fewer than 20 runs here: their p95 is about the maximum.", ""]
+        judged = "both joints (the knee's and the thigh's RMS)" if both else "the knee's RMS"
+        verdicts = {k: verdict(ps) for k, ps in sp.items()}
+        labels = [r["controller"] for r in rs]
+        wins = {c: sum(1 for w, _ in verdicts.values() if w == c) for c in labels}
+        best = [c for c in labels if len(labels) > 1 and wins[c] == len(labels) - 1]
+        if len(labels) < 2:
+            lines.append("One controller: nothing to compare.")
+        elif best:
+            lines.append(f"**{best[0]}** is the best here, judged on {judged}: better than every other controller.")
+        elif all(p["n"] == 0 for ps in sp.values() for p in ps) and not any(w for w, _ in verdicts.values()):
+            lines.append("No plant on which two controllers both completed: nothing to compare but the divergences.")
+        elif not any(w for w, _ in verdicts.values()):
+            lines.append(f"No detectable difference between any two controllers here, judged on {judged}.")
+        else:
+            lines.append(f"No controller is better than every other here, judged on {judged}.")
         lines.append("")
-    lines += ["## Files", "", "`summary.csv`, `runs.csv` (every run with its seed and drawn plant), `box_*.png`, `tracking_*.png`."]
+        order = sorted(verdicts, key=lambda k: (best[0] not in k) if best else False)
+        bullets = [f"- {verdicts[k][1]}" for k in order]
+        small = sorted({p["n"] for ps in sp.values() for p in ps if 0 < p["n"] < WILCOXON_MIN_N})
+        if small:
+            bullets.append(f"- With {' or '.join(map(str, small))} paired plants the two-sided Wilcoxon test cannot reach "
+                           f"p < 0.05 at all (it needs {WILCOXON_MIN_N}): run more seeds for a verdict.")
+        for r in rs:
+            if r["diverged"]:
+                every = " (every run: no metric to report)" if r["diverged"] == r["runs"] else ""
+                bullets.append(f"- {r['controller']}: {r['diverged']} of {r['runs']} runs diverged{every}.")
+        lines += (bullets + [""]) if bullets else []
+    lines += ["## Files", "", "`summary.csv` (with the intervals), `pairs.csv` (every pair of controllers per scenario), "
+              "`runs.csv` (every run with its seed and drawn plant), `box_*.png`, `tracking_*.png`."]
     return "\n".join(lines) + "\n"
 
 
@@ -283,7 +462,8 @@ def _figures(results, meta, rows) -> dict:
     for metric, label in (("rms_knee_deg", "knee RMS error [deg]"), ("rms_torque_Nm", "RMS torque [N m]"),
                           ("rms_torque_rate_Nm_s", "RMS torque rate [N m/s]")):
         data = {s: [(c, run_table(b, sc)[metric][b.success]) for c, b, sc in v] for s, v in by_sc.items()}
-        files[f"box_{metric}.png"] = figures.to_png(figures.boxes(data, label))
+        div = {s: {c: (int(np.sum(~b.success)), len(b)) for c, b, _sc in v} for s, v in by_sc.items()}
+        files[f"box_{metric}.png"] = figures.to_png(figures.boxes(data, label, div))
     for slabel, v in by_sc.items():
         runs = {}
         for clabel, _b, sc in v:
@@ -321,12 +501,14 @@ def compare(suite_path, out_dir, backend="local", scheduler=None, progress=False
         unc_desc = f"plants drawn {unc.distribution}ly with spreads {unc.spreads} (seed {unc.seed})"
     else:
         unc_desc = "the plants of each scenario (its [uncertainty] if any)"
-    files = {"summary.csv": _csv(rows, SUMMARY_COLUMNS), "runs.csv": _csv(runs, run_cols)}
-    files["summary.md"] = report_md(name, rows, seeds, unc_desc).split("## Files")[0]
-    files["report.md"] = report_md(name, rows, seeds, unc_desc)
+    pairs = pairs_rows(results, meta, rows)
+    files = {"summary.csv": _csv(rows, SUMMARY_COLUMNS), "runs.csv": _csv(runs, run_cols), "pairs.csv": _csv(pairs, PAIRS_COLUMNS)}
+    report = report_md(name, rows, seeds, unc_desc, pairs)
+    files["summary.md"] = report.split("## Files")[0]
+    files["report.md"] = report
     files.update(_figures(results, meta, rows))
     with Staged(out_dir) as st:
         for k, v in files.items():
             st.write(k, v)
         st.commit()
-    return {"rows": rows, "runs": runs}
+    return {"rows": rows, "runs": runs, "pairs": pairs}

@@ -48,10 +48,11 @@ def torque(results: dict, joint: int, limit: float):
         ax.plot(r.t, r.tau[:, joint], label=label)
     ax.axhline(limit, color="k", lw=0.5, ls=":")
     ax.axhline(-limit, color="k", lw=0.5, ls=":")
-    lo = min(r.tau[:, joint].min() for r in results.values())
-    hi = max(r.tau[:, joint].max() for r in results.values())
-    pad = 0.1 * (hi - lo + 1e-9)
-    ax.set_ylim(lo - pad, hi + pad)
+    finite = [v for r in results.values() for v in [r.tau[:, joint][np.isfinite(r.tau[:, joint])]] if v.size]
+    if finite:  # a diverged run's non-finite samples would make the limits NaN
+        lo, hi = min(float(v.min()) for v in finite), max(float(v.max()) for v in finite)
+        pad = 0.1 * (hi - lo + 1e-9)
+        ax.set_ylim(lo - pad, hi + pad)
     ax.set_xlabel("t [s]")
     ax.set_ylabel(f"tau{joint + 1} [N m]")
     ax.set_title(f"Control torque, link {joint + 1} (saturation +-{limit:g} N m, outside the axes)")
@@ -93,16 +94,33 @@ def estimate(result):
     return fig
 
 
-def boxes(data: dict, ylabel: str):
-    """Box plots of one metric: ``data = {scenario: [(controller, values (n,)), ...]}``, a panel per scenario."""
+def boxes(data: dict, ylabel: str, diverged: dict | None = None):
+    """Box plots of one metric: ``data = {scenario: [(controller, values (n,)), ...]}``, a panel per
+    scenario. Non-finite values are left out; a controller without a finite value gets no box but a
+    note in its place ("no finite run"), and ``diverged = {scenario: {controller: (k, n)}}`` adds
+    "k/n diverged" under a controller's name. A panel is on a log scale only when it has data and
+    all of it is positive."""
     n = max(len(data), 1)
     fig, axes = plt.subplots(1, n, figsize=(max(4.0, 3.2 * n), 4), squeeze=False)
     for ax, (scen, items) in zip(axes[0], data.items()):
-        vals = [v if len(v) else np.array([np.nan]) for _, v in items]
-        ax.boxplot(vals, showfliers=True)
-        ax.set_xticks(range(1, len(items) + 1), [c for c, _ in items], rotation=30, ha="right", fontsize=8)
+        vals = [np.asarray(v, dtype=float) for _, v in items]
+        vals = [v[np.isfinite(v)] for v in vals]
+        drawn = [i for i, v in enumerate(vals) if v.size]
+        if drawn:
+            ax.boxplot([vals[i] for i in drawn], positions=[i + 1 for i in drawn], showfliers=True)
+        labels = []
+        for c, _v in items:
+            k = (diverged or {}).get(scen, {}).get(c)
+            labels.append(f"{c}\n{k[0]}/{k[1]} diverged" if k and k[0] else c)
+        ax.set_xlim(0.5, len(items) + 0.5)
+        ax.set_xticks(range(1, len(items) + 1), labels, rotation=30, ha="right", fontsize=8)
         ax.set_title(scen, fontsize=9)
-        ax.set_yscale("log" if all(np.nanmin(v) > 0 for v in vals if np.isfinite(v).any()) else "linear")
+        positive = bool(drawn) and all(float(np.min(vals[i])) > 0 for i in drawn)
+        ax.set_yscale("log" if positive else "linear")
+        for i, v in enumerate(vals):
+            if not v.size:
+                ax.text(i + 1, 0.5, "no finite run", transform=ax.get_xaxis_transform(), ha="center", va="center",
+                        rotation=90, fontsize=8, color="0.4")
     axes[0, 0].set_ylabel(ylabel)
     fig.tight_layout()
     return fig
@@ -110,9 +128,11 @@ def boxes(data: dict, ylabel: str):
 
 def cycle_overlay(results: dict, title: str):
     """The knee angle of each controller's run against the reference's; against percent of the gait
-    cycle with the data's +-1 SD band when the reference is a gait cycle, else against time."""
+    cycle with the data's +-1 SD band when the reference is a gait cycle, else against time. A run
+    that diverged is drawn up to where it stopped (its non-finite samples left out) and labelled so;
+    the reference and the last cycle are taken from the longest run."""
     fig, ax = plt.subplots(figsize=(8, 4.5))
-    any_r = next(iter(results.values()))
+    any_r = max(results.values(), key=lambda r: len(r.t))  # the first of the longest: a completed run if any
     ref = any_r.scenario.reference
     pct = any_r.percent
     if pct is not None:
@@ -135,11 +155,13 @@ def cycle_overlay(results: dict, title: str):
     ax.plot(x[last][order], ref_knee[last][order], "k--", lw=1.5, label="reference")
     for label, r in results.items():
         if not r.success:
-            label += " (diverged)"
+            ft = getattr(r, "failure_time", None)
+            label += f" (diverged at t = {ft:.3g} s)" if ft is not None and np.isfinite(ft) else " (diverged)"
         keep = last[: len(r.t)] if len(r.t) == len(last) else np.ones(len(r.t), bool)
         xs = (r.percent if r.percent is not None else r.t)[keep]
         o = np.argsort(xs)
-        ax.plot(xs[o], ((r.q[:, 0] - r.q[:, 1]) * DEG)[keep][o], lw=1, label=label)
+        knee = ((r.q[:, 0] - r.q[:, 1]) * DEG)[keep][o]
+        ax.plot(xs[o], np.where(np.isfinite(knee), knee, np.nan), lw=1, label=label)
     ax.set_ylabel("knee flexion theta1 - theta2 [deg]")
     ax.set_title(title)
     ax.legend(fontsize=8)
