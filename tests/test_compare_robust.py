@@ -76,7 +76,10 @@ def test_a_scenario_where_every_run_diverges_is_a_result_not_a_crash(tmp_path):
     report = (out / "report.md").read_text()
     inv_part = report.split("## inv")[1].split("## Files")[0]
     assert "- BC: 6 of 6 runs diverged" in inv_part and "- pid: 6 of 6 runs diverged" in inv_part
-    assert "no plant on which both completed" in inv_part and "is better than" not in inv_part
+    assert "No two controllers both completed 2 or more of the same plants here" in inv_part and "is better than" not in inv_part
+    ok_part = report.split("## ok")[1].split("## inv")[0]
+    # 6 plants, 2 comparisons (knee and thigh): the least Holm p is 2 x 2/64 = 0.0625, and report.md says so
+    assert "least Holm-adjusted p-value the Wilcoxon test can give is 0.062" in ok_part and "at least 7 seeds" in ok_part
     for name in ("box_rms_knee_deg.png", "box_rms_torque_Nm.png", "box_rms_torque_rate_Nm_s.png", "tracking_inv.png",
                  "tracking_ok.png"):
         assert (out / name).read_bytes().startswith(PNG), name
@@ -94,10 +97,11 @@ def test_boxes_draw_what_can_be_drawn():
         "positive": [("A", np.array([1.0, 3.0, np.nan])), ("B", np.array([0.1, 0.2]))],
     }
     fig = figures.boxes(data, "x", {"all diverged": {"A": (4, 4), "B": (4, 4)}, "negative": {"B": (2, 2)}})
-    axes = dict(zip(data, fig.axes))
+    axes = dict(zip(data, fig.axes, strict=True))
     assert [axes[k].get_yscale() for k in data] == ["linear", "linear", "linear", "log"]
-    assert _panel_texts(axes["all diverged"]) == ["no finite run", "no finite run"]
-    assert _panel_texts(axes["negative"]) == ["no finite run"] and _panel_texts(axes["positive"]) == []
+    assert _panel_texts(axes["all diverged"]) == ["all 4 runs diverged", "all 4 runs diverged"]
+    assert _panel_texts(axes["negative"]) == ["all 2 runs diverged"] and _panel_texts(axes["positive"]) == []
+    assert _panel_texts(figures.boxes({"s": [("A", np.array([]))]}, "x").axes[0]) == ["no finite run"]
     ticks = [t.get_text() for t in axes["all diverged"].get_xticklabels()]
     assert ticks == ["A\n4/4 diverged", "B\n4/4 diverged"]
     assert [t.get_text() for t in axes["positive"].get_xticklabels()] == ["A", "B"]
@@ -125,7 +129,7 @@ def test_uncertainty_perturbs_the_scenarios_own_plant(tmp_path, where):
     (in the suite, or in the scenario): every compare run is that plant's run, not the paper leg's."""
     unc = "[uncertainty]\nm2 = 0.0\nI2 = 0.0\nseed = 5\n"
     plant = "\n[plant]\nscale = { m2 = 2.0 }\n"
-    heavy = _scenario(tmp_path / "heavy.toml", plant=plant + (unc if where == "scenario" else ""))
+    _scenario(tmp_path / "heavy.toml", plant=plant + (unc if where == "scenario" else ""))
     suite = tmp_path / "suite.toml"
     suite.write_text('[suite]\nscenarios = ["heavy.toml"]\nseeds = 2\n[[controller]]\ntype = "backstepping"\n'
                      'gains = [9, 9, 9, 9]\nform = "per-link"\n' + (unc if where == "suite" else ""))

@@ -25,12 +25,15 @@ def _read(path):
     return list(csv.DictReader(io.StringIO(Path(path).read_text())))
 
 
-def _suite(tmp_path, seeds=8, seed_line="", name="suite.toml"):
-    """The paper's scenario (both joints driven), 0.5 s, BC and PID on plants with +-30 % link masses."""
+def _suite(tmp_path, seeds=8, seed_line="", two=False):
+    """The paper's scenario (both joints driven), 0.5 s, BC and PID on plants with +-30 % link masses;
+    ``two``: and b.toml, the same with twice the load."""
     text = BC.read_text().replace("duration = 10.0", "duration = 0.5")
     (tmp_path / "a.toml").write_text(text.replace("[simulation]\n", f"[simulation]\n{seed_line}"))
-    suite = tmp_path / name
-    suite.write_text(f'[suite]\nscenarios = ["a.toml"]\nseeds = {seeds}\n[[controller]]\nlabel = "BC"\ntype = "backstepping"\n'
+    (tmp_path / "b.toml").write_text(text.replace("value = [1.212, 0.5843]", "value = [2.424, 1.1686]"))
+    suite = tmp_path / "suite.toml"
+    files = '"a.toml", "b.toml"' if two else '"a.toml"'
+    suite.write_text(f'[suite]\nscenarios = [{files}]\nseeds = {seeds}\n[[controller]]\nlabel = "BC"\ntype = "backstepping"\n'
                      '[[controller]]\ntype = "pid"\n[uncertainty]\nm1 = 0.3\nm2 = 0.3\nseed = 2\n')
     return suite
 
@@ -76,6 +79,16 @@ def test_holm_on_a_hand_worked_example():
     assert stats.holm([0.2])[0] == 0.2 and stats.holm([]).size == 0
 
 
+def test_the_least_holm_p_and_the_plants_it_takes():
+    from kneelab.compare import least_holm_p, plants_needed
+
+    assert least_holm_p(6, 1) == 2 / 64 and least_holm_p(5, 1) == 2 / 32 and least_holm_p(10, 150) == pytest.approx(0.293, abs=1e-3)
+    assert least_holm_p(3, 10) == 1.0
+    assert plants_needed(1) == 6 and plants_needed(2) == 7 and plants_needed(30) == 11 and plants_needed(150) == 13
+    # the exact test on n differences of one sign gives that least p
+    assert scipy.stats.wilcoxon(np.arange(1.0, 7.0)).pvalue == pytest.approx(least_holm_p(6, 1))
+
+
 def test_wilcoxon_p_is_scipys():
     d = np.array([1.2, -0.3, 2.5, 0.7, 1.9, -0.1, 3.3, 0.4])
     assert stats.wilcoxon_p(d) == scipy.stats.wilcoxon(d).pvalue == pytest.approx(2 * 5 / 256)
@@ -89,7 +102,7 @@ def test_wilcoxon_p_is_scipys():
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("stats")
-    suite = _suite(tmp)
+    suite = _suite(tmp, two=True)
     return compare(suite, tmp / "o"), tmp
 
 
@@ -101,7 +114,7 @@ def test_summary_keeps_its_columns_and_adds_the_intervals_after_them(run):
     assert SUMMARY_CI_COLUMNS[:4] == ("rms_q1_deg_p50_lo", "rms_q1_deg_p50_hi", "rms_q1_deg_p95_lo", "rms_q1_deg_p95_hi")
     assert "rms_torque_Nm_p50_lo" in SUMMARY_CI_COLUMNS and "rms_torque_Nm_p95_lo" not in SUMMARY_CI_COLUMNS
     for r in out["rows"]:
-        runs = np.array([x["rms_knee_deg"] for x in out["runs"] if x["controller"] == r["controller"]])
+        runs = np.array([x["rms_knee_deg"] for x in out["runs"] if (x["controller"], x["scenario"]) == (r["controller"], r["scenario"])])
         assert len(runs) == 8 and np.ptp(runs) > 0
         for c in ("rms_knee_deg_p50", "rms_knee_deg_p95", "rms_q1_deg_p50"):
             assert r[f"{c}_lo"] <= r[c] <= r[f"{c}_hi"] and r[f"{c}_lo"] < r[f"{c}_hi"]
@@ -117,18 +130,20 @@ def test_pairs_are_the_paired_differences_with_scipys_wilcoxon(run):
     assert tuple(rows[0]) == PAIRS_COLUMNS and PAIRS_COLUMNS[:9] == (
         "scenario", "controller_a", "controller_b", "metric", "diff_p50", "diff_lo", "diff_hi", "p_value", "p_holm")
     # both joints are driven here: the knee and the thigh
-    assert [(r["controller_a"], r["controller_b"], r["metric"]) for r in rows] == [("BC", "pid", "rms_knee_deg"), ("BC", "pid", "rms_q1_deg")]
-    by = {(r["controller"], r["run"]): r for r in out["runs"]}
+    assert [(r["scenario"], r["controller_a"], r["controller_b"], r["metric"]) for r in rows] == [
+        (s, "BC", "pid", m) for s in ("a", "b") for m in ("rms_knee_deg", "rms_q1_deg")]
+    by = {(r["scenario"], r["controller"], r["run"]): r for r in out["runs"]}
     for p in out["pairs"]:
-        a = np.array([by[("BC", i)][p["metric"]] for i in range(8)])
-        b = np.array([by[("pid", i)][p["metric"]] for i in range(8)])
-        assert [by[("BC", i)]["plant_m1"] for i in range(8)] == [by[("pid", i)]["plant_m1"] for i in range(8)]
+        sc = p["scenario"]
+        a = np.array([by[(sc, "BC", i)][p["metric"]] for i in range(8)])
+        b = np.array([by[(sc, "pid", i)][p["metric"]] for i in range(8)])
+        assert [by[(sc, "BC", i)]["plant_m1"] for i in range(8)] == [by[(sc, "pid", i)]["plant_m1"] for i in range(8)]
         d = a - b  # controller_a - controller_b, plant by plant
         assert p["n"] == 8 and p["diff_p50"] == np.median(d)
         assert p["diff_p50"] > 0 and p["diff_lo"] > 0  # BC's error is the larger, on every plant
         assert p["p_value"] == scipy.stats.wilcoxon(d).pvalue == pytest.approx(2 / 256)
-        assert p["p_holm"] == pytest.approx(2 * p["p_value"])  # a family of two
-        lo, hi = stats.percentile_ci(d, (50,), stats.generator(0, "pairs", "a", "BC", "pid", p["metric"]))
+        assert p["p_holm"] == pytest.approx(2 * p["p_value"])  # a family per scenario: its two rows, not all four
+        lo, hi = stats.percentile_ci(d, (50,), stats.generator(0, "pairs", sc, "BC", "pid", p["metric"]))
         assert (p["diff_lo"], p["diff_hi"]) == (lo[0], hi[0])
 
 
@@ -138,7 +153,8 @@ def test_the_report_names_the_winner_with_the_paired_difference(run):
     p = out["pairs"][0]
     assert "**pid** is the best here, judged on both joints" in report
     # read as pid - BC: the sign and the interval flipped
-    assert f"**pid** is better than BC: knee RMS pid - BC {-p['diff_p50']:+.3g} deg (paired median; 95 % CI {-p['diff_hi']:+.3g} to {-p['diff_lo']:+.3g}" in report
+    flipped = f"knee RMS pid - BC {-p['diff_p50']:+.3g} deg (paired median; 95 % CI {-p['diff_hi']:+.3g} to {-p['diff_lo']:+.3g}"
+    assert f"**pid** is better than BC: {flipped}" in report
     assert "thigh (q1) RMS pid - BC" in report and "x better" not in report
 
 
@@ -192,7 +208,7 @@ _num = st.floats(-3, 3, allow_nan=False)
 @given(st.lists(st.tuples(_num, _num, _num, st.floats(0, 1)), min_size=1, max_size=2), st.integers(0, 5), st.integers(0, 5))
 def test_a_winner_never_diverged_more_nor_is_detectably_worse(metrics, da, db):
     ps = []
-    for (d, x, y, ph), metric in zip(metrics, ("rms_knee_deg", "rms_q1_deg")):
+    for (d, x, y, ph), metric in zip(metrics, ("rms_knee_deg", "rms_q1_deg")[: len(metrics)], strict=True):
         lo, hi = min(x, y), max(x, y)
         ps.append(_pair(metric, d=d, lo=lo, hi=hi, ph=ph, da=da, db=db))
     w, s = verdict(ps)

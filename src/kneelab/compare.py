@@ -206,7 +206,7 @@ def summarize(results, meta) -> list[dict]:
     for c in STAT_COLUMNS:
         by_metric.setdefault(c[:-4], []).append(c)
     rows = []
-    for b, (clabel, slabel, sc) in zip(results, meta):
+    for b, (clabel, slabel, sc) in zip(results, meta, strict=True):
         m = run_table(b, sc)
         ok = b.success
         row = {"controller": clabel, "scenario": slabel, "runs": len(b), "diverged": int(np.sum(~ok))}
@@ -237,13 +237,14 @@ def pairs_rows(results, meta, rows) -> list[dict]:
     before b in the suite), the paired differences a - b of a metric over the plants where neither
     run diverged (``n`` of ``runs``; a negative difference: a's error is smaller), their median, the
     median's 95 % percentile-bootstrap interval, the Wilcoxon signed-rank p-value, and Holm's
-    adjustment over every row of the file (all scenarios and metrics: one family). The knee's RMS
-    everywhere; the thigh's (``rms_q1_deg``) too where both joints are driven."""
+    adjustment over the scenario's rows (one family per scenario: every pair and metric that its
+    verdict in report.md rests on). The knee's RMS everywhere; the thigh's (``rms_q1_deg``) too
+    where both joints are driven."""
     from .report.stats import generator, holm, percentile_ci, wilcoxon_p
 
     div = {(r["scenario"], r["controller"]): r["diverged"] for r in rows}
     by_sc = {}
-    for b, (clabel, slabel, sc) in zip(results, meta):
+    for b, (clabel, slabel, sc) in zip(results, meta, strict=True):
         by_sc.setdefault(slabel, []).append((clabel, b, sc, run_table(b, sc)))
     out = []
     for slabel, items in by_sc.items():
@@ -258,8 +259,10 @@ def pairs_rows(results, meta, rows) -> list[dict]:
                                 "diff_p50": float(np.median(d)) if d.size else float("nan"),
                                 "diff_lo": float(lo[0]), "diff_hi": float(hi[0]), "p_value": wilcoxon_p(d),
                                 "n": int(d.size), "runs": len(ba), "diverged_a": div[(slabel, ca)], "diverged_b": div[(slabel, cb)]})
-    for r, ph in zip(out, holm([r["p_value"] for r in out])):
-        r["p_holm"] = float(ph)
+    for slabel in by_sc:
+        family = [r for r in out if r["scenario"] == slabel]
+        for r, ph in zip(family, holm([r["p_value"] for r in family]), strict=True):
+            r["p_holm"] = float(ph)
     return out
 
 
@@ -293,8 +296,22 @@ def runs_rows(results, meta) -> tuple[list[dict], list[str]]:
     return rows, cols
 
 
-#: the fewest paired plants with which the exact two-sided Wilcoxon test can give p < 0.05 (its least p is 2 / 2^n)
-WILCOXON_MIN_N = 6
+def least_holm_p(n: int, m: int) -> float:
+    """The least Holm-adjusted p-value of a family of ``m`` exact two-sided Wilcoxon tests on ``n``
+    paired plants: ``m * 2 / 2^n`` (every difference of one sign), capped at 1."""
+    return min(1.0, m * 2.0 / 2.0 ** n)
+
+
+def plants_needed(m: int) -> int:
+    """The fewest paired plants with which a family of ``m`` Wilcoxon tests can show a difference."""
+    from .report.stats import ALPHA
+
+    n = 1
+    while least_holm_p(n, m) >= ALPHA:
+        n += 1
+    return n
+
+
 METRIC_NAMES = {"rms_knee_deg": "knee RMS", "rms_q1_deg": "thigh (q1) RMS"}
 
 
@@ -330,6 +347,11 @@ def _effect(p, flip=False) -> str:
         return f"{name} {a} - {b} {d:+.3g} deg on the only plant both completed (too few for an interval or a test)"
     return (f"{name} {a} - {b} {d:+.3g} deg (paired median; 95 % CI {lo:+.3g} to {hi:+.3g}, Holm p = {p['p_holm']:.2g}, "
             f"{p['n']} plants)")
+
+
+def _testable(ps) -> bool:
+    """Whether a pair's rows ``ps`` have an interval (2 or more plants on which both completed)."""
+    return any(p["n"] >= 2 for p in ps)
 
 
 def verdict(ps) -> tuple[str | None, str]:
@@ -374,7 +396,7 @@ def verdict(ps) -> tuple[str | None, str]:
 
 
 def report_md(name, rows, seeds, unc_desc, pairs=()) -> str:
-    from .report.stats import RESAMPLES
+    from .report.stats import ALPHA, RESAMPLES
 
     lines = [f"# kneelab compare: {name}", "", f"{seeds} Monte Carlo run(s) per controller and scenario; {unc_desc}.",
              "Every controller saw the same plants and the same sensor noise. Percentiles are over the runs that",
@@ -382,9 +404,11 @@ def report_md(name, rows, seeds, unc_desc, pairs=()) -> str:
              f"Intervals are 95 % percentile-bootstrap intervals ({RESAMPLES} resamples, seeded by the scenario's seed)",
              "over the same completed runs. Who is better is judged on the same plants, paired: the median of the",
              "per-plant differences of the RMS error, its 95 % interval, and the Wilcoxon signed-rank test with Holm's",
-             f"correction over all {len(pairs)} comparisons of `pairs.csv`; a plant on which either controller diverged",
+             "correction over each scenario's comparisons (its rows of `pairs.csv`); a plant on which either controller diverged",
              "is left out of that pair, and a controller that diverged in more runs is never declared better.", ""]
-    if seeds < 20:
+    if seeds == 1:
+        lines += ["With 1 run, p50 and p95 are that run's values; there is no interval and no test.", ""]
+    elif seeds < 20:
         lines += [f"With {seeds} runs (fewer than 20) p95 is no tail estimate: it lies between the two largest runs",
                   "(numpy's linear interpolation), so read it as the maximum; its interval's upper end is the maximum itself.", ""]
     by_sc, pairs_by = {}, {}
@@ -417,19 +441,26 @@ def report_md(name, rows, seeds, unc_desc, pairs=()) -> str:
             lines.append("One controller: nothing to compare.")
         elif best:
             lines.append(f"**{best[0]}** is the best here, judged on {judged}: better than every other controller.")
-        elif all(p["n"] == 0 for ps in sp.values() for p in ps) and not any(w for w, _ in verdicts.values()):
-            lines.append("No plant on which two controllers both completed: nothing to compare but the divergences.")
+        elif not any(w for w, _ in verdicts.values()) and not any(_testable(ps) for ps in sp.values()):
+            lines.append("No two controllers both completed 2 or more of the same plants here: no interval, no test, "
+                         "and no controller is declared better (the table gives the runs).")
         elif not any(w for w, _ in verdicts.values()):
             lines.append(f"No detectable difference between any two controllers here, judged on {judged}.")
         else:
             lines.append(f"No controller is better than every other here, judged on {judged}.")
         lines.append("")
         order = sorted(verdicts, key=lambda k: (best[0] not in k) if best else False)
-        bullets = [f"- {verdicts[k][1]}" for k in order]
-        small = sorted({p["n"] for ps in sp.values() for p in ps if 0 < p["n"] < WILCOXON_MIN_N})
-        if small:
-            bullets.append(f"- With {' or '.join(map(str, small))} paired plants the two-sided Wilcoxon test cannot reach "
-                           f"p < 0.05 at all (it needs {WILCOXON_MIN_N}): run more seeds for a verdict.")
+        # a pair without a winner and without 2 common plants says nothing: named once, not one bullet each
+        bullets = [f"- {verdicts[k][1]}" for k in order if verdicts[k][0] is not None or _testable(sp[k])]
+        mute = [f"{a} and {b}" for a, b in order if verdicts[(a, b)][0] is None and not _testable(sp[(a, b)])]
+        if mute and len(mute) < len(order):
+            bullets.append(f"- Fewer than 2 plants on which both completed, so no interval and no test: {'; '.join(mute)}.")
+        tested = [p for ps in sp.values() for p in ps if not math.isnan(p["p_value"])]
+        n_most = max((p["n"] for p in tested), default=0)
+        if n_most >= 2 and least_holm_p(n_most, len(tested)) >= ALPHA:
+            bullets.append(f"- With {n_most} paired plants and {len(tested)} comparisons, the least Holm-adjusted p-value the "
+                           f"Wilcoxon test can give is {least_holm_p(n_most, len(tested)):.2g}, not below 0.05: no difference "
+                           f"can be detected here; it takes at least {plants_needed(len(tested))} seeds.")
         for r in rs:
             if r["diverged"]:
                 every = " (every run: no metric to report)" if r["diverged"] == r["runs"] else ""

@@ -97,21 +97,22 @@ def estimate(result):
 def boxes(data: dict, ylabel: str, diverged: dict | None = None):
     """Box plots of one metric: ``data = {scenario: [(controller, values (n,)), ...]}``, a panel per
     scenario. Non-finite values are left out; a controller without a finite value gets no box but a
-    note in its place ("no finite run"), and ``diverged = {scenario: {controller: (k, n)}}`` adds
+    note in its place ("all n runs diverged", else "no finite run"), and ``diverged = {scenario: {controller: (k, n)}}`` adds
     "k/n diverged" under a controller's name. A panel is on a log scale only when it has data and
     all of it is positive."""
     n = max(len(data), 1)
     fig, axes = plt.subplots(1, n, figsize=(max(4.0, 3.2 * n), 4), squeeze=False)
-    for ax, (scen, items) in zip(axes[0], data.items()):
+    for ax, (scen, items) in zip(axes[0], data.items()):  # noqa: B905 (no data: one empty panel)
         vals = [np.asarray(v, dtype=float) for _, v in items]
         vals = [v[np.isfinite(v)] for v in vals]
         drawn = [i for i, v in enumerate(vals) if v.size]
         if drawn:
             ax.boxplot([vals[i] for i in drawn], positions=[i + 1 for i in drawn], showfliers=True)
-        labels = []
+        labels, notes = [], []
         for c, _v in items:
             k = (diverged or {}).get(scen, {}).get(c)
             labels.append(f"{c}\n{k[0]}/{k[1]} diverged" if k and k[0] else c)
+            notes.append(f"all {k[1]} runs diverged" if k and k[0] == k[1] else "no finite run")
         ax.set_xlim(0.5, len(items) + 0.5)
         ax.set_xticks(range(1, len(items) + 1), labels, rotation=30, ha="right", fontsize=8)
         ax.set_title(scen, fontsize=9)
@@ -119,7 +120,7 @@ def boxes(data: dict, ylabel: str, diverged: dict | None = None):
         ax.set_yscale("log" if positive else "linear")
         for i, v in enumerate(vals):
             if not v.size:
-                ax.text(i + 1, 0.5, "no finite run", transform=ax.get_xaxis_transform(), ha="center", va="center",
+                ax.text(i + 1, 0.5, notes[i], transform=ax.get_xaxis_transform(), ha="center", va="center",
                         rotation=90, fontsize=8, color="0.4")
     axes[0, 0].set_ylabel(ylabel)
     fig.tight_layout()

@@ -6,8 +6,9 @@ the paired Wilcoxon signed-rank test and Holm's step-down correction (numpy and 
   summary's own estimator). Percentile rather than BCa: BCa's acceleration comes from the
   jackknife, which is degenerate for a median (the leave-one-out medians take two values) and for
   an upper percentile of a few runs, where scipy then warns and returns NaN; the percentile
-  interval is always defined and, for the median, covers it at about the nominal rate from 10 or
-  so runs on (``tests/test_compare_stats.py`` measures it). Fewer than 2 values: no interval (NaN);
+  interval is always defined, and for the median it covers the true one about 93 % of the time
+  with 10 or 20 runs and 95 % from 50 runs on (measured over 600 normal samples of each size;
+  ``tests/test_compare_stats.py`` checks 40 runs of a normal and a lognormal law). Fewer than 2 values: no interval (NaN);
   identical values: the interval is that value.
 * :func:`wilcoxon_p`: ``scipy.stats.wilcoxon(d)``'s two-sided p-value with scipy's defaults
   (zero differences dropped, the exact distribution for small samples), 1 when every difference
