@@ -221,3 +221,50 @@ def test_a_winner_never_diverged_more_nor_is_detectably_worse(metrics, da, db):
         assert not (against and p["p_holm"] < 0.05)
     if mine == theirs:  # without a divergence advantage, a detectable difference on some metric
         assert any(p["p_holm"] < 0.05 and (p["diff_hi"] < 0 if w == "A" else p["diff_lo"] > 0) for p in ps)
+
+
+class _Batch:
+    """What summarize and pairs_rows read of a BatchResult: per-run metrics [rad, N m] and success."""
+
+    def __init__(self, knee_deg, q1_deg, success):
+        n = len(knee_deg)
+        rad = np.pi / 180
+        self.rms_knee_error = np.asarray(knee_deg, float) * rad
+        self.rms_error = np.stack([np.asarray(q1_deg, float) * rad, np.ones(n)], axis=1)
+        self.max_abs_error = 2 * self.rms_error
+        self.rms_torque = self.rms_torque_rate = self.saturated_fraction = np.ones((n, 2))
+        self.success = np.asarray(success, bool)
+
+    def __len__(self):
+        return len(self.success)
+
+
+def _meta(label, scenario, actuated="both", seed=3):
+    from types import SimpleNamespace
+
+    return (label, scenario, SimpleNamespace(model=SimpleNamespace(actuated=actuated), seed=seed))
+
+
+def test_a_plant_on_which_either_controller_diverged_leaves_the_pair():
+    from kneelab.compare import pairs_rows, summarize
+
+    a = _Batch([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0], [1.0] * 8, [1, 1, 0, 1, 1, 1, 1, 1])
+    b = _Batch([1.5, 2.9, 3.0, 4.2, 5.8, 6.1, 7.7, 0.0], [2.0] * 8, [1, 1, 1, 1, 1, 1, 1, 0])
+    k1, k2 = _Batch([1.0] * 8, [1.0] * 8, [1] * 8), _Batch([2.0] * 8, [0.0] * 8, [1] * 8)
+    results = [a, b, k1, k2]
+    meta = [_meta("A", "s"), _meta("B", "s"), _meta("A", "knee", "knee"), _meta("B", "knee", "knee")]
+    rows = summarize(results, meta)
+    assert [(r["diverged"], r["runs"]) for r in rows] == [(1, 8), (1, 8), (0, 8), (0, 8)]
+    assert rows[0]["rms_knee_deg_p50"] == pytest.approx(np.median([1, 2, 4, 5, 6, 7, 8]))  # the completed runs only
+    pairs = pairs_rows(results, meta, rows)
+    # knee-only: the knee alone; both joints: the knee and the thigh
+    assert [(p["scenario"], p["metric"]) for p in pairs] == [("s", "rms_knee_deg"), ("s", "rms_q1_deg"), ("knee", "rms_knee_deg")]
+    knee = pairs[0]
+    keep = [0, 1, 3, 4, 5, 6]  # plant 2 diverged for A, plant 7 for B
+    d = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0])[keep] - np.array([1.5, 2.9, 3.0, 4.2, 5.8, 6.1, 7.7, 0.0])[keep]
+    assert (knee["n"], knee["runs"], knee["diverged_a"], knee["diverged_b"]) == (6, 8, 1, 1)
+    assert knee["diff_p50"] == pytest.approx(np.median(d)) and knee["p_value"] == pytest.approx(scipy.stats.wilcoxon(d).pvalue)
+    # Holm per scenario: s's two rows are one family, knee's row its own
+    np.testing.assert_allclose([p["p_holm"] for p in pairs[:2]], stats.holm([p["p_value"] for p in pairs[:2]]))
+    assert pairs[2]["p_holm"] == pairs[2]["p_value"] == pytest.approx(2 / 256)
+    assert pairs[2]["diff_p50"] == pytest.approx(-1.0) and pairs[2]["diff_lo"] == pairs[2]["diff_hi"] == pytest.approx(-1.0)
