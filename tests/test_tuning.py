@@ -798,3 +798,16 @@ def test_a_suite_of_several_training_scenarios_writes_the_tuned_gains_on_each(tm
     assert "the first of 2 training scenarios (a)" in best and "best-a.toml, best-b.toml" in best
     assert (o / "best.toml").read_text().split("\n", 2)[2] == (o / "best-a.toml").read_text().split("\n", 2)[2]
     assert "`best-<scenario>.toml`: on each of the 2 (a, b)" in (o / "report.md").read_text()
+
+
+def test_tuning_draws_its_plants_around_the_scenarios_own_plant():
+    """As compare does: [uncertainty] perturbs the scenario's [plant] (here twice the paper's shank
+    mass, zero spread), not the nominal [model] the controller keeps."""
+    from kneelab.tuning.problem import _draws
+    from kneelab.uncertainty import Uncertainty
+
+    base = kneelab.scenarios.paper("bc")
+    heavy = kneelab.TwoLinkLeg(base.model.params.replace(m2=2 * base.model.params.m2), gravity=base.model.gravity_convention)
+    ex = kneelab.Experiment(base.replace(plant=heavy), uncertainty=Uncertainty(spreads={"m2": 0.0, "I2": 0.0}, seed=5))
+    plants, _ = _draws(ex, 3, 0)
+    assert np.all(plants["m2"] == heavy.params.m2) and heavy.params.m2 != base.model.params.m2

@@ -1,5 +1,6 @@
-"""Monte Carlo plant uncertainty: ``[uncertainty]`` draws simulated legs around the nominal
-``[model]``; the controller keeps the nominal model.
+"""Monte Carlo plant uncertainty: ``[uncertainty]`` draws simulated legs around the scenario's
+simulated leg (its ``[plant]`` if it has one, else the nominal ``[model]``); the controller keeps
+the nominal model. ``kneelab compare`` and ``kneelab tune`` draw the same way.
 
 Keys: ``distribution = "uniform" | "normal"``, one relative spread per parameter
 (``m2 = 0.2``: a factor ``1 + 0.2 U(-1, 1)`` for uniform, ``1 + 0.2 N(0, 1)`` for normal), and

@@ -219,7 +219,7 @@ def _draws(sc, n, offset, other_plants=False):
     if u is not None and n > 0:
         if other_plants:
             u = replace(u, seed=u.seed + 1)
-        plants = u.draw(sc.model, n)
+        plants = u.draw(sc.true_plant, n)  # around the simulated leg ([plant], else [model]), as compare draws
     if sc.sensors.random:
         seeds = child_seeds(sc.seed, n, offset)
     else:
