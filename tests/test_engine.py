@@ -229,20 +229,24 @@ SENSOR_SETTINGS = [
     dict(velocity="measured", velocity_noise=(0.01, 0.0)),
     dict(position_noise=(0.0, 1e-3), velocity="measured"),
     dict(velocity="differentiated"),
+    dict(velocity="measured"),  # no noise: the true velocity, the same kernel as perfect sensors
+    dict(encoder_counts=4096, velocity="differentiated"),
 ]
 
 
 @pytest.mark.parametrize("settings", SENSOR_SETTINGS)
 def test_the_engines_sensor_kernel_gives_sensor_kernels_numbers(settings):
-    """Sensors.engine_kernel() fixes sensor_kernel's switches for the model (specialised_kernel):
-    over 200 samples from random states, the same y, the same sensor state and the same draws from
-    the stream (the stream's words after the samples) as sensor_kernel, bit for bit."""
+    """Sensors.engine_kernel() fixes sensor_kernel's switches for a model that draws nothing
+    (specialised_kernel) and is sensor_kernel for one that draws: over 200 samples from random
+    states, the same y, the same sensor state and the same draws from the stream (the stream's
+    words after the samples) as sensor_kernel, bit for bit."""
     from kneelab.engine.rng import stream
     from kneelab.sensors import sensor_kernel
 
     sens = kneelab.Sensors(**settings)
     fast = sens.engine_kernel()
-    assert (fast is not sensor_kernel) and ((fast is kneelab.sensors.perfect_kernel) == sens.perfect)
+    assert (fast is sensor_kernel) == sens.random
+    assert (fast is kneelab.sensors.perfect_kernel) == sens.perfect
     p = sens.engine_pack(1e-3)
     xs = np.random.default_rng(4).normal(scale=(0.5, 0.5, 3.0, 3.0), size=(200, 4))
     out = []

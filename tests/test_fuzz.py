@@ -178,7 +178,7 @@ def test_an_unknown_or_odd_key_is_refused_on_one_line(tmp_path_factory, table, k
     assert_refused(code, err, out, ["unknown key"])
 
 
-def _run_quiet(tmp, text):
+def _run_quiet(tmp, text, engine="compiled"):
     import io
     import sys
 
@@ -189,7 +189,7 @@ def _run_quiet(tmp, text):
     old = sys.stderr, sys.stdout
     sys.stderr, sys.stdout = err_buf, io.StringIO()
     try:
-        code = main(["simulate", str(p), "--out", str(out), "--quiet"])
+        code = main(["simulate", str(p), "--out", str(out), "--quiet", "--engine", engine])
     finally:
         sys.stderr, sys.stdout = old
     return code, err_buf.getvalue(), out
@@ -301,9 +301,18 @@ COMPONENT_TARGETS = [t for t in TARGETS if t[0] in ("controller", "reference", "
                      and not isinstance(t[3], Text) and not (t[0] == "reference" and t[1] == "csv")]
 
 
+@pytest.mark.parametrize("engine", [
+    "python",  # every file through the CLI's whole path on the interpreted loop: no compile per combination
+    pytest.param("compiled", marks=pytest.mark.slow),  # the same files compiled: one engine per combination drawn
+])
 @VALID
 @given(data=st.data())
-def test_valid_files_from_the_schema_run(tmp_path_factory, data):
+def test_valid_files_from_the_schema_run(tmp_path_factory, data, engine):
+    """Valid files drawn from the schema run through `kneelab simulate`: exit 0 (or 1, diverged and
+    said so), no traceback, result.csv and a strict metrics.json. The interpreted engine runs the
+    same loop and kernels as the compiled one (tests/test_python_engine.py: the same bits), so the
+    default run checks the files' whole path without compiling an engine per combination; the slow
+    set runs them compiled."""
     d = base()
     for _ in range(data.draw(st.integers(1, 3))):
         table, type_name, key, spec = data.draw(st.sampled_from(COMPONENT_TARGETS))
@@ -318,7 +327,7 @@ def test_valid_files_from_the_schema_run(tmp_path_factory, data):
     if d["reference"]["type"] == "gait" and d["reference"].get("dataset") == "gaitanalysistoolkit":
         d["reference"].pop("speed", None)  # speed classes are schwartz2008's
     tmp = tmp_path_factory.mktemp("valid")
-    code, err, out = _run_quiet(tmp, tomli_w.dumps(d))
+    code, err, out = _run_quiet(tmp, tomli_w.dumps(d), engine)
     assert code in (0, 1), err  # 1: the run diverged, said so, and still wrote its files
     assert "Traceback" not in err
     assert (out / "result.csv").exists() and (out / "metrics.json").exists()

@@ -10,6 +10,7 @@ import json
 import math
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ import kneelab
 from kneelab.runtime import Supervisor
 from kneelab.runtime.faults import Fault
 from kneelab.cli import main
+from kneelab.errors import ConfigError
 from kneelab.runtime.sil import SimClock, simulate_sil
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -137,23 +139,38 @@ def test_kneelab_simulate_of_a_fault_scenario_writes_events_and_metrics(tmp_path
     assert back.faults == kneelab.load_experiment(FAULTS / "spike.toml").faults and back.supervisor is not None
 
 
-def test_realtime_loop_keeps_its_pace(tmp_path):
-    out = tmp_path / "rt"
-    import time
+def _tries(check, n=3):
+    """Run a wall-clock check up to ``n`` times: the machine is shared (other tests, pytest-xdist's
+    other worker), so one busy moment may miss a deadline; a loop that cannot keep its pace fails
+    every try. Returns the last try's value; raises the last try's failure."""
+    for i in range(n):
+        try:
+            return check(i)
+        except (AssertionError, ConfigError):
+            if i == n - 1:
+                raise
+            time.sleep(1.0)
+    return None
 
-    t0 = time.monotonic()
-    r = subprocess.run([sys.executable, "-m", "kneelab", "run", str(SCEN / "walk-knee-free.toml"), "--realtime", "--rate", "500",
-                        "--duration", "2", "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=120)
-    wall = time.monotonic() - t0
-    assert r.returncode == 0, r.stderr
-    assert "jitter p50" in r.stdout
-    m = json.loads((out / "metrics.json").read_text())
-    tm = m["timing"]
-    assert tm["ticks"] == 1001 and tm["realtime"]
-    assert wall >= 2.0  # it waited for the wall clock
-    assert tm["missed_deadlines"] <= 0.5 * tm["ticks"]  # loose: CI machines are noisy (docs/hardware.md has the numbers)
-    rows = (out / "timing.csv").read_text().splitlines()
-    assert rows[0] == "tick,t,start_late_s,work_s" and len(rows) == 1 + 1001
+
+def test_realtime_loop_keeps_its_pace(tmp_path):
+    def check(i):
+        out = tmp_path / f"rt{i}"
+        t0 = time.monotonic()
+        r = subprocess.run([sys.executable, "-m", "kneelab", "run", str(SCEN / "walk-knee-free.toml"), "--realtime", "--rate",
+                            "500", "--duration", "2", "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=120)
+        wall = time.monotonic() - t0
+        assert r.returncode == 0, r.stderr
+        assert "jitter p50" in r.stdout
+        m = json.loads((out / "metrics.json").read_text())
+        tm = m["timing"]
+        assert tm["ticks"] == 1001 and tm["realtime"]
+        assert wall >= 2.0  # it waited for the wall clock
+        assert tm["missed_deadlines"] <= 0.5 * tm["ticks"]  # loose: CI machines are noisy (docs/hardware.md has the numbers)
+        rows = (out / "timing.csv").read_text().splitlines()
+        assert rows[0] == "tick,t,start_late_s,work_s" and len(rows) == 1 + 1001
+
+    _tries(check)
 
 
 def test_the_simulated_clock_runs_faster_than_real_time(tmp_path):
@@ -199,7 +216,7 @@ def test_a_rate_the_machine_cannot_hold_is_refused(monkeypatch):
     from kneelab.runtime import sil
 
     sc = kneelab.load_scenario(SCEN / "walk-knee-free.toml")
-    sil.preflight(sc)  # 500 Hz: held
+    _tries(lambda i: sil.preflight(sc))  # 500 Hz: held (on a moment the shared machine is not busy)
     monkeypatch.setattr(sil, "PREFLIGHT_SHARE", 1e-9)
     with pytest.raises(ConfigError, match="cannot hold 500 Hz"):
         sil.preflight(sc)

@@ -94,25 +94,27 @@ def sensor_kernel(p, s, rng, t, x, Tc):
 _SPECIALISED: dict = {}
 
 
-def specialised_kernel(pos_noise: bool, encoder: bool, mode: float, vel_noise: bool):
-    """sensor_kernel with its switches fixed (the same numbers for a vector with these switches):
-    one numba function per combination, named after it (``sensor_kernel_<p><e><m><v>``), so that
-    each is a distinct engine (``engine.codegen.kernel_key``)."""
-    key = (bool(pos_noise), bool(encoder), float(mode), bool(vel_noise))
+def specialised_kernel(encoder: bool, mode: float):
+    """sensor_kernel for a model that draws nothing (no position noise, no velocity noise), with its
+    encoder switch and velocity mode fixed (the same numbers for a vector with these settings): one
+    numba function per combination, named after it (``sensor_kernel_quiet_<e><m>``), so that each
+    is a distinct engine (``engine.codegen.kernel_key``). The velocity mode "measured" without noise
+    is the true velocity (mode 0)."""
+    key = (bool(encoder), 0.0 if float(mode) == 1.0 else float(mode))
     fn = _SPECIALISED.get(key)
     if fn is None:
-        a, b, m, c = key
+        b, m = key
 
         def kernel(p, s, rng, t, x, Tc):
-            return _sense(p, s, rng, t, x, Tc, a, b, m, c)
+            return _sense(p, s, rng, t, x, Tc, False, b, m, False)
 
-        kernel.__name__ = kernel.__qualname__ = f"sensor_kernel_{int(a)}{int(b)}{int(m)}{int(c)}"
+        kernel.__name__ = kernel.__qualname__ = f"sensor_kernel_quiet_{int(b)}{int(m)}"
         fn = _SPECIALISED[key] = njit(error_model="numpy")(kernel)
     return fn
 
 
 #: sensor_kernel for perfect sensors (no noise, no encoder, the true velocity): y = x
-perfect_kernel = specialised_kernel(False, False, 0.0, False)
+perfect_kernel = specialised_kernel(False, 0.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -130,10 +132,10 @@ class Sensors(Component):
 
     @property
     def perfect(self) -> bool:
-        """True when y = x exactly: no position noise, no encoder, the true velocity (read off the
-        packed vector, as sensor_kernel reads it)."""
-        pos, enc, mode, _ = switches(self.pack())
-        return not pos and not enc and mode == 0.0
+        """True when y = x exactly: no position noise, no encoder, the true velocity (or the measured
+        one without noise), read off the packed vector as sensor_kernel reads it."""
+        pos, enc, mode, vel = switches(self.pack())
+        return not pos and not enc and not vel and mode != 2.0  # "measured" without noise is the true velocity
 
     def engine_pack(self, period: float) -> np.ndarray:
         """The vector the engine hands sensor_kernel: :meth:`pack`, then the velocity filter's
@@ -145,13 +147,21 @@ class Sensors(Component):
         return np.concatenate([p, np.array(extra, dtype=np.float64)])
 
     def engine_kernel(self):
-        """The kernel the engine runs: the class's if it has its own; for sensor_kernel, sensor_kernel
-        with this model's switches fixed (:func:`specialised_kernel`; perfect_kernel for perfect
-        sensors): the same numbers, a faster loop (1-4 % of a noisy run)."""
+        """The kernel the engine runs: the class's if it has its own; for sensor_kernel: for a model
+        that draws random numbers, sensor_kernel itself (its switches read off the packed vector);
+        for one that draws none, sensor_kernel with its encoder switch and velocity mode fixed
+        (:func:`specialised_kernel`; perfect_kernel for perfect sensors). The same numbers either
+        way (tested). Why only these: a loop that may draw costs about 30 % of a 10 s paper run more
+        than one that cannot, and a run-time velocity mode as much, while fixing the switches of a
+        model that draws buys 1.5-3 % (``benchmarks/bench_sensors.py``), too little for the engines
+        that each combination would add (each compiled once per component combination)."""
         k = type(self).kernel
         if k is not sensor_kernel:
             return k
-        return specialised_kernel(*switches(self.pack()))
+        pos, enc, mode, vel = switches(self.pack())
+        if pos or vel:
+            return sensor_kernel
+        return specialised_kernel(enc, mode)
 
     @property
     def random(self) -> bool:
