@@ -30,7 +30,7 @@ from .config import load_experiment
 from .experiment import refuse_wrappers
 from .errors import ConfigError
 from .model._kernels import PLANT_KEYS
-from .schema import from_table
+from .controllers.phase_reference import controller_from_table
 from .text import kind_of, printable_key
 from .seeds import child_seeds
 from .uncertainty import Uncertainty
@@ -133,7 +133,7 @@ def suite_from_dict(d: dict, path, extra_top=()):
             raise ConfigError(f"{where}: two controllers are labelled {label!r}; give each a distinct label")
         labels.add(label)
         try:
-            controllers.append((label, from_table("controller", t, f"controller[{i}]")))
+            controllers.append((label, controller_from_table(t, f"controller[{i}]")))
         except ConfigError as exc:
             raise ConfigError(f"{where}: {exc}") from None
     unc = None

@@ -15,6 +15,7 @@ import tomli_w
 
 from .errors import ConfigError
 from .model import ACTUATION, GRAVITY_CONVENTIONS, LegParams, TwoLinkLeg
+from .controllers.phase_reference import controller_from_table, controller_table
 from .scenario import Scenario
 from .schema import from_table, spec_fields, to_table
 from .text import brief, kind_of, printable_key
@@ -118,7 +119,7 @@ def experiment_from_dict(d: dict, name: str = "scenario", base_dir=None):
         pp = _params(pp, scaled, "plant")
         plant = TwoLinkLeg(pp, gravity=gravity, actuated=actuated)
 
-    ctrl = from_table("controller", d.get("controller", {"type": "none"}), "controller")
+    ctrl = controller_from_table(d.get("controller", {"type": "none"}), "controller")
     ref_t = d.get("reference", {"type": "sine"})
     if isinstance(ref_t, dict) and isinstance(ref_t.get("path"), str) and base_dir is not None:
         try:
@@ -306,7 +307,7 @@ def scenario_to_dict(sc) -> dict:
     plant = sc.true_plant
     if plant != nominal:
         d["plant"] = _leg_table(plant)
-    d["controller"] = to_table(sc.controller)
+    d["controller"] = controller_table(sc.controller)
     d["reference"] = to_table(sc.reference)
     if sc.disturbances:
         d["disturbance"] = [to_table(x) for x in sc.disturbances]

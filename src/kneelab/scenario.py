@@ -130,9 +130,12 @@ class Scenario(metaclass=CheckedCall):
                 f"the controller's own model has actuated = {ctrl.model.actuated!r} but the scenario's is "
                 f"{self.model.actuated!r}"
             )
-        object.__setattr__(self, "controller", ctrl)
         if isinstance(self.reference, type) or not isinstance(self.reference, Reference):
             raise ConfigError(f"reference must be a kneelab Reference instance (e.g. kneelab.references.Sine()), got {self.reference!r}")
+        from .controllers.phase_reference import bind_reference
+
+        ctrl = bind_reference(ctrl, self.reference)  # reference = "phase"/"time" on a gait (docs/phase.md)
+        object.__setattr__(self, "controller", ctrl)
         object.__setattr__(self, "disturbances", tuple_of(
             self.disturbances, Disturbance, "disturbances", "disturbances=(d,)",
             "is not a kneelab Disturbance instance (e.g. kneelab.disturbances.Constant(1.0))"))

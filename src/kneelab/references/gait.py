@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import ConfigError
-from ..schema import REQUIRED, Choice, Integer, Real, Text, param, register
+from ..schema import REQUIRED, Choice, Integer, Real, Spec, Text, param, register
 from . import Reference
 
 DEG = math.pi / 180.0
@@ -299,17 +299,59 @@ class _CycleReference(Reference):
                 "period_s": float(self.period), "data": self.cycle().source}
 
 
+@dataclass(frozen=True)
+class SpeedProfileSpec(Spec):
+    """``[[t0, v0], [t1, v1], ...]``: times [s] increasing, speeds in m/s or named (kneelab.references.walk)."""
+
+    size = 0
+    numeric = False
+
+    def check(self, value, key):
+        from .walk import check_profile
+
+        return check_profile(value, key)
+
+    def encode(self, value):
+        return []
+
+    def to_toml(self, value):
+        return [[t, v] for t, v in value]
+
+    def describe(self):
+        return 'a list of [t, v] pairs (t in s, increasing; v in m/s or a named speed)'
+
+
 @register("reference", "gait")
 @dataclass(frozen=True, eq=False)
 class Gait(_CycleReference):
-    """A human gait cycle from vendored normative data (docs/gait.md), repeated every period."""
+    """A human gait cycle from vendored normative data (docs/gait.md), repeated every period; with
+    ``speed_profile``, a walk whose speed changes, from the speed-continuous gait model
+    (:mod:`kneelab.references.walk`, docs/phase.md)."""
 
     dataset: str = param("schwartz2008", Choice(options=DATASETS), '"schwartz2008" (five speeds) or "gaitanalysistoolkit" (one adult)')
     speed: str = param("free", Choice(options=SPEEDS), "speed class of schwartz2008")
     period: float | None = param(None, Real(unit="s", low=MIN_PERIOD, high=MAX_PERIOD, optional=True), "stride time (default: the dataset's)")
     harmonics: int | None = param(None, Integer(low=1, high=MAX_HARMONICS, optional=True), "Fourier harmonics (default: the fewest within 0.5 deg)")
+    speed_profile: tuple | None = param(None, SpeedProfileSpec(unit="s, m/s"),
+                                        "a walk whose speed changes: [[t0, v0], [t1, v1], ...], linear between points, held "
+                                        "beyond; v in m/s or a named speed (docs/phase.md); replaces speed and period")
+    stride_variability: float = param(0.0, Real(nonnegative=True, high=0.3),
+                                      "with speed_profile: each stride's time varies by this fraction (SD, normal, clipped at 3 SD)")
+    seed: int = param(0, Integer(low=0, high=2**63 - 1), "with speed_profile: seeds the stride variability")
 
     def validate(self):
+        if self.speed_profile is not None:
+            if self.dataset != "schwartz2008":
+                raise ConfigError(f"reference.speed_profile needs dataset 'schwartz2008' (the speed-continuous gait model), "
+                                  f"not {self.dataset!r}; remove dataset or speed_profile")
+            for key in ("period", "harmonics"):
+                if getattr(self, key) is not None:
+                    raise ConfigError(f"reference.{key} does not apply with speed_profile (the gait model sets the stride "
+                                      f"time and the harmonics); remove {key}")
+            return
+        for key, default in (("stride_variability", 0.0), ("seed", 0)):
+            if getattr(self, key) != default:
+                raise ConfigError(f"reference.{key} applies with speed_profile only; remove it or give a speed_profile")
         if self.dataset != "schwartz2008" and self.speed != "free":
             raise ConfigError(f"reference.speed = {self.speed!r} applies to dataset 'schwartz2008' only; remove it")
         if self.period is None:
@@ -322,6 +364,59 @@ class Gait(_CycleReference):
 
     def cycle(self) -> Cycle:
         return dataset_cycle(self.dataset, self.speed)
+
+    # -- a walk whose speed changes (speed_profile) -----------------------------------------
+    def pack(self):
+        if self.speed_profile is None:
+            return super().pack()
+        p = self.__dict__.get("_profile_pack")
+        if p is None:
+            from .walk import pack_profile
+
+            p = pack_profile(self.speed_profile, self.stride_variability, self.seed)
+            p.setflags(write=False)
+            object.__setattr__(self, "_profile_pack", p)
+        return p
+
+    @property
+    def cycle_period(self):
+        """The stride time [s] of a fixed cycle; None for a speed profile (its strides vary)."""
+        return None if self.speed_profile is not None else float(self.period)
+
+    def truth(self, t):
+        """The wearer's true phase [cycles, 0 = heel strike, wrapped to [0, 1)] and speed [m/s] at the
+        times ``t`` (N,) [s]: the profile's (docs/phase.md), or for a fixed cycle ``t / period`` and
+        the speed class's mean speed (NaN for the gaitanalysistoolkit cycle)."""
+        t = np.asarray(t, dtype=np.float64)
+        if self.speed_profile is not None:
+            from .walk import profile_truth
+
+            return profile_truth(self.pack(), t)
+        ph = t / self.period
+        v = float("nan")
+        if self.dataset == "schwartz2008":
+            from .gait_model import fit_gait_model
+
+            v = fit_gait_model().speed(self.speed)
+        return ph - np.floor(ph), np.full(t.shape, v)
+
+    def mean_speed(self) -> float:
+        """The profile's time-mean speed over [0, its last point] [m/s] (the speed class's for a fixed cycle)."""
+        from .gait_model import fit_gait_model
+        from .walk import mean_speed
+
+        if self.speed_profile is None:
+            return fit_gait_model().speed(self.speed)
+        return mean_speed(self.speed_profile)
+
+    def report(self) -> dict:
+        if self.speed_profile is None:
+            return super().report()
+        from .gait_model import fit_gait_model
+
+        m = fit_gait_model()
+        return {"speed_profile": [[t, v] for t, v in self.speed_profile], "stride_variability": self.stride_variability,
+                "seed": self.seed, "model": m.source, "mean_speed_m_s": self.mean_speed()}
 
 
 @register("reference", "csv")
