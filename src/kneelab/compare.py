@@ -316,6 +316,7 @@ def compare(suite_path, out_dir, backend="local", scheduler=None, progress=False
         if bar is not None:
             bar.close()
     rows = summarize(results, meta)
+    add_intent_metrics(rows, results, meta)
     runs, run_cols = runs_rows(results, meta)
     if unc is not None:
         unc_desc = f"plants drawn {unc.distribution}ly with spreads {unc.spreads} (seed {unc.seed})"
@@ -330,3 +331,42 @@ def compare(suite_path, out_dir, backend="local", scheduler=None, progress=False
             st.write(k, v)
         st.commit()
     return {"rows": rows, "runs": runs}
+
+
+#: compare's summary columns scored against the wearer's intent (docs/phase.md), after SUMMARY_COLUMNS
+INTENT_COLUMNS = ("rms_intent_knee_deg_p50", "rms_intent_knee_deg_p95", "phase_error_pct_p50", "phase_error_pct_p95")
+
+
+def run_scenario(sc, b, i: int):
+    """Run ``i`` of the batch ``b`` of ``sc`` as one scenario: its drawn plant and its seed."""
+    sc2 = sc.replace(seed=int(b.seeds[i]))
+    if b.plant:
+        sc2 = sc2.replace(plant=sc.true_plant.replace(**{k: float(v[i]) for k, v in b.plant.items()}))
+    return sc2
+
+
+def add_intent_metrics(rows, results, meta) -> None:
+    """Fill :data:`INTENT_COLUMNS` of the summary rows (NaN where they do not apply): for a
+    ``speed_profile`` walk, the percentiles of the knee's RMS deviation from the intent (the batch's
+    knee RMS, over every sample), and for a ``reference = "phase"`` controller those of the phase
+    error (each run that did not diverge simulated again with its plant and seed, logging every
+    control sample: :func:`kneelab.metrics.phase_error_pct`)."""
+    from .engine import simulate
+    from .metrics import is_intent_run, phase_error_pct
+
+    for row, b, (_clabel, _slabel, sc) in zip(rows, results, meta):
+        row.update({k: float("nan") for k in INTENT_COLUMNS})
+        if not is_intent_run(sc):
+            continue
+        ok = b.success
+        knee = b.rms_knee_error[ok] * DEG
+        row["rms_intent_knee_deg_p50"], row["rms_intent_knee_deg_p95"] = _pct(knee, 50), _pct(knee, 95)
+        if getattr(sc.controller, "reference", None) != "phase":
+            continue
+        every = sc.steps_per_control
+        pe = [phase_error_pct(simulate(run_scenario(sc, b, i).replace(log_every=every), throw=False)) for i in np.nonzero(ok)[0]]
+        pe = np.array([np.nan if x is None else x for x in pe], dtype=float)
+        row["phase_error_pct_p50"], row["phase_error_pct_p95"] = _pct(pe, 50), _pct(pe, 95)
+
+
+SUMMARY_COLUMNS = SUMMARY_COLUMNS + INTENT_COLUMNS

@@ -16,6 +16,8 @@ from .errors import ConfigError
 CSV_COLUMNS = ("t", "q1", "q2", "qd1", "qd2", "q1_ref", "q2_ref", "tau1", "tau2",
                "qd1_ref", "qd2_ref", "F1", "F2")
 MEASURED_COLUMNS = ("y_q1", "y_q2", "y_qd1", "y_qd2")
+#: the last columns of result.csv for a walk whose speed changes: the wearer's true phase [cycles] and speed [m/s]
+TRUTH_COLUMNS = ("phase", "speed")
 
 #: ``kneelab simulate --format`` -> the file it writes (and the one :meth:`Result.from_dir` reads)
 RESULT_FILES = {"csv": "result.csv", "npz": "result.npz"}
@@ -111,8 +113,9 @@ class Result:
 
     def __getstate__(self):
         state = {k: getattr(self, k) for k in _FIELDS}
-        if "_percent" in self.__dict__:
-            state["_percent"] = self.__dict__["_percent"]
+        for k in ("_percent", "_truth"):
+            if k in self.__dict__:
+                state[k] = self.__dict__[k]
         return state
 
     def __setstate__(self, state):
@@ -171,8 +174,32 @@ class Result:
         by :meth:`from_dir` has the file's column)."""
         return self._percent_rows(0, len(self.t)) if self._has_percent() else None
 
+    def _has_truth(self) -> bool:
+        """Whether the run has the wearer's true phase and speed: a ``speed_profile`` walk (docs/phase.md)."""
+        if "_truth" in self.__dict__:
+            return self.__dict__["_truth"] is not None
+        return self.scenario is not None and getattr(self.scenario.reference, "speed_profile", None) is not None
+
+    def _truth_rows(self, a: int, b: int):
+        if "_truth" in self.__dict__:
+            ph, v = self.__dict__["_truth"]
+            return ph[a:b], v[a:b]
+        return self.scenario.reference.truth(self.t[a:b])
+
+    @property
+    def phase(self) -> np.ndarray | None:
+        """(N,) the wearer's true phase [cycles, [0, 1), 0 = heel strike] at ``t`` for a ``speed_profile``
+        walk, else None (docs/phase.md)."""
+        return self._truth_rows(0, len(self.t))[0] if self._has_truth() else None
+
+    @property
+    def speed(self) -> np.ndarray | None:
+        """(N,) the wearer's true walking speed [m/s] at ``t`` for a ``speed_profile`` walk, else None."""
+        return self._truth_rows(0, len(self.t))[1] if self._has_truth() else None
+
     def columns(self) -> tuple[str, ...]:
         extra = ("percent",) if self._has_percent() else ()
+        extra += TRUTH_COLUMNS if self._has_truth() else ()
         return CSV_COLUMNS + tuple(self.state_names) + MEASURED_COLUMNS + extra
 
     def _rows(self, a: int, b: int) -> np.ndarray:
@@ -181,6 +208,8 @@ class Result:
                                  self.controller_state, self.measured)]
         if self._has_percent():
             cols.append(self._percent_rows(a, b))
+        if self._has_truth():
+            cols.extend(self._truth_rows(a, b))
         return np.column_stack(cols)
 
     def table(self) -> np.ndarray:
@@ -219,6 +248,8 @@ class Result:
         arrays["state_names"] = np.array(list(self.state_names), dtype=str)
         if self._has_percent():
             arrays["percent"] = np.asarray(self.percent, dtype=np.float64)
+        if self._has_truth():
+            arrays["phase"], arrays["speed"] = (np.asarray(a, dtype=np.float64) for a in self._truth_rows(0, len(self.t)))
         arrays["version"] = np.array(NPZ_VERSION)
         np.savez(fh, allow_pickle=False, **arrays)
 
@@ -255,7 +286,7 @@ class Result:
             raise ConfigError(f"{str(d)!r} has no {file.name}; give a folder written by 'kneelab simulate "
                               f"--format {format}'")
         meta = _read_metrics(d / "metrics.json")
-        arrays, state_names, percent = (_read_csv if format == "csv" else _read_npz)(file)
+        arrays, state_names, percent, truth = (_read_csv if format == "csv" else _read_npz)(file)
         fields = dict(failure_time=None, failure_state=None)
         try:
             if not meta["success"]:
@@ -268,6 +299,7 @@ class Result:
         self = cls(**arrays, success=bool(meta["success"]), message=str(meta.get("message", "")),
                    engine=str(meta.get("engine", "")), state_names=state_names, stats=stats, **fields)
         self.__dict__["_percent"] = percent
+        self.__dict__["_truth"] = truth
         return self
 
 
@@ -318,6 +350,9 @@ def _read_csv(path: Path):
     try:
         with open(path, "rb") as fh:
             head = fh.readline().decode("utf-8").rstrip("\n").split(",")
+            truth = tuple(head[-2:]) == TRUTH_COLUMNS
+            if truth:
+                head = head[:-2]
             if len(head) < len(CSV_COLUMNS) + len(MEASURED_COLUMNS) or tuple(head[:13]) != CSV_COLUMNS:
                 raise ConfigError(f"{bad}: its header does not start with {','.join(CSV_COLUMNS)}")
             pct = head[-1] == "percent"
@@ -333,11 +368,15 @@ def _read_csv(path: Path):
         if isinstance(exc, ConfigError):
             raise
         raise ConfigError(f"{bad} ({_first_line(exc)})") from None
+    width = len(head) + 2 * truth
     if table.size == 0:
-        table = np.zeros((0, len(head)))
-    if table.shape[1] != len(head):
-        raise ConfigError(f"{bad}: its rows have {table.shape[1]} numbers, its header {len(head)} names")
-    return _split(table, len(states)), states, (table[:, -1] if pct else None)
+        table = np.zeros((0, width))
+    if table.shape[1] != width:
+        raise ConfigError(f"{bad}: its rows have {table.shape[1]} numbers, its header {width} names")
+    tail = (table[:, -2], table[:, -1]) if truth else None
+    if truth:
+        table = table[:, :-2]
+    return _split(table, len(states)), states, (table[:, -1] if pct else None), tail
 
 
 def _read_npz(path: Path):
@@ -359,6 +398,7 @@ def _read_npz(path: Path):
             states = tuple(str(x) for x in names)
             arrays = {k: z[k] for k in NPZ_ARRAYS}
             percent = z["percent"] if "percent" in z.files else None
+            truth = (z["phase"], z["speed"]) if "phase" in z.files and "speed" in z.files else None
     except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
         if isinstance(exc, ConfigError):
             raise
@@ -370,7 +410,9 @@ def _read_npz(path: Path):
             raise ConfigError(f"{bad}: {k} has shape {arrays[k].shape} and type {arrays[k].dtype}, not {want} float64")
     if percent is not None and (percent.shape != (n,) or percent.dtype != np.float64):
         raise ConfigError(f"{bad}: percent has shape {percent.shape}, not ({n},) float64")
-    return arrays, states, percent
+    if truth is not None and any(a.shape != (n,) or a.dtype != np.float64 for a in truth):
+        raise ConfigError(f"{bad}: phase and speed must have shape ({n},) float64")
+    return arrays, states, percent, truth
 
 
 def _first_line(exc) -> str:

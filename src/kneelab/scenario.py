@@ -136,9 +136,11 @@ class Scenario(metaclass=CheckedCall):
 
         ctrl = bind_reference(ctrl, self.reference)  # reference = "phase"/"time" on a gait (docs/phase.md)
         object.__setattr__(self, "controller", ctrl)
-        object.__setattr__(self, "disturbances", tuple_of(
-            self.disturbances, Disturbance, "disturbances", "disturbances=(d,)",
-            "is not a kneelab Disturbance instance (e.g. kneelab.disturbances.Constant(1.0))"))
+        dists = tuple_of(self.disturbances, Disturbance, "disturbances", "disturbances=(d,)",
+                         "is not a kneelab Disturbance instance (e.g. kneelab.disturbances.Constant(1.0))")
+        # a load that follows the gait (gait-moment) follows a speed_profile walk's true phase
+        dists = tuple(d.bind_reference(self.reference) if hasattr(d, "bind_reference") else d for d in dists)
+        object.__setattr__(self, "disturbances", dists)
         if not isinstance(self.sensors, Sensors):
             raise ConfigError(f"sensors must be a kneelab.Sensors, got {type(self.sensors).__name__}")
         for comp in (ctrl, self.reference, *self.disturbances, self.sensors):

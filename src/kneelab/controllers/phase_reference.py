@@ -17,6 +17,10 @@ controller never sees it. A wrapper controller (one class per inner controller c
   tracked is the knee angle; with both joints actuated the model's angles as they are;
 * the inner controller's kernel with that reference.
 
+``reference = "intent"`` is the oracle no prosthesis has: the inner controller fed the scenario's
+reference itself (the wearer's true phase and speed), the bound of what a phase estimate can give
+(on a fixed cycle, today's behaviour; it is what a plain controller does on any other reference).
+
 Its state is the inner controller's, then ``phase_hat, rate_hat, speed_hat`` (the estimate
 *predicted for the next control sample*, ``s + r Tc``, so that the row logged at a sample holds
 the estimate of that sample's phase), then in the phase mode the EKF's flat state and a started
@@ -40,8 +44,8 @@ from ..references.gait_model import gait_model_kernel, gait_period_kernel
 from ..schema import Real, from_table, to_table
 from .base import Controller
 
-REFERENCES = ("time", "phase")  #: the values of [controller] reference
-MODE = {"time": 1.0, "phase": 2.0}
+REFERENCES = ("time", "phase", "intent")  #: the values of [controller] reference
+MODE = {"time": 1.0, "phase": 2.0, "intent": 3.0}
 #: the wrapper's floats after the inner controller's engine_pack: mode, n_inner_state, the portrait (5),
 #: the start speed, the start SDs (phase, rate, speed), the time mode's speed; then the EKF's pack
 BLOCK = 12
@@ -84,6 +88,8 @@ def _make_kernel(inner, O):
 
     @njit(error_model="numpy")
     def referenced_kernel(p, s, t, y, r, Tc, lim):
+        if p[O] == 3.0:  # the oracle: the scenario's reference, the wearer's intent itself
+            return inner(p, s, t, y, r, Tc, lim)
         ni = int(p[O + 1])
         if p[O] == 1.0:  # the clock: a fixed cycle at time_speed
             v = p[O + 11]
@@ -187,7 +193,8 @@ class Referenced(Controller):
     def state_names(self):
         names = tuple(self.inner_class.state_names) if not isinstance(self.inner_class.state_names, property) else \
             tuple(self.inner().state_names)
-        names += EXTRA_NAMES
+        if self.reference != "intent":
+            names += EXTRA_NAMES
         if self.reference == "phase":
             n = STATE_SIZE[self._ekf().n_states] if self.gait is not None else 12
             names += tuple(f"ekf{j}" for j in range(n)) + ("ekf_started",)
@@ -205,6 +212,9 @@ class Referenced(Controller):
         return PhaseEKF(self.gait, e.phase_noise, e.rate_noise, e.speed_noise, e.angle_noise, e.velocity_noise)
 
     def engine_pack(self, period):
+        if self.reference == "intent":
+            base = self.inner().engine_pack(period)
+            return np.concatenate([base, np.array([MODE["intent"], float(len(self.inner().state_names))] + [0.0] * (BLOCK - 2))])
         if self.gait is None:
             raise ConfigError(f"controller {self.type_name!r} with reference = {self.reference!r} is not bound to a gait reference "
                               "yet; use it in a Scenario whose reference is a gait or csv cycle")
@@ -257,6 +267,8 @@ def bind_reference(ctrl: Controller, ref) -> Controller:
     profile = isinstance(ref, Gait) and ref.speed_profile is not None
     if not isinstance(ctrl, Referenced):
         return wrap(ctrl, "time").replace(gait=fit_gait_model(), resolved_speed=ref.mean_speed()) if profile else ctrl
+    if ctrl.reference == "intent":
+        return ctrl
     if ctrl.reference == "time":
         if not profile:
             if ctrl.time_speed is not None:
@@ -284,9 +296,9 @@ def controller_from_table(table, where: str = "controller") -> Controller:
     mode = table.get("reference", "time")
     if not isinstance(mode, str) or mode not in REFERENCES:
         raise ConfigError(f"{where}.reference = {mode!r} is not allowed; use one of {', '.join(map(repr, REFERENCES))}")
-    if mode == "time" and "estimator" in table:
+    if mode != "phase" and "estimator" in table:
         raise ConfigError(f"[{where}.estimator] applies with reference = 'phase'; remove it or set {where}.reference = 'phase'")
-    if mode == "phase" and "time_speed" in table:
+    if mode != "time" and "time_speed" in table:
         raise ConfigError(f"{where}.time_speed applies with reference = 'time'; remove it")
     est = Estimator.from_table(table["estimator"], f"{where}.estimator") if "estimator" in table else None
     if mode == "time" and "time_speed" not in table:
@@ -302,7 +314,7 @@ def controller_table(ctrl: Controller) -> dict:
     out["reference"] = ctrl.reference
     if ctrl.reference == "time":
         out["time_speed"] = float(ctrl.resolved_speed if ctrl.time_speed is None else ctrl.time_speed)
-    else:
+    elif ctrl.reference == "phase":
         out["estimator"] = ctrl.estimator.to_table()
     return out
 

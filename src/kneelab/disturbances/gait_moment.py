@@ -20,21 +20,27 @@ give it the reference's period (the default is the dataset's, as for ``type = "g
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
 
 from ..errors import ConfigError
+from ..references.walk import profile_state
 from ..schema import Choice, Real, param, register
 from . import Disturbance
 
 
 @njit(cache=True, error_model="numpy")
 def gait_moment_kernel(p, t, x):
-    # p = period, body_mass, stance percent, n, percent (n), moment (n) [N m/kg, flexor positive]
-    T = p[0]
-    pct = 100.0 * (t - T * math.floor(t / T)) / T
+    # p = period, body_mass, stance percent, n, percent (n), moment (n) [N m/kg, flexor positive];
+    # on a speed_profile walk p[0] = -1 and the walk's packed profile follows (its true phase)
+    if p[0] < 0.0:
+        st = profile_state(p, 4 + 2 * int(p[3]), t)
+        pct = 100.0 * (st[0] - math.floor(st[0]))
+    else:
+        T = p[0]
+        pct = 100.0 * (t - T * math.floor(t / T)) / T
     if pct >= p[2]:
         return 0.0, 0.0
     n = int(p[3])
@@ -58,7 +64,23 @@ class GaitMoment(Disturbance):
     speed: str = param("free", Choice(options=("very-slow", "slow", "free", "fast", "very-fast")), "speed class of schwartz2008")
     period: float | None = param(None, Real(unit="s", low=0.2, high=60.0, optional=True), "stride time (default: the dataset's, as for type = 'gait')")
 
+    #: on a walk whose speed changes, the reference's packed profile (set by the Scenario,
+    #: :meth:`bind_reference`): the load then follows the wearer's true phase, not its own clock
+    walk: object = field(default=None, kw_only=True, repr=False)
+
+    plain_fields = ("walk",)
     kernel = gait_moment_kernel
+
+    def bind_reference(self, reference):
+        """This load for a scenario whose reference is ``reference``: on a ``speed_profile`` walk, in
+        step with the wearer's true phase (stance from heel strike to the dataset's foot-off, its
+        moment curve that of ``speed``'s class); else on its own clock of ``period``."""
+        walk = reference.pack() if getattr(reference, "speed_profile", None) is not None else None
+        if walk is None and self.walk is None:
+            return self
+        if walk is not None and self.walk is walk:
+            return self
+        return self.replace(walk=walk)
 
     def validate(self):
         from ..references.gait import dataset_cycle
@@ -83,9 +105,13 @@ class GaitMoment(Disturbance):
 
     def pack(self):
         stance, pct, m = self._table()
+        if self.walk is not None:
+            return np.concatenate([[-1.0, self.body_mass, stance, float(len(pct))], pct, m, self.walk]).astype(np.float64)
         return np.concatenate([[self.period, self.body_mass, stance, float(len(pct))], pct, m]).astype(np.float64)
 
     def warnings(self, scenario):
+        if self.walk is not None:
+            return []
         T = getattr(scenario.reference, "cycle_period", None)
         if T is None:
             return ["disturbance gait-moment is a stance load on a gait cycle, but the reference is not a gait cycle"]

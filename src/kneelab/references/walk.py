@@ -77,11 +77,11 @@ def pack_profile(points, variability: float, seed: int, model=None) -> np.ndarra
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def profile_state(p, t):
-    """(phase s [cycles, unwrapped], ds/dt, d2s/dt2, v [m/s], dv/dt) of the packed profile at t [s]."""
-    n = int(p[1])
-    h = p[2]
-    S = HEAD + int(p[3])
+def profile_state(p, o, t):
+    """(phase s [cycles, unwrapped], ds/dt, d2s/dt2, v [m/s], dv/dt) of the profile packed at p[o:], at t [s]."""
+    n = int(p[o + 1])
+    h = p[o + 2]
+    S = o + HEAD + int(p[o + 3])
     R = S + n
     V = R + n
     if t <= 0.0:
@@ -100,7 +100,7 @@ def profile_state(p, t):
 @njit(cache=True, error_model="numpy")
 def profile_kernel(p, t):
     """The intent's angles and their derivatives at t (module docstring)."""
-    s, sd, sdd, v, vd = profile_state(p, t)
+    s, sd, sdd, v, vd = profile_state(p, 0, t)
     m = gait_model_kernel(p, HEAD, s, v)
     a = sd * sd
     b = 2.0 * sd * vd
@@ -112,7 +112,7 @@ def profile_kernel(p, t):
 def _truth_many(p, t):
     out = np.empty((t.shape[0], 2))
     for i in range(t.shape[0]):
-        st = profile_state(p, t[i])
+        st = profile_state(p, 0, t[i])
         out[i, 0] = st[0] - math.floor(st[0])
         out[i, 1] = st[3]
     return out
