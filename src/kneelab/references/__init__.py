@@ -127,6 +127,5 @@ REFERENCES = REGISTRY["reference"]  #: the registry's references by type name (a
 
 
 from .gait import CsvCycle, Gait  # noqa: E402  (registers "gait" and "csv")
-from . import walk  # noqa: E402  (Gait's kernel: a fixed cycle or a speed profile)
 
 __all__ = ["CsvCycle", "Gait", "REFERENCES", "MinimumJerk", "RefSample", "Reference", "Sine"]

@@ -50,7 +50,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import ConfigError
-from .gait import DEG, LEG_LENGTH, SPEEDS, Cycle, choose_harmonics, dataset_cycle, dataset_metadata
+from .gait_data import DEG, LEG_LENGTH, SPEEDS, Cycle, choose_harmonics, dataset_cycle, dataset_metadata
 
 G = 9.81  #: [m/s^2] the gravity of the Hof (1996) scaling, as in gait.py
 MAX_ORDER = 3  #: the highest speed order the leave-one-speed-out selection tries (four speeds fit at most a cubic)

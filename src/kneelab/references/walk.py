@@ -186,16 +186,3 @@ def _brief(v):
 __all__ = ["GRID_STEP", "TABLE_SECONDS", "check_profile", "mean_speed", "pack_profile", "profile_kernel", "profile_state",
            "profile_truth"]
 
-
-from .gait import Gait, fourier_kernel  # noqa: E402  (gait_model imports gait: the kernel is assigned here)
-
-
-@njit(cache=True, error_model="numpy")
-def gait_kernel(p, t):
-    """Gait's kernel: the fixed cycle's Fourier series (``p[0]``, its period, > 0) or the speed profile (``p[0] == -1``)."""
-    if p[0] > 0.0:
-        return fourier_kernel(p, t)
-    return profile_kernel(p, t)
-
-
-Gait.kernel = gait_kernel
