@@ -14,7 +14,9 @@ The phase is integrated once, at pack time, on a grid of :data:`GRID_STEP` secon
 points, a stride's multiplier taken from the phase the step predicts); between grid points the
 rate is linear and the phase its exact integral (quadratic), so the table *is* the definition of
 the true phase: the kernel, ``Gait.truth`` and the result's ``phase`` column all evaluate it the
-same way (:func:`profile_state`). Past the table the last rate is held (no more variability).
+same way (:func:`profile_state`). The speed is the profile sampled on that grid, linear between
+grid points (so within ``|dv/dt| GRID_STEP`` of the profile next to one of its points). Past the
+table the last rate and speed are held (no more variability).
 
 Derivatives: ``qd = theta_s ds/dt + theta_v dv/dt`` and ``qdd = theta_ss (ds/dt)^2 + 2 theta_sv
 (ds/dt)(dv/dt) + theta_s d2s/dt2`` (the model's ``theta_vv`` term, of order ``(dv/dt)^2``, is left
