@@ -181,7 +181,7 @@ class ImpedanceFSM(Controller):
         out = []
         if scenario.model.actuated != "knee":
             out.append("controller impedance-fsm drives only the knee: with actuated = 'both' it gives the thigh tau1 = 0")
-        if getattr(scenario.reference, "cycle_period", None) is None:
+        if getattr(scenario.reference, "cycle_period", None) is None and getattr(scenario.reference, "speed_profile", None) is None:
             out.append("controller impedance-fsm switches on gait events, but the reference is not a gait cycle: its phases may never advance")
         return out
 

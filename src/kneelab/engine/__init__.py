@@ -681,8 +681,9 @@ def memory_estimate(scenario, csv: bool = False) -> int:
     if not csv:
         return int(logs)
     gait = getattr(scenario.reference, "cycle_period", None) is not None
-    cols = len(CSV_COLUMNS) + nc + len(MEASURED_COLUMNS) + gait
-    return int(logs + rows * cols * (8 + 2 * CSV_CHARS) + rows * 24 * gait)
+    truth = 2 * (getattr(scenario.reference, "speed_profile", None) is not None)  # phase, speed (docs/phase.md)
+    cols = len(CSV_COLUMNS) + nc + len(MEASURED_COLUMNS) + gait + truth
+    return int(logs + rows * cols * (8 + 2 * CSV_CHARS) + rows * 24 * (gait + truth))
 
 
 __all__ = ["ENGINES", "engine_module", "memory_estimate", "simulate", "simulate_batch"]
