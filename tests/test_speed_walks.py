@@ -311,7 +311,7 @@ def test_the_speed_changes_suite_scores_against_intent(tmp_path):
     rows = {r["controller"]: r for r in csv.DictReader(text.splitlines())}
     for label, r in rows.items():
         assert r["rms_intent_knee_deg_p95"] != ""
-        assert (r["phase_error_pct_p50"] != "") == label.endswith("phase")
+        assert (r["phase_error_pct_p50"] != "") == (" phase" in label)
     for c in ("BC", "ABC", "BSMC"):
         assert float(rows[f"{c} time"]["rms_intent_knee_deg_p50"]) > 2 * float(rows[f"{c} phase"]["rms_intent_knee_deg_p50"])
         assert float(rows[f"{c} phase"]["phase_error_pct_p95"]) < 3.0
