@@ -315,3 +315,16 @@ def test_the_speed_changes_suite_scores_against_intent(tmp_path):
     for c in ("BC", "ABC", "BSMC"):
         assert float(rows[f"{c} time"]["rms_intent_knee_deg_p50"]) > 2 * float(rows[f"{c} phase"]["rms_intent_knee_deg_p50"])
         assert float(rows[f"{c} phase"]["phase_error_pct_p95"]) < 3.0
+
+
+@pytest.mark.parametrize("mode", ["phase", "time"])
+def test_compiled_python_and_batch_engines_agree(mode):
+    """The wrapper kernel on the interpreted engine (Python checks every index), the compiled one and
+    the batch: the same bits."""
+    sens = {"position_noise": 0.0005, "velocity": "differentiated", "velocity_cutoff_hz": 40.0}
+    sc = scenario(mode, (("0", "slow"), ("1", "fast")), ctrl="adaptive-backstepping", sensors=sens, duration=0.4)
+    a = kneelab.simulate(sc)
+    b = kneelab.simulate(sc, engine="python")
+    assert a.x.tobytes() == b.x.tobytes() and a.controller_state.tobytes() == b.controller_state.tobytes()
+    batch = kneelab.simulate_batch(sc, seeds=[sc.seed, sc.seed])
+    assert batch.rms_knee_error[0] == a.rms_knee_error and batch.rms_knee_error[1] == a.rms_knee_error
