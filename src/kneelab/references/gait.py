@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import ConfigError
-from ..schema import REQUIRED, Choice, Integer, Real, Spec, Text, param, register
+from ..schema import REQUIRED, Choice, Integer, Real, Text, param, register
 from . import Reference
 from .gait_data import (  # noqa: F401  (the data layer, re-exported: kneelab.references.gait.dataset_cycle, ...)
     DATASETS, DEG, FIT_TOLERANCE_DEG, LEG_LENGTH, MAX_CELL_CHARS, MAX_HARMONICS, MAX_PERIOD, MIN_PERIOD, SPEEDS, Cycle,
@@ -65,11 +65,9 @@ class _CycleReference(Reference):
 
 
 @dataclass(frozen=True)
-class SpeedProfileSpec(Spec):
-    """``[[t0, v0], [t1, v1], ...]``: times [s] increasing, speeds in m/s or named (kneelab.references.walk)."""
-
-    size = 0
-    numeric = False
+class SpeedProfileSpec(Text):
+    """``[[t0, v0], [t1, v1], ...]``: times [s] increasing, speeds in m/s or named (kneelab.references.walk);
+    like :class:`~kneelab.schema.Text`, it packs no floats and cannot vary per run."""
 
     def check(self, value, key):
         return check_profile(value, key)
