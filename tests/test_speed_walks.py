@@ -328,3 +328,23 @@ def test_compiled_python_and_batch_engines_agree(mode):
     assert a.x.tobytes() == b.x.tobytes() and a.controller_state.tobytes() == b.controller_state.tobytes()
     batch = kneelab.simulate_batch(sc, seeds=[sc.seed, sc.seed])
     assert batch.rms_knee_error[0] == a.rms_knee_error and batch.rms_knee_error[1] == a.rms_knee_error
+
+
+def test_a_phase_referenced_run_replays_through_the_runtime_bit_for_bit():
+    """kneelab.runtime's tick-by-tick controller runs the same wrapper kernel: the same torques and states."""
+    from kneelab.runtime import RuntimeController, Supervisor
+
+    sc = load_scenario(ROOT / "examples" / "scenarios" / "walk-speed-changes.toml").replace(duration=2.0)
+    r = kneelab.simulate(sc)
+    transparent = Supervisor(knee_limits_rad=[-100, 100], thigh_limits_rad=[-100, 100], max_velocity_rad_s=1e9,
+                             max_torque_slew_Nm_s=1e15, spike_margin_rad=1e9, stuck_ticks=100_000, max_torque_Nm=100.0)
+    now = [0.0]
+    ctl = RuntimeController(sc, supervisor=transparent, clock=lambda: now[0])
+    ks = np.arange(0, len(r.t), sc.steps_per_control)
+    out, states = [], []
+    for k in ks:
+        now[0] = r.t[k]
+        out.append(ctl.step(r.t[k], r.measured[k, :2], r.measured[k, 2:]))
+        states.append(ctl.controller_state)
+    assert np.array_equal(np.array(out)[:, 1], r.tau[ks][:, 1])
+    assert np.array_equal(np.array(states)[:-1], r.controller_state[ks[1:]])
