@@ -130,12 +130,17 @@ class Scenario(metaclass=CheckedCall):
                 f"the controller's own model has actuated = {ctrl.model.actuated!r} but the scenario's is "
                 f"{self.model.actuated!r}"
             )
-        object.__setattr__(self, "controller", ctrl)
         if isinstance(self.reference, type) or not isinstance(self.reference, Reference):
             raise ConfigError(f"reference must be a kneelab Reference instance (e.g. kneelab.references.Sine()), got {self.reference!r}")
-        object.__setattr__(self, "disturbances", tuple_of(
-            self.disturbances, Disturbance, "disturbances", "disturbances=(d,)",
-            "is not a kneelab Disturbance instance (e.g. kneelab.disturbances.Constant(1.0))"))
+        from .controllers.phase_reference import bind_reference
+
+        ctrl = bind_reference(ctrl, self.reference)  # reference = "phase"/"time" on a gait (docs/phase.md)
+        object.__setattr__(self, "controller", ctrl)
+        dists = tuple_of(self.disturbances, Disturbance, "disturbances", "disturbances=(d,)",
+                         "is not a kneelab Disturbance instance (e.g. kneelab.disturbances.Constant(1.0))")
+        # a load that follows the gait (gait-moment) follows a speed_profile walk's true phase
+        dists = tuple(d.bind_reference(self.reference) if hasattr(d, "bind_reference") else d for d in dists)
+        object.__setattr__(self, "disturbances", dists)
         if not isinstance(self.sensors, Sensors):
             raise ConfigError(f"sensors must be a kneelab.Sensors, got {type(self.sensors).__name__}")
         for comp in (ctrl, self.reference, *self.disturbances, self.sensors):
