@@ -7,6 +7,7 @@ import sys
 import textwrap
 
 import pytest
+from numba import njit
 
 import kneelab
 from kneelab.engine import codegen
@@ -101,3 +102,69 @@ def test_an_engines_name_changes_with_the_loop_hash(monkeypatch):
     d1 = codegen._ident(*args, False, False, "safe")[-1]
     monkeypatch.setattr(codegen, "loop_hash", lambda: "another loop")
     assert codegen._ident(*args, False, False, "safe")[-1] != d1
+
+
+def test_the_compile_lock_makes_a_second_compiler_wait(tmp_path, monkeypatch):
+    """Two compilers of one engine: the second waits for the first's lock (then finds the engine in
+    numba's cache) instead of compiling it too."""
+    import threading
+
+    monkeypatch.setenv("KNEELAB_CACHE_DIR", str(tmp_path))
+    order, held = [], threading.Event()
+
+    def first():
+        with codegen.compile_lock("kneelab_engine_test"):
+            held.set()
+            order.append("first in")
+            threading.Event().wait(0.3)
+            order.append("first out")
+
+    def second():
+        held.wait()
+        with codegen.compile_lock("kneelab_engine_test"):
+            order.append("second in")
+
+    a, b = threading.Thread(target=first), threading.Thread(target=second)
+    a.start(), b.start()
+    a.join(10), b.join(10)
+    assert order == ["first in", "first out", "second in"]
+    assert (tmp_path / "engines" / "kneelab_engine_test.lock").exists()
+
+
+@njit
+def _lock_test_load(p, t, x):  # a disturbance kernel of this test alone: its engine is new to the process
+    return p[0], 0.0
+
+
+def test_simulate_and_a_batch_compile_under_the_engines_lock(monkeypatch):
+    """The run and batch overloads are compiled (or loaded) under the lock named after the engine's
+    module, once per process: a second simulate() takes no lock."""
+    import contextlib
+    from dataclasses import dataclass
+
+    import numpy as np
+
+    from kneelab.disturbances import Disturbance
+    from kneelab.schema import Vector, param
+
+    cls = dataclass(frozen=True, eq=False)(type("LockTestLoad", (Disturbance,), {
+        "__annotations__": {"value": np.ndarray}, "value": param(0.5, Vector(), "load")}))
+    kneelab.register("disturbance", "test-lock-load")(cls)
+    cls.kernel = _lock_test_load
+    names = []
+    real = codegen.compile_lock
+
+    @contextlib.contextmanager
+    def spy(name):
+        names.append(name)
+        with real(name):
+            yield
+
+    monkeypatch.setattr(codegen, "compile_lock", spy)
+    sc = kneelab.scenarios.paper("bc").replace(duration=0.05, disturbances=(cls(),))
+    kneelab.simulate(sc)
+    kneelab.simulate_batch(sc, seeds=[1, 2])
+    mod = kneelab.engine.engine_module(sc)
+    assert len(names) == 3 and set(names) == {mod.__name__}  # run (simulate's), run (batch's), batch
+    kneelab.simulate(sc.replace(duration=0.1))
+    assert len(names) == 3

@@ -40,7 +40,7 @@ from ..schema import spec_fields
 from ..text import brief
 from . import codegen
 from .rng import WORDS
-from ..layout import LOG, LOG_ROW_DOUBLES, NACC, P_KNEE, stats
+from ..layout import A_FAIL_T, LOG, LOG_ROW_DOUBLES, NACC, P_KNEE, stats
 
 ENGINES = ("compiled", "python", "auto")
 
@@ -150,7 +150,7 @@ def _load_batch_run(mod, sc, p):
     (benchmarks/bench_engine.py, cached against fresh). Loading run() first gives every process
     the code of the first one."""
     if mod.__name__ not in _BATCH_READY:
-        mod.run.compile(_batch_run_signature(sc, p))
+        codegen.compile_under_lock(mod.run, mod.__name__, _batch_run_signature(sc, p))
         _BATCH_READY.add(mod.__name__)
 
 
@@ -400,7 +400,7 @@ def simulate(scenario, *, engine: str = "compiled", throw: bool = True, progress
     if fail < 0:
         success, message, ft, fx = True, p.completed, None, None
     else:
-        success, ft, fx = False, float(acc[12]), out_x.copy()
+        success, ft, fx = False, float(acc[A_FAIL_T]), out_x.copy()
         message = _divergence_message(sc, ft, fx)
     # the arrays are views of `logs`, made when first read; the metrics too (from acc)
     result = Result._from_log(logs, p.log_layout, rows, acc, success=success, message=message, engine=engine,
@@ -643,6 +643,8 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
         import numba
 
         _load_batch_run(mod, sc, p)
+        # compiled (or loaded) here, for these arguments' types, under the engine's compile lock
+        codegen.compile_under_lock(mod.batch, mod.__name__, tuple(mod.batch.typeof_pyval(a) for a in args))
         old_chunk = numba.set_parallel_chunksize(1)
         try:
             with _kernels_raise(sc):
@@ -650,7 +652,7 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
         finally:
             numba.set_parallel_chunksize(old_chunk)
     st = stats(out)
-    ft = out[:, 12].copy()
+    ft = out[:, A_FAIL_T].copy()
     ok = np.isnan(ft)
     for v in st.values():
         v[~ok] = np.nan

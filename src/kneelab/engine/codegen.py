@@ -56,6 +56,7 @@ function, :func:`build` gives the Python engine, and every engine (``simulate``,
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.util
 import inspect
@@ -526,6 +527,46 @@ def import_generated(name: str, src: str):
     return module
 
 
+@contextlib.contextmanager
+def compile_lock(name: str):
+    """Hold ``<cache folder>/<name>.lock`` (an exclusive ``flock``) while an engine is compiled, so
+    that processes starting at once (pytest-xdist's workers, a Dask cluster's workers on one
+    machine, two terminals) compile it once: the next one waits, then finds it in numba's cache,
+    which numba reads again at every compile. Released when the block ends or the process dies.
+    Where ``fcntl`` is missing (Windows) or the lock cannot be taken, each process compiles."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX
+        yield
+        return
+    try:
+        fh = open(cache_dir() / f"{name}.lock", "a+")  # noqa: SIM115 (held for the block)
+    except OSError:
+        yield
+        return
+    with fh:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        except OSError:
+            pass
+        try:
+            yield
+        finally:
+            try:
+                fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+            except OSError:
+                pass
+
+
+def compile_under_lock(dispatcher, module_name: str, sig) -> None:
+    """``dispatcher.compile(sig)`` (loaded from numba's cache if it is there) under
+    :func:`compile_lock`; nothing is locked when this process already has that overload."""
+    if tuple(sig) in dispatcher.overloads:
+        return
+    with compile_lock(module_name):
+        dispatcher.compile(sig)
+
+
 def _numba_version() -> str:
     import numba
 
@@ -582,7 +623,7 @@ def build(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, *, knee: bool = Fa
         try:
             module = engine_for(*args, knee=knee, nsub1=nsub1, build=first)
             if signature is not None:
-                module.run.compile(signature())
+                compile_under_lock(module.run, module.__name__, signature())
             _BUILT[memo] = (module, signature is not None)
             return module
         except ConfigError:
@@ -591,7 +632,7 @@ def build(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, *, knee: bool = Fa
             fell_back = True
     module = engine_for(*args, knee=knee, nsub1=nsub1, build="safe")
     if signature is not None:
-        module.run.compile(signature())  # a genuine error in a kernel shows here, as numba words it
+        compile_under_lock(module.run, module.__name__, signature())  # a genuine error in a kernel shows here, as numba words it
     _BUILT[memo] = (module, signature is not None)
     if fell_back and signature is not None:  # remembered, so that this process and the next do not try again
         _SAFE[digest] = True
