@@ -135,6 +135,8 @@ def experiment_from_dict(d: dict, name: str = "scenario", base_dir=None):
     if not isinstance(dist_t, list):
         raise ConfigError(f"disturbance must be written as [[disturbance]] tables, got {kind_of(dist_t)}")
     dists = tuple(from_table("disturbance", t, f"disturbance[{i}]") for i, t in enumerate(dist_t))
+    leg = model if plant is None else plant  # a load derived from the leg (gait-moment's body mass) takes the simulated one
+    dists = tuple(x.for_leg(leg) if hasattr(x, "for_leg") else x for x in dists)
 
     sensors = from_table("sensors", _table(d.get("sensors", {}), "sensors"), "sensors", default_type="sensors")
 

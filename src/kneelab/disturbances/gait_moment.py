@@ -15,6 +15,23 @@ knee angle (the load is a function of the gait phase only: a knee that buckles i
 more), and the fact that Schwartz's subjects are children (moments are per kilogram). The phase
 is the disturbance's own clock, ``percent = 100 (t mod period) / period``, t = 0 at heel strike:
 give it the reference's period (the default is the dataset's, as for ``type = "gait"``).
+
+The body mass (``body_mass`` absent): the moments are per kilogram of the *wearer*, so the load must
+be scaled by a body that fits the simulated leg, not by an adult's 70 kg on the paper's child-sized
+segments. It is derived from the thigh with Winter's segment mass fraction (thigh 0.100 of body
+mass; Winter, *Biomechanics and Motor Control of Human Movement*, table 4.1)::
+
+    body_mass = m1 / THIGH_MASS_FRACTION = m1 / 0.100
+
+from the simulated leg's thigh (the scenario's ``[plant]``, else its ``[model]``). The thigh, not
+the shank: on a prosthetic leg the shank is the device (its mass is a design choice, and
+``kneelab compare`` draws it +-20 %), the thigh is the wearer's. The paper's Table I leg
+(m1 = 5.28 kg) gives 52.8 kg; its shank would give 2.23 / 0.0465 = 48.0 kg (shank alone) or
+2.23 / 0.061 = 36.6 kg (shank and foot). A scenario file binds the disturbance to its leg when it
+is read (:func:`kneelab.config.scenario_from_dict` calls :meth:`GaitMoment.for_leg`); in Python,
+``GaitMoment().for_leg(leg)`` does the same, and an unbound ``GaitMoment()`` uses the default
+leg's thigh (:meth:`kneelab.LegParams.paper`, 52.8 kg; :meth:`GaitMoment.warnings` says so when the
+scenario's thigh differs). A given ``body_mass`` is always used as given.
 """
 
 from __future__ import annotations
@@ -48,12 +65,21 @@ def gait_moment_kernel(p, t, x):
     return 0.0, -p[1] * m
 
 
+THIGH_MASS_FRACTION = 0.100  #: thigh mass / body mass (Winter's segment table) [-]
+
+
+def body_mass_of(params) -> float:
+    """The wearer's body mass [kg] implied by a leg's thigh: ``params.m1 / THIGH_MASS_FRACTION``."""
+    return float(params.m1) / THIGH_MASS_FRACTION
+
+
 @register("disturbance", "gait-moment")
 @dataclass(frozen=True, eq=False)
 class GaitMoment(Disturbance):
     """The stance-phase knee load from gait data's knee moment (see the module docstring)."""
 
-    body_mass: float = param(70.0, Real(unit="kg", positive=True, high=500.0), "the wearer's body mass")
+    body_mass: float | None = param(None, Real(unit="kg", positive=True, high=500.0, optional=True),
+                                    "the wearer's body mass (default: the leg's thigh mass m1 / 0.100, Winter's fraction)")
     dataset: str = param("schwartz2008", Choice(options=("schwartz2008", "gaitanalysistoolkit")), "the gait data")
     speed: str = param("free", Choice(options=("very-slow", "slow", "free", "fast", "very-fast")), "speed class of schwartz2008")
     period: float | None = param(None, Real(unit="s", low=0.2, high=60.0, optional=True), "stride time (default: the dataset's, as for type = 'gait')")
@@ -71,6 +97,22 @@ class GaitMoment(Disturbance):
         if self.period is None:
             object.__setattr__(self, "period", float(c.stride_time))
 
+    def for_leg(self, leg) -> "GaitMoment":
+        """This load with ``body_mass`` derived from the leg ``leg`` (a TwoLinkLeg or LegParams) when
+        it is absent (:func:`body_mass_of`); itself when ``body_mass`` is given."""
+        if self.body_mass is not None:
+            return self
+        params = getattr(leg, "params", leg)
+        return type(self)(body_mass=body_mass_of(params), dataset=self.dataset, speed=self.speed, period=self.period)
+
+    def mass(self) -> float:
+        """The body mass [kg] the load is scaled by: ``body_mass``, or the default leg's (unbound)."""
+        if self.body_mass is not None:
+            return float(self.body_mass)
+        from ..model import LegParams
+
+        return body_mass_of(LegParams.paper())
+
     def _table(self):
         from ..references.gait import dataset_metadata, dataset_cycle
 
@@ -83,9 +125,15 @@ class GaitMoment(Disturbance):
 
     def pack(self):
         stance, pct, m = self._table()
-        return np.concatenate([[self.period, self.body_mass, stance, float(len(pct))], pct, m]).astype(np.float64)
+        return np.concatenate([[self.period, self.mass(), stance, float(len(pct))], pct, m]).astype(np.float64)
 
     def warnings(self, scenario):
+        if self.body_mass is None:
+            derived = body_mass_of(scenario.true_plant.params)
+            if derived != self.mass():
+                return [f"disturbance gait-moment has no body_mass and is not bound to this leg: it loads the default leg's "
+                        f"{self.mass():g} kg, while this leg's thigh implies {derived:g} kg; use GaitMoment().for_leg(leg) "
+                        "or give body_mass"]
         T = getattr(scenario.reference, "cycle_period", None)
         if T is None:
             return ["disturbance gait-moment is a stance load on a gait cycle, but the reference is not a gait cycle"]
