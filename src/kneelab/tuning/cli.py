@@ -1,4 +1,4 @@
-"""``kneelab tune FILE --optimizer bat|gwo|de|cmaes|random|all --budget N --seeds K --out DIR
+"""``kneelab tune FILE --optimizer bat|gwo|de|cmaes|random|nsga2|all --budget N --seeds K --out DIR
 [--backend local|dask] [--scheduler ADDRESS] [--resume]`` (the command line's part of tuning)."""
 
 from __future__ import annotations
@@ -7,9 +7,11 @@ from __future__ import annotations
 def add_parser(sub, func) -> None:
     from ..cliutil import number_flag
 
-    t = sub.add_parser("tune", help="tune a controller's gains (Bat, Grey Wolf, DE, CMA-ES, random search); docs/tuning.md")
+    t = sub.add_parser("tune", help="tune a controller's gains (Bat, Grey Wolf, DE, CMA-ES, random search; NSGA-II for a Pareto front "
+                       "of [tuning] objectives); docs/tuning.md")
     t.add_argument("file", help="a scenario or suite .toml file with a [tuning] table")
-    t.add_argument("--optimizer", default="bat", help="bat, gwo, de, cmaes, random, a comma-separated list, or all (default bat)")
+    t.add_argument("--optimizer", default="bat", help="bat, gwo, de, cmaes, random, a comma-separated list, or all (default bat); "
+                   "nsga2 with [tuning] objectives (a Pareto front: pareto.csv, pareto.png)")
     t.add_argument("--budget", type=number_flag("--budget", int), default=3000, help="evaluations per optimizer and seed (default 3000)")
     t.add_argument("--seeds", type=number_flag("--seeds", int), default=5, help="independent seeds per optimizer: 0 .. K-1 (default 5)")
     t.add_argument("--out", required=True, help="output directory; it keeps the log tuning.sqlite that --resume continues")
@@ -32,5 +34,10 @@ def run(args, say) -> int:
     say(f"best: {b['optimizer']} seed {b['seed']}: cost {b['cost']:.6g} (start {s['start']['cost']:.6g}); {gains}")
     if b["on_bound"]:
         say(f"on a bound: {', '.join(b['on_bound'])}")
-    say(f"wrote best.toml, evaluations.csv, convergence.csv/png, summary.json and report.md to {args.out}/")
+    p = s.get("pareto")
+    if p is not None:
+        say(f"Pareto front: {p['n_front']} point(s), hypervolume {p['hypervolume']:.6g}; chosen: {p['rule']}"
+            if p["chosen"] is not None else "Pareto front: no stable evaluation")
+    more = ", pareto.csv/png" if p is not None else ""
+    say(f"wrote best.toml, evaluations.csv, convergence.csv/png{more}, summary.json and report.md to {args.out}/")
     return 0

@@ -35,7 +35,9 @@ is isolated, see ``CMAES``).
 
 Optimizers: ``BatAlgorithm`` ("bat"), ``GreyWolf`` ("gwo"), ``DifferentialEvolution`` ("de"),
 ``CMAES`` ("cmaes") and ``RandomSearch`` ("random"); ``make_optimizer`` builds one by name and
-``minimize`` drives one on a vectorized cost function.
+``minimize`` drives one on a vectorized cost function. ``NSGA2`` ("nsga2") is the one
+multi-objective optimizer: its ``tell`` takes a ``(k, n_obj)`` array of objectives (see ``NSGA2``);
+the others are single-objective (``MULTI_OBJECTIVE`` names the optimizers that take several).
 """
 
 from __future__ import annotations
@@ -57,6 +59,8 @@ __all__ = [
     "BatAlgorithm",
     "DifferentialEvolution",
     "GreyWolf",
+    "MULTI_OBJECTIVE",
+    "NSGA2",
     "Optimizer",
     "RandomSearch",
     "StateError",
@@ -956,6 +960,143 @@ class CMAES(Optimizer):
 
 
 # --------------------------------------------------------------------------------------------
+# NSGA-II (pymoo)
+
+
+class NSGA2(Optimizer):
+    """NSGA-II of K. Deb, A. Pratap, S. Agarwal and T. Meyarivan, "A fast and elitist multiobjective
+    genetic algorithm: NSGA-II", *IEEE Trans. Evolutionary Computation* 6 (2002) 182-197, as pymoo
+    implements it (``pymoo.algorithms.moo.nsga2.NSGA2``: binary tournaments on rank and crowding,
+    SBX crossover (eta 15, probability 0.9), polynomial mutation (eta 20), rank-and-crowding
+    survival, duplicates eliminated), driven one generation at a time through ask/tell.
+
+    ``tell(X, F)`` takes ``F`` of shape ``(k, n_obj)`` (all minimized; nan and +inf become the
+    largest float, so such a point is dominated by every finite one). Generation 0 is ``popsize``
+    uniform points; each later ``ask`` returns ``popsize`` offspring of pymoo's mating of the
+    survivors, and ``tell`` keeps the best ``popsize`` of survivors and offspring (pymoo's survival).
+    When duplicate elimination leaves fewer than ``popsize`` offspring (a collapsed population),
+    the rest are uniform random points, so every generation has ``popsize`` points and the budget
+    is met exactly.
+
+    Randomness: pymoo's operators draw from this optimizer's ``Generator`` (pymoo >= 0.6.1 takes a
+    ``random_state``), so the same seed gives the same bits and the global state is not touched.
+    State: the survivors (``X``, ``F``) and the rank and crowding distance pymoo gave them; they
+    rebuild pymoo's population exactly, and the generator's state is the base class's.
+
+    ``best_x`` / ``best_f``: the point with the lowest *first* objective; the front is
+    :meth:`front`. Option ``n_obj`` (2 .. 16): the number of objectives.
+    """
+
+    name = "nsga2"
+    min_popsize = 4
+    popsize_reason = "NSGA-II's binary tournaments and crossover pair its points"
+    defaults = {"n_obj": 2}
+
+    def _validate_opts(self, o):
+        v = o["n_obj"]
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or not 2 <= v <= 16:
+            raise ConfigError(f"option n_obj={v!r} of nsga2 must be a whole number from 2 to 16 (the number of objectives)")
+        o["n_obj"] = int(v)
+        return o
+
+    @property
+    def n_obj(self):
+        return self.opts["n_obj"]
+
+    def _setup(self):
+        from pymoo.algorithms.moo.nsga2 import NSGA2 as _PymooNSGA2
+        from pymoo.core.problem import Problem
+
+        self._problem = Problem(n_var=self.dim, n_obj=self.n_obj, xl=0.0, xu=1.0)
+        self._alg = _PymooNSGA2(pop_size=self.popsize)
+        self._alg.problem = self._problem
+        self.X = np.zeros((0, self.dim))
+        self.F = np.zeros((0, self.n_obj))
+        self.rank = np.zeros(0, dtype=np.int64)
+        self.crowding = np.zeros(0)
+
+    def _pop(self):
+        from pymoo.core.population import Population
+
+        return Population.new("X", self.X, "F", self.F, "rank", self.rank, "crowding", self.crowding)
+
+    def _ask(self, k):
+        if self._iteration == 0:
+            return self.rng.random((k, self.dim))
+        self._alg.random_state = self.rng
+        off = self._alg.mating.do(self._problem, self._pop(), self.popsize, algorithm=self._alg, random_state=self.rng)
+        X = np.asarray(off.get("X"), dtype=float).reshape(-1, self.dim)[: self.popsize]
+        if len(X) < self.popsize:
+            X = np.vstack([X, self.rng.random((self.popsize - len(X), self.dim))])
+        return X[:k]
+
+    def tell(self, X, F):
+        """Report the objectives ``F`` (shape ``(k, n_obj)``) of the points ``X`` of the last ``ask()``."""
+        if self._pending is None:
+            raise RuntimeError("tell() without a pending ask()")
+        P = self._pending
+        X = np.asarray(X, dtype=float)
+        if X.shape != P.shape or not np.array_equal(X, P):
+            raise ConfigError(f"tell() needs the array the last ask() returned (shape {P.shape}), got one of shape {X.shape} "
+                              "or with changed values")
+        F = np.asarray(F, dtype=float)
+        k = P.shape[0]
+        if F.shape != (k, self.n_obj):
+            raise ConfigError(f"nsga2's tell() needs objectives of shape ({k}, {self.n_obj}) (one row per asked point), "
+                              f"got shape {F.shape}")
+        F = np.where(np.isfinite(F) | (F == -np.inf), F, np.finfo(float).max)
+        F = np.where(F == -np.inf, -np.finfo(float).max, F)
+        self._tell(P, F)
+        i = int(np.argmin(F[:, 0]))
+        if self._best_x is None or F[i, 0] < self._best_f:
+            self._best_x, self._best_f = P[i].copy(), float(F[i, 0])
+        self._n_evals += k
+        self._iteration += 1
+        self._pending = None
+
+    def _tell(self, X, F):
+        from pymoo.core.population import Population
+
+        self._alg.random_state = self.rng
+        off = Population.new("X", X, "F", F)
+        pop = off if self._iteration == 0 else Population.merge(self._pop(), off)
+        n = len(pop) if self._iteration == 0 else self.popsize
+        pop = self._alg.survival.do(self._problem, pop, n_survive=n, algorithm=self._alg, random_state=self.rng)
+        self.X = np.array(pop.get("X"), dtype=float).reshape(-1, self.dim)
+        self.F = np.array(pop.get("F"), dtype=float).reshape(-1, self.n_obj)
+        self.rank = np.array(pop.get("rank"), dtype=np.int64).reshape(-1)
+        self.crowding = np.array(pop.get("crowding"), dtype=float).reshape(-1)
+
+    def front(self):
+        """The survivors of rank 0 (the current non-dominated set): ``(X (j, dim), F (j, n_obj))``."""
+        m = self.rank == 0
+        return self.X[m].copy(), self.F[m].copy()
+
+    def _get_algo(self):
+        return {"X": _jarray(self.X), "F": _jarray(self.F), "rank": _jarray(self.rank), "crowding": _jarray(self.crowding)}
+
+    def _parse_algo(self, algo, n, d):
+        _keys(algo, ("X", "F", "rank", "crowding"), "algo")
+        X = _rarray(algo["X"], "algo.X", "float64", (None, d), finite=True)
+        j = X.shape[0]
+        if j > n:
+            raise StateError(f"algo.X has {j} survivors, more than popsize {n}")
+        out = {"X": X, "F": _rarray(algo["F"], "algo.F", "float64", (j, self.n_obj), finite=True),
+               "rank": _rarray(algo["rank"], "algo.rank", "int64", (j,)),
+               "crowding": _rarray(algo["crowding"], "algo.crowding", "float64", (j,))}
+        if np.any((X < 0.0) | (X > 1.0)):
+            raise StateError("algo.X is outside [0, 1]")
+        if np.any(out["rank"] < 0) or np.any(np.isnan(out["crowding"])) or np.any(out["crowding"] < 0):
+            raise StateError("algo.rank or algo.crowding has negative or nan values")
+        return out
+
+    def _set_algo(self, p):
+        if (self._iteration == 0) != (len(p["X"]) == 0):
+            raise StateError(f"algo.X has {len(p['X'])} survivors after {self._iteration} generations")
+        super()._set_algo(p)
+
+
+# --------------------------------------------------------------------------------------------
 # registry, factory, driver
 
 
@@ -967,20 +1108,32 @@ OPTIMIZERS = {
     "random": RandomSearch,
 }
 
+#: the multi-objective optimizers: their ``tell`` takes several objectives per point (``(k, n_obj)``);
+#: ``make_optimizer`` builds them too, ``OPTIMIZERS`` (and ``--optimizer all``) are the single-objective ones
+MULTI_OBJECTIVE = {"nsga2": NSGA2}
+
+
+def _registered(name):
+    return OPTIMIZERS.get(name) or MULTI_OBJECTIVE.get(name)
+
+
+def _choices():
+    return f"{', '.join(sorted(OPTIMIZERS))} (or {', '.join(sorted(MULTI_OBJECTIVE))} for several objectives)"
+
 
 def make_optimizer(name, dim, popsize, budget, seed, **opts):
     """Build the optimizer registered as ``name`` (see ``OPTIMIZERS``); bad input raises ``ConfigError``."""
-    if not isinstance(name, str) or name not in OPTIMIZERS:
-        raise ConfigError(f"unknown optimizer {name!r}; choose one of: {', '.join(sorted(OPTIMIZERS))}")
-    return OPTIMIZERS[name](dim, popsize, budget, seed, **opts)
+    if not isinstance(name, str) or _registered(name) is None:
+        raise ConfigError(f"unknown optimizer {name!r}; choose one of: {_choices()}")
+    return _registered(name)(dim, popsize, budget, seed, **opts)
 
 
 def optimizer_from_state(state):
     """A new optimizer resumed from a ``get_state()`` snapshot (checked as ``set_state`` does)."""
     name = state.get("optimizer") if type(state) is dict else None
-    if type(name) is not str or name not in OPTIMIZERS:
-        raise StateError(f"it names unknown optimizer {str(name)[:40]!r}; the optimizers are {', '.join(sorted(OPTIMIZERS))}")
-    cls = OPTIMIZERS[name]
+    if type(name) is not str or _registered(name) is None:
+        raise StateError(f"it names unknown optimizer {str(name)[:40]!r}; the optimizers are {_choices()}")
+    cls = _registered(name)
     opts = state.get("opts")
     if type(opts) is not dict or set(opts) != set(cls.defaults):
         raise StateError(f"its opts are not the options of {name} ({', '.join(sorted(cls.defaults)) or 'none'})", name)

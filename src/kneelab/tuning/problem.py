@@ -17,6 +17,16 @@ Keys (``docs/tuning.md``; ``bounds`` and ``cost`` are a contract)::
     torque_rate = 1e-4    # RMS torque rate, N m/s (sum over joints)
     saturation = 1.0      # fraction of samples saturated (the larger of the joints)
 
+Several objectives (``optimizer = "nsga2"``, docs/tuning.md)::
+
+    [tuning]
+    objectives = ["tracking", "torque"]   # two or more of the cost's parts, each minimized
+    torque_cap = 4.0                      # optional, N m (RMS): choose the best tracking with torque <= it
+
+Each objective of a gain vector is the mean over the training runs of that part, where a diverged
+run counts ``diverged_cost * (2 - t_fail / duration)`` (as in the cost), so NSGA-II is steered
+towards stable gains; the Pareto front is then taken among the evaluations with no diverged run.
+
 The cost of one gain vector is the mean over the training runs of the per-run cost (the weighted
 parts); a run that diverged costs ``diverged_cost * (2 - t_fail / duration)``: always more than
 ``diverged_cost``, and less the later it diverged, so the search is steered towards stable gains
@@ -45,7 +55,7 @@ from ..text import brief, kind_of, printable_key
 from ..seeds import child_seeds
 from .space import SearchSpace
 
-TUNING_KEYS = ("bounds", "cost", "popsize", "draws", "holdout", "holdout_draws", "diverged_cost")
+TUNING_KEYS = ("bounds", "cost", "popsize", "draws", "holdout", "holdout_draws", "diverged_cost", "objectives", "torque_cap")
 COST_PARTS = ("tracking", "torque", "torque_rate", "saturation")
 DEFAULT_WEIGHTS = {"tracking": 1.0}  #: with no [tuning.cost] table
 DEFAULT_POPSIZE = 30
@@ -81,6 +91,8 @@ class Problem:
     draws: int = 1
     holdout_draws: int = 10
     diverged_cost: float = DEFAULT_DIVERGED_COST
+    objectives: tuple = ()  #: the cost's parts searched as separate objectives (empty: one weighted cost)
+    torque_cap: float | None = None  #: N m: the chosen point is the best tracking with torque <= it
     _runs: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -132,6 +144,7 @@ class Problem:
         k = V.shape[0]
         total = np.zeros(k)
         parts = {p: np.zeros(k) for p in COST_PARTS}
+        objs = np.zeros((k, len(self.objectives)))
         diverged = np.zeros(k, dtype=int)
         n = 0
         for (_label, sc, _pl, seeds), b in zip(self._set(which), results):
@@ -143,11 +156,16 @@ class Problem:
                 x = per[p].reshape(k, d)
                 parts[p] += np.where(np.isfinite(x), x, 0.0).sum(axis=1)
             diverged += (~b.success).reshape(k, d).sum(axis=1)
+            for j, p in enumerate(self.objectives):  # a diverged run counts the cost's penalty in every objective
+                x = run_cost(per, b, sc.duration, {p: 1.0}, self.diverged_cost)
+                objs[:, j] += x.reshape(k, d).sum(axis=1)
             n += d
         out = {"cost": total / n, "diverged": diverged}
         for p in COST_PARTS:
             ok = np.maximum(n - diverged, 1)
             out[p] = np.where(diverged < n, parts[p] / ok, np.nan)  # mean over the runs that completed
+        if self.objectives:
+            out["objectives"] = objs / n
         return out
 
     def evaluate(self, V, backend, which: str = "training") -> dict:
@@ -168,6 +186,7 @@ class Problem:
             "popsize": self.popsize,
             "draws": self.draws,
             "diverged_cost": self.diverged_cost,
+            **({"objectives": list(self.objectives), "torque_cap": self.torque_cap} if self.objectives else {}),
         }
 
 
@@ -262,7 +281,18 @@ def load_problem(path) -> Problem:
     from ..experiment import refuse_wrappers
 
     path = Path(path) if isinstance(path, (str, Path)) else path
-    d = _read(path)
+    return problem_from_dict(_read(path), path)
+
+
+def problem_from_dict(d: dict, path) -> Problem:
+    """:func:`load_problem` on the parsed table ``d`` of the file ``path`` (its files are found
+    relative to it); ``d`` is not changed. ``kneelab benchmark`` builds one per controller."""
+    from ..compare import suite_from_dict
+    from ..config import experiment_from_dict, load_experiment
+    from ..experiment import refuse_wrappers
+
+    path = Path(path)
+    d = copy.deepcopy(d)
     where = str(path)
     t = d.pop("tuning", None)
     if t is None:
@@ -330,6 +360,7 @@ def load_problem(path) -> Problem:
     dc = t.get("diverged_cost", DEFAULT_DIVERGED_COST)
     if isinstance(dc, bool) or not isinstance(dc, (int, float)) or not (_finite(dc) and dc > 0):
         raise ConfigError(f"{where}: tuning.diverged_cost = {brief(dc)} must be a finite number > 0")
+    objectives, cap = _objectives(t, where)
     hold = t.get("holdout", [])
     if not isinstance(hold, list) or not all(isinstance(f, str) for f in hold):
         raise ConfigError(f"{where}: tuning.holdout must be a list of scenario file names, e.g. [\"walk-fast.toml\"]")
@@ -345,7 +376,38 @@ def load_problem(path) -> Problem:
         except ConfigError as exc:
             raise ConfigError(f"{where}: held-out scenario {f!r} cannot run the tuned controller: {exc}") from None
         holdout.append((Path(f).stem, sc))
-    return Problem(str(path), training, holdout, space, weights, popsize, draws, hdraws, float(dc))
+    return Problem(str(path), training, holdout, space, weights, popsize, draws, hdraws, float(dc), objectives, cap)
+
+
+def _objectives(t: dict, where: str):
+    """``tuning.objectives`` (a tuple of two or more distinct cost parts, or () when absent) and
+    ``tuning.torque_cap`` (N m or None), checked."""
+    obj = t.get("objectives")
+    cap = t.get("torque_cap")
+    if obj is None:
+        if cap is not None:
+            raise ConfigError(f"{where}: tuning.torque_cap chooses a point of a Pareto front; give tuning.objectives = "
+                              "[\"tracking\", \"torque\"] with it, or remove it")
+        return (), None
+    if not isinstance(obj, list) or not all(isinstance(o, str) for o in obj):
+        raise ConfigError(f"{where}: tuning.objectives = {brief(obj)} must be a list of the cost's parts, e.g. [\"tracking\", \"torque\"]")
+    for o in obj:
+        if o not in COST_PARTS:
+            raise ConfigError(f"{where}: tuning.objectives names {brief(o)}, which is not a part of the cost; the parts are "
+                              f"{', '.join(COST_PARTS)}")
+    if len(set(obj)) != len(obj):
+        raise ConfigError(f"{where}: tuning.objectives = {brief(obj)} names a part twice; give each once")
+    if len(obj) < 2:
+        raise ConfigError(f"{where}: tuning.objectives = {brief(obj)} has one part; give two or more for a Pareto front "
+                          "(one part is tuning.cost with that weight)")
+    if cap is not None:
+        if isinstance(cap, bool) or not isinstance(cap, (int, float)) or not (_finite(cap) and cap > 0):
+            raise ConfigError(f"{where}: tuning.torque_cap = {brief(cap)} must be a finite RMS torque > 0 in N m")
+        if "torque" not in obj or "tracking" not in obj:
+            raise ConfigError(f"{where}: tuning.torque_cap chooses the best tracking under a torque cap; "
+                              "tuning.objectives must name both \"tracking\" and \"torque\"")
+        cap = float(cap)
+    return tuple(obj), cap
 
 
 def fingerprint_diff(old: dict, new: dict) -> list[str]:

@@ -30,8 +30,8 @@ MAX_WORKERS = 1024
 
 
 def optimizer_names(spec) -> list[str]:
-    """``"bat"``, ``"bat,gwo"`` or ``"all"`` -> the list of optimizer names (validated)."""
-    from .optimizers import OPTIMIZERS
+    """``"bat"``, ``"bat,gwo"`` or ``"all"`` (the single-objective ones) -> the list of optimizer names (validated)."""
+    from .optimizers import MULTI_OBJECTIVE, OPTIMIZERS
 
     if isinstance(spec, str):
         names = [s.strip() for s in spec.split(",") if s.strip()]
@@ -45,8 +45,9 @@ def optimizer_names(spec) -> list[str]:
     if not names:
         raise ConfigError(f"--optimizer is empty; use one of {', '.join(OPTIMIZERS)} or all")
     for n in names:
-        if n not in OPTIMIZERS:
-            raise ConfigError(f"--optimizer {str(n)[:80]!r} is unknown; use one of {', '.join(OPTIMIZERS)}, a comma-separated list, or all")
+        if n not in OPTIMIZERS and n not in MULTI_OBJECTIVE:
+            raise ConfigError(f"--optimizer {str(n)[:80]!r} is unknown; use one of {', '.join(OPTIMIZERS)}, a comma-separated list, or all "
+                              f"(or {', '.join(MULTI_OBJECTIVE)} with [tuning] objectives)")
     if len(set(names)) != len(names):
         raise ConfigError(f"--optimizer {','.join(names)} names one twice; give each once")
     return names
@@ -95,18 +96,36 @@ def _check_workers(workers) -> int:
 
 
 def _make(name, problem, budget, seed):
-    from .optimizers import make_optimizer
+    from .optimizers import MULTI_OBJECTIVE, make_optimizer
 
-    return make_optimizer(name, dim=problem.space.dim, popsize=problem.popsize, budget=budget, seed=seed)
+    opts = {"n_obj": len(problem.objectives)} if name in MULTI_OBJECTIVE else {}
+    return make_optimizer(name, dim=problem.space.dim, popsize=problem.popsize, budget=budget, seed=seed, **opts)
+
+
+def check_objectives(problem: Problem, names) -> None:
+    """A multi-objective problem takes only the multi-objective optimizers, and they only it."""
+    from .optimizers import MULTI_OBJECTIVE
+
+    where = problem.path
+    for n in names:
+        if problem.objectives and n not in MULTI_OBJECTIVE:
+            raise ConfigError(f"{where}: tuning.objectives = {list(problem.objectives)} asks for a Pareto front, which the "
+                              f"single-objective {n!r} cannot search; use --optimizer nsga2 (or remove tuning.objectives to "
+                              "tune the weighted cost)")
+        if not problem.objectives and n in MULTI_OBJECTIVE:
+            raise ConfigError(f"{where}: --optimizer {n} searches a Pareto front; give [tuning] objectives = "
+                              "[\"tracking\", \"torque\"] (two or more of the cost's parts), or use a single-objective optimizer")
 
 
 def prepare(path, out_dir, optimizers="bat", budget=3000, seeds=5, resume=False):
-    """Validate everything (nothing is written): (problem, names, fingerprint, store path, resuming)."""
+    """Validate everything (nothing is written): (problem, names, fingerprint, store path, resuming).
+    ``path``: a tuning file, or a :class:`Problem` already read (``kneelab benchmark``'s)."""
     from .._io import check_out_dir
 
     out = check_out_dir(out_dir)
-    problem = load_problem(path)
+    problem = path if isinstance(path, Problem) else load_problem(path)
     names = optimizer_names(optimizers)
+    check_objectives(problem, names)
     budget, seeds = _check_counts(problem, budget, seeds)
     _check_sizes(problem, names, budget, seeds)
     for n in names:  # the optimizers' own checks (e.g. DE's smallest population), before anything is written
@@ -192,6 +211,8 @@ def _check_evals(problem, opts, gens, store_path):
         if order.any() or g[-1] != gens[(o, s)]:
             i = int(np.argmax(order)) if order.any() else len(g) - 1
             raise bad(i, f"is in generation {int(g[i])}, out of the order 1 .. {gens[(o, s)]}")
+        if problem.objectives:  # NSGA-II's best is its first objective's, not the log's weighted cost
+            continue
         i = int(np.argmin(c))
         if c[i] != opt.best_f or not np.array_equal(space.values(opt.best_x[None, :])[0], x[i]):
             raise bad(i, f"has the lowest cost {c[i]:.6g}, but the state's best is {opt.best_f:.6g}")
@@ -290,7 +311,7 @@ def run_optimizers(problem: Problem, names, budget, seeds, backend, store, progr
                 b = a + len(u)
                 o = opts[k]
                 first = o.n_evals
-                o.tell(u, res["cost"][a:b])
+                o.tell(u, res["objectives"][a:b] if problem.objectives else res["cost"][a:b])
                 gens[k] += 1
                 for j in range(len(u)):
                     rows.append((k[0], k[1], first + j, gens[k], V[a + j], {p: res[p][a + j] for p in ("cost", *COST_PARTS, "diverged")}))
@@ -347,6 +368,15 @@ def finish(problem: Problem, names, budget, seeds, evals, backend):
         if (o, s) not in per_run_best or c < per_run_best[(o, s)][0]:
             per_run_best[(o, s)] = (c, x)
     (bo, bs), (bc, bx) = min(per_run_best.items(), key=lambda kv: (kv[1][0], kv[0]))
+    pareto = None
+    if problem.objectives:
+        from .pareto import pareto_files
+
+        pareto, pfiles = pareto_files(problem, evals)
+        files.update(pfiles)
+        if pareto["chosen"] is not None:
+            ch = pareto["chosen"]
+            bo, bs, bc, bx = ch["optimizer"], ch["seed"], ch["cost"], np.array(ch["x"])
     start = space.start()
     V = np.vstack([bx, start])
     train = problem.evaluate(V, backend, "training")
@@ -377,9 +407,18 @@ def finish(problem: Problem, names, budget, seeds, evals, backend):
         "holdout": None if hold is None else {k: [float(v) for v in hold[k]] for k in ("cost", *COST_PARTS, "diverged")},
         "final_best_cost": {n: [float(v) for v in f] for n, f in finals.items()},
     }
+    if pareto is not None:
+        summary["pareto"] = {k: v for k, v in pareto.items() if k not in ("chosen", "rows")}
+        summary["pareto"]["n_front"] = len(pareto["rows"])
+        summary["pareto"]["chosen"] = None if pareto["chosen"] is None else {
+            k: v for k, v in pareto["chosen"].items() if k != "x"}
     from .report import convergence_figure, report_md
 
     files["report.md"] = report_md(summary, problem)
+    if pareto is not None:
+        from .pareto import pareto_md
+
+        files["report.md"] += pareto_md(summary["pareto"])
     files["convergence.png"] = convergence_figure(curves)
     files["summary.json"] = json.dumps(_clean(summary), indent=2, allow_nan=False) + "\n"
     return summary, files
