@@ -164,6 +164,12 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _cmd_benchmark(args) -> int:
+    from .tuning.benchmark import run
+
+    return run(args, _say)
+
+
 def _cmd_tune(args) -> int:
     from pathlib import Path
 
@@ -340,6 +346,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .tuning.cli import add_parser as add_tune
 
     add_tune(sub, _cmd_tune)
+    from .tuning.benchmark import add_parser as add_benchmark
+
+    add_benchmark(sub, _cmd_benchmark)
     sm = sub.add_parser("stability-map", help="largest stable adaptation gain per control rate (docs/stability.md)")
     sm.add_argument("scenario", help="scenario .toml file with an adaptive controller")
     sm.add_argument("--rates", default="100,200,500,1000,2000,5000,10000", help="control rates in Hz, comma-separated")

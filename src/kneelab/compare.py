@@ -507,10 +507,20 @@ def _figures(results, meta, rows) -> dict:
 
 def compare(suite_path, out_dir, backend="local", scheduler=None, progress=False) -> dict:
     """Run a suite and write its files into ``out_dir`` (all or nothing); returns the summary rows."""
-    from ._io import Staged, check_out_dir
+    from ._io import check_out_dir
 
     check_out_dir(out_dir)
     name, scenarios, seeds, controllers, unc = load_suite(suite_path)
+    return run_suite(out_dir, name, scenarios, seeds, controllers, unc, backend, scheduler, progress)
+
+
+def run_suite(out_dir, name, scenarios, seeds, controllers, unc, backend="local", scheduler=None, progress=False,
+              extra_files=None, appendix="") -> dict:
+    """:func:`compare` on a suite already read (``kneelab benchmark`` runs its tuned and given
+    controllers through it): ``extra_files`` ({name: data}) are written with compare's, and
+    ``appendix`` (Markdown) ends report.md."""
+    from ._io import Staged
+
     jobs, meta = plan(scenarios, seeds, controllers, unc)
     total = sum(j.n for j in jobs)
     bar = None
@@ -536,8 +546,9 @@ def compare(suite_path, out_dir, backend="local", scheduler=None, progress=False
     files = {"summary.csv": _csv(rows, SUMMARY_COLUMNS), "runs.csv": _csv(runs, run_cols), "pairs.csv": _csv(pairs, PAIRS_COLUMNS)}
     report = report_md(name, rows, seeds, unc_desc, pairs)
     files["summary.md"] = report.split("## Files")[0]
-    files["report.md"] = report
+    files["report.md"] = report + appendix
     files.update(_figures(results, meta, rows))
+    files.update(extra_files or {})
     with Staged(out_dir) as st:
         for k, v in files.items():
             st.write(k, v)

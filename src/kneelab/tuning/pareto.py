@@ -105,9 +105,20 @@ def pareto_of(problem, evals) -> dict:
     return out
 
 
-def pareto_csv(problem, p: dict) -> str:
-    from .tune import _csv
+def _csv(rows, header) -> str:
+    """CSV text, floats as their shortest repr (bit-exact), as tune's evaluations.csv writes them."""
+    import csv
+    import io
 
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for r in rows:
+        w.writerow([repr(v) if isinstance(v, float) else v for v in r])
+    return buf.getvalue()
+
+
+def pareto_csv(problem, p: dict) -> str:
     ch = p["chosen"]
     header = ["optimizer", "seed", "index", "generation", *problem.space.names, *p["objectives"], "cost", "chosen"]
     rows = []
