@@ -234,3 +234,24 @@ def test_nsga2_without_objectives_is_refused(tmp_path):
     f.write_text(WALK.replace('objectives = ["tracking", "torque"]', ""))
     with pytest.raises(ConfigError, match=r"nsga2 searches a Pareto front; give \[tuning\] objectives"):
         tune(f, tmp_path / "o", optimizers="nsga2", budget=40, seeds=1)
+
+
+def test_with_several_training_scenarios_each_gets_its_objectives_and_figure(tmp_path):
+    from kneelab.tuning.tune import tune
+
+    body = WALK.split("[tuning]")[0].replace("[controller]\ntype = 'pid'\n", "")
+    (tmp_path / "free.toml").write_text(body)
+    (tmp_path / "fast.toml").write_text(body.replace("type = 'gait'", "type = 'gait'\nspeed = 'fast'").replace(
+        "type = 'gait-moment'", "type = 'gait-moment'\nspeed = 'fast'"))
+    tuning = WALK.split("[tuning]")[1]
+    (tmp_path / "s.toml").write_text("[suite]\nscenarios = ['free.toml', 'fast.toml']\nseeds = 2\n[[controller]]\ntype = 'pid'\n"
+                                     "[tuning]" + tuning)
+    tune(tmp_path / "s.toml", tmp_path / "o", optimizers="nsga2", budget=24, seeds=1)
+    par = rows(tmp_path / "o" / "pareto.csv")
+    assert par and {"free:tracking", "fast:torque"} <= set(par[0])
+    for r in par:  # equal draws per scenario: the search's objective is the mean of the scenarios'
+        for o in ("tracking", "torque"):
+            assert float(r[o]) == pytest.approx((float(r[f"free:{o}"]) + float(r[f"fast:{o}"])) / 2, rel=1e-12)
+    assert float(par[0]["fast:torque"]) != float(par[0]["free:torque"])
+    for lb in ("free", "fast"):
+        assert (tmp_path / "o" / f"pareto-{lb}.png").read_bytes()[:4] == b"\x89PNG"

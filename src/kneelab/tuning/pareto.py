@@ -118,13 +118,17 @@ def _csv(rows, header) -> str:
     return buf.getvalue()
 
 
-def pareto_csv(problem, p: dict) -> str:
+def pareto_csv(problem, p: dict, scen=None) -> str:
+    """The front as CSV; ``scen`` ({scenario: (j, m)}, :func:`per_scenario`) adds ``<scenario>:<objective>`` columns."""
     ch = p["chosen"]
+    scen = scen or {}
     header = ["optimizer", "seed", "index", "generation", *problem.space.names, *p["objectives"], "cost", "chosen"]
+    header += [f"{lb}:{o}" for lb in scen for o in p["objectives"]]
     rows = []
-    for o, s, ix, g, x, f, c in p["rows"]:
+    for j, (o, s, ix, g, x, f, c) in enumerate(p["rows"]):
         chosen = int(ch is not None and (o, s, ix) == (ch["optimizer"], ch["seed"], ch["index"]))
-        rows.append([o, s, ix, g, *map(float, x), *map(float, f), float(c), chosen])
+        rows.append([o, s, ix, g, *map(float, x), *map(float, f), float(c), chosen,
+                     *(float(v) for F in scen.values() for v in F[j])])
     return _csv(rows, header)
 
 
@@ -153,8 +157,30 @@ def pareto_figure(p: dict, all_F: np.ndarray, title: str) -> bytes:
     return to_png(fig)
 
 
-def pareto_files(problem, evals) -> tuple[dict, dict]:
-    """(:func:`pareto_of`'s dict, {"pareto.csv": text, "pareto.png": bytes})."""
+def per_scenario(problem, V, backend) -> dict:
+    """The front's gains ``V`` (j, dim) run again on each training scenario alone: ``{label: (j, m)}``
+    objectives, each the mean over that scenario's training runs (a diverged run counts the cost's
+    penalty, as in the search)."""
+    from .problem import run_cost, run_parts
+
+    if len(V) == 0:
+        return {lb: np.zeros((0, len(problem.objectives))) for lb, _ in problem.training}
+    results = backend.run(problem.jobs(V, "training"))
+    out = {}
+    for (label, sc, _pl, seeds), b in zip(problem._set("training"), results):
+        per = run_parts(b)
+        cols = [run_cost(per, b, sc.duration, {o: 1.0}, problem.diverged_cost).reshape(len(V), len(seeds)).mean(axis=1)
+                for o in problem.objectives]
+        out[label] = np.column_stack(cols)
+    return out
+
+
+def pareto_files(problem, evals, backend=None) -> tuple[dict, dict]:
+    """(:func:`pareto_of`'s dict, {"pareto.csv": text, "pareto.png": bytes, ...}). With several
+    training scenarios (and a ``backend``), the front's points are run again on each scenario alone:
+    pareto.csv gains the columns ``<scenario>:<objective>``, and ``pareto-<scenario>.png`` draws
+    the front's points by that scenario's objectives (the ones non-dominated there joined)."""
+    from ..compare import file_label
     from .problem import COST_PARTS
 
     p = pareto_of(problem, evals)
@@ -162,7 +188,24 @@ def pareto_files(problem, evals) -> tuple[dict, dict]:
     all_F = np.array([[float(e[6 + c]) for c in cols] for e in evals
                       if int(e[-1]) == 0 and all(math.isfinite(float(e[6 + c])) for c in cols)]).reshape(-1, len(cols))
     title = f"{problem.controller.type_name}: " + ", ".join(lb for lb, _ in problem.training)
-    return p, {"pareto.csv": pareto_csv(problem, p), "pareto.png": pareto_figure(p, all_F, title)}
+    files = {"pareto.png": pareto_figure(p, all_F, title)}
+    scen = {}
+    if len(problem.training) > 1 and backend is not None:
+        V = np.array([r[4] for r in p["rows"]]).reshape(len(p["rows"]), problem.space.dim)
+        scen = per_scenario(problem, V, backend)
+        ch = p["chosen"]
+        for label, F in scen.items():
+            nd = nondominated(F)
+            sub = {"objectives": p["objectives"], "rows": [(*r[:5], F[i], r[6]) for i, r in enumerate(p["rows"]) if i in set(nd)],
+                   "chosen": None}
+            if ch is not None:
+                i = next(i for i, r in enumerate(p["rows"]) if (r[0], r[1], r[2]) == (ch["optimizer"], ch["seed"], ch["index"]))
+                sub["chosen"] = {"objectives": dict(zip(p["objectives"], map(float, F[i])))}
+            sub["rows"].sort(key=lambda r: float(r[5][0]))
+            files[f"pareto-{file_label(label)}.png"] = pareto_figure(sub, F, f"{problem.controller.type_name} on {label} "
+                                                                     "(the search's front, run on this scenario alone)")
+    files["pareto.csv"] = pareto_csv(problem, p, scen)
+    return p, files
 
 
 def pareto_md(p: dict) -> str:
@@ -181,6 +224,7 @@ def pareto_md(p: dict) -> str:
     else:
         L.append(f"- Chosen by {p['rule']}: {c['optimizer']} seed {c['seed']} evaluation {c['index']}, "
                  + ", ".join(f"{k} {v:.4g}" for k, v in c["objectives"].items()) + "; its gains are best.toml's.")
-    L += ["- `pareto.csv`: the front (gains, objectives, cost, the chosen row marked); `pareto.png`: the front over every "
-          "stable evaluation.", ""]
+    L += ["- `pareto.csv`: the front (gains, objectives, cost, the chosen row marked; with several training scenarios also "
+          "each scenario's objectives, `<scenario>:<objective>`, from the front's points run on it alone); `pareto.png`: the "
+          "front over every stable evaluation; `pareto-<scenario>.png`: the front's points on each training scenario.", ""]
     return "\n".join(L)

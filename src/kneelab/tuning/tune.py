@@ -372,7 +372,7 @@ def finish(problem: Problem, names, budget, seeds, evals, backend):
     if problem.objectives:
         from .pareto import pareto_files
 
-        pareto, pfiles = pareto_files(problem, evals)
+        pareto, pfiles = pareto_files(problem, evals, backend)
         files.update(pfiles)
         if pareto["chosen"] is not None:
             ch = pareto["chosen"]
