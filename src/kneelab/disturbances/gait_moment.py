@@ -102,8 +102,7 @@ class GaitMoment(Disturbance):
         it is absent (:func:`body_mass_of`); itself when ``body_mass`` is given."""
         if self.body_mass is not None:
             return self
-        params = getattr(leg, "params", leg)
-        return type(self)(body_mass=body_mass_of(params), dataset=self.dataset, speed=self.speed, period=self.period)
+        return self.replace(body_mass=body_mass_of(getattr(leg, "params", leg)))
 
     def mass(self) -> float:
         """The body mass [kg] the load is scaled by: ``body_mass``, or the default leg's (unbound)."""
