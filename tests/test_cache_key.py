@@ -165,6 +165,7 @@ def test_simulate_and_a_batch_compile_under_the_engines_lock(monkeypatch):
     kneelab.simulate(sc)
     kneelab.simulate_batch(sc, seeds=[1, 2])
     mod = kneelab.engine.engine_module(sc)
-    assert len(names) == 3 and set(names) == {mod.__name__}  # run (simulate's), run (batch's), batch
+    assert len(names) == 2 and set(names) == {mod.__name__}  # run (one overload for both), batch
     kneelab.simulate(sc.replace(duration=0.1))
-    assert len(names) == 3
+    kneelab.simulate_batch(sc.replace(duration=0.1), seeds=[3])
+    assert len(names) == 2

@@ -419,13 +419,12 @@ def test_batch_restores_the_callers_parallel_chunksize():
 _BATCH_OVERLOAD_SCRIPT = """
 import numpy as np
 import kneelab
-from kneelab.engine import _batch_run_signature, _engine, engine_module
+from kneelab.engine import _engine, _run_signature, engine_module
 
 sc = kneelab.scenarios.paper("bc").replace(duration=0.05, sensors=kneelab.Sensors(position_noise=1e-3), seed=5)
 b = kneelab.simulate_batch(sc, seeds=[1, 2])
 p, mod = _engine(sc)
-lit = [s for s in mod.run.overloads if any("Literal" in str(t) for t in s)]
-assert lit == [_batch_run_signature(sc, p)], lit
+assert list(mod.run.overloads) == [_run_signature(sc, p)], list(mod.run.overloads)
 r = kneelab.simulate(sc.replace(seed=2))
 assert b.rms_error[1].tobytes() == np.asarray(r.stats["rms_error"]).tobytes()
 print("one batch overload")
@@ -436,8 +435,9 @@ def test_batch_calls_the_run_overload_loaded_before_it(tmp_path):
     """simulate_batch loads run() for the arguments batch passes it before batch itself, so that
     batch's call resolves to that code in every process (engine._load_batch_run). In a process that
     compiles the engine from scratch (a new cache folder), batch then finds exactly that overload:
-    a signature that differs from the one batch types (a wrong literal, a shifted index) would make
-    batch compile a second one, and cached processes would run batch's relinked copy of the loop."""
+    a signature that differs from the one batch types (a constant typed as a literal, a shifted
+    index) would make batch compile a second one, and cached processes would run batch's relinked
+    copy of the loop."""
     import os
     import subprocess
     import sys

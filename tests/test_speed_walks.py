@@ -289,10 +289,17 @@ def test_truth_is_a_valid_phase_and_the_profile_speed(steps, var, seed):
 
 # -- the suite ------------------------------------------------------------------------------------
 
-def test_the_speed_changes_suite_scores_against_intent(tmp_path):
+@pytest.mark.parametrize("families", [
+    ("BC",),  # one controller fed both ways (four engines)
+    pytest.param(("BC", "ABC", "BSMC"), marks=pytest.mark.slow),  # the whole suite (about 20 engines)
+])
+def test_the_speed_changes_suite_scores_against_intent(tmp_path, families):
     """The suite, shorter and with fewer seeds: the intent columns are appended, the phase error is
     given for the phase-referenced controllers only, and the time-based references drift."""
     import csv
+    import tomllib
+
+    import tomli_w
 
     from kneelab.cli import main
     from kneelab.compare import INTENT_COLUMNS, SUMMARY_COLUMNS
@@ -302,17 +309,23 @@ def test_the_speed_changes_suite_scores_against_intent(tmp_path):
     (tmp_path / "scenarios").mkdir()
     (tmp_path / "scenarios" / "walk-speed-changes.toml").write_text(walk.replace("duration = 14.0", "duration = 5.0"))
     (tmp_path / "suites").mkdir()
-    suite = (ROOT / "examples" / "suites" / "speed-changes.toml").read_text().replace("seeds = 8", "seeds = 2")
-    (tmp_path / "suites" / "s.toml").write_text(suite)
+    suite = tomllib.loads((ROOT / "examples" / "suites" / "speed-changes.toml").read_text())
+    suite["suite"]["seeds"] = 2
+    keep = {f"{c} {m}" for c in families for m in ("time", "phase")}
+    if len(families) == 3:
+        keep |= {c["label"] for c in suite["controller"]}
+    suite["controller"] = [c for c in suite["controller"] if c["label"] in keep]
+    (tmp_path / "suites" / "s.toml").write_text(tomli_w.dumps(suite))
     assert main(["compare", str(tmp_path / "suites" / "s.toml"), "--out", str(tmp_path / "o"), "--quiet"]) == 0
     text = (tmp_path / "o" / "summary.csv").read_text()
     head = text.splitlines()[0].split(",")
     assert tuple(head) == SUMMARY_COLUMNS and tuple(head[-4:]) == INTENT_COLUMNS
     rows = {r["controller"]: r for r in csv.DictReader(text.splitlines())}
+    assert set(rows) == keep
     for label, r in rows.items():
         assert r["rms_intent_knee_deg_p95"] != ""
         assert (r["phase_error_pct_p50"] != "") == (" phase" in label)
-    for c in ("BC", "ABC", "BSMC"):
+    for c in families:
         assert float(rows[f"{c} time"]["rms_intent_knee_deg_p50"]) > 2 * float(rows[f"{c} phase"]["rms_intent_knee_deg_p50"])
         assert float(rows[f"{c} phase"]["phase_error_pct_p95"]) < 3.0
 

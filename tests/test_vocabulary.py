@@ -84,8 +84,7 @@ def test_a_result_cuts_its_log_where_the_layout_says():
 @pytest.mark.parametrize("n_dist", [0, 1, 3])
 def test_run_arguments_are_named_once(n_dist):
     """simulate() builds run()'s arguments with one function, in the order of one tuple of names
-    (engine.RUN_ARGS), and that order is the generated loop's ``def run`` line; the batch overload's
-    constants are found by name, not by position."""
+    (engine.RUN_ARGS), and that order is the generated loop's ``def run`` line."""
     import re
 
     from kneelab import engine
@@ -99,8 +98,7 @@ def test_run_arguments_are_named_once(n_dist):
     if n_dist:
         sc = kneelab.load_scenario(Path(__file__).parents[1] / "examples/scenarios/walk-knee-free.toml")
     p, _ = engine._engine(sc, compiled=False)
-    names = engine.run_arg_names(len(p.pds))
-    plain, batch = engine._run_signature(sc, p), engine._run_signature(sc, p, batch=True)
-    assert len(plain) == len(names)
-    changed = {names[i] for i in range(len(names)) if plain[i] != batch[i]}
-    assert changed == set(engine.BATCH_CONSTANTS)
+    assert len(engine._run_signature(sc, p)) == len(engine.run_arg_names(len(p.pds)))
+    # the batch calls run() with simulate()'s argument types: its zeros are one variable, not literals
+    line = next(x for x in src.splitlines() if x.strip().startswith("run(pp_set[i]"))
+    assert ", 0," not in line and "zero, zero" in line

@@ -96,10 +96,6 @@ def _kernels(sc):
 #: disturbance term, pd0, pd1, ...); :func:`_run_args` builds them, and a test reads the template's line
 RUN_ARGS = ("pp", "pc", "cs", "c_used", "pr", "ps", "ss", "rs", "pd*", "x0", "dt", "N", "nsub", "Tc", "lim", "vmax", "seed",
             "every", "k0", "k1", "carry", "row0", "logs", "M", "acc", "out_x")
-#: the arguments ``batch`` passes run() as the constant 0 (no logs, the whole run in one call)
-BATCH_CONSTANTS = ("every", "k0", "row0", "M")
-
-
 def _run_args(p, cs, cu, ss, rs, seed, every, k0, k1, carry, row0, logs, M, acc, out_x) -> tuple:
     """run()'s arguments (:data:`RUN_ARGS`) for the packed scenario ``p`` and a run's own buffers."""
     return (p.pp, p.pc, cs, cu, p.pr, p.ps, ss, rs, *p.pds, p.x0, *p.args, seed, every, k0, k1, carry, row0, logs, M,
@@ -112,26 +108,16 @@ def run_arg_names(n_dist: int) -> tuple:
     return RUN_ARGS[:i] + tuple(f"pd{j}" for j in range(n_dist)) + RUN_ARGS[i + 1:]
 
 
-def _run_signature(sc, p, batch: bool = False):
-    """numba types of run()'s arguments as simulate() passes them (simulate_batch's are the same);
-    with ``batch``, as ``batch`` passes them: the :data:`BATCH_CONSTANTS` typed as numba types a
-    constant, ``Literal[int](0)``."""
-    from numba import typeof, types
+def _run_signature(sc, p):
+    """numba types of run()'s arguments as simulate() passes them; ``batch`` passes the same types
+    (its zeros for every, k0, row0 and M are a variable, not constants), so one overload of run()
+    serves both."""
+    from numba import typeof
 
     e = np.empty
     args = _run_args(p, p.cs0, p.cs0, p.ss0, np.empty(WORDS, dtype=np.uint64), p.seed32, sc.log_every, 0, 1, e(10), 0,
                      e(0), p.rows, e(NACC), e(4))
-    sig = [typeof(a) for a in args]
-    if batch:
-        names = run_arg_names(len(p.pds))
-        for name in BATCH_CONSTANTS:
-            sig[names.index(name)] = types.literal(0)
-    return tuple(sig)
-
-
-def _batch_run_signature(sc, p):
-    """:func:`_run_signature` as ``batch`` calls run()."""
-    return _run_signature(sc, p, batch=True)
+    return tuple(typeof(a) for a in args)
 
 
 #: engine modules whose batch-called run() has been loaded in this process (_load_batch_run)
@@ -139,8 +125,8 @@ _BATCH_READY: set = set()
 
 
 def _load_batch_run(mod, sc, p):
-    """Load (from numba's cache, or compile) run() for the arguments ``batch`` passes it, before
-    ``batch`` itself is first loaded in this process.
+    """Load (from numba's cache, or compile) run() for the arguments ``batch`` passes it (simulate()'s
+    overload, :func:`_run_signature`), before ``batch`` itself is first loaded in this process.
 
     Why: numba links a copy of run() into batch's own code library, as a weak symbol, and
     re-optimises it there. A process that compiles batch (the first one) calls run()'s own library,
@@ -150,7 +136,7 @@ def _load_batch_run(mod, sc, p):
     (benchmarks/bench_engine.py, cached against fresh). Loading run() first gives every process
     the code of the first one."""
     if mod.__name__ not in _BATCH_READY:
-        codegen.compile_under_lock(mod.run, mod.__name__, _batch_run_signature(sc, p))
+        codegen.compile_under_lock(mod.run, mod.__name__, _run_signature(sc, p))
         _BATCH_READY.add(mod.__name__)
 
 
@@ -170,14 +156,12 @@ def _kernels_raise(sc, compiled: bool = True):
         raise kernel_raised(sc, exc) from None
 
 
-def _engine(sc, compiled: bool = True, batch: bool = False):
+def _engine(sc, compiled: bool = True):
     """``(packed scenario, engine module)``, built once per scenario object (again if a component
     class's kernel was replaced); with ``compiled``, ``run`` is compiled (or loaded from numba's
-    cache) too: for the arguments simulate() passes it, or with ``batch`` for those ``batch`` passes
-    it (:func:`_batch_run_signature`), so that a process that only runs batches never compiles
-    simulate()'s overload (nor loads it: a second copy of the loop, about 2-3 s of a cold start).
-    Either overload proves that the build compiles; the other one is compiled when it is first
-    called."""
+    cache) too, for the arguments simulate() passes it, which are the types ``batch`` passes it
+    (:func:`_run_signature`): one overload of the loop serves simulate() and the batch (a second one
+    was about 5 s of a cold start per engine), and compiling it proves that the build compiles."""
     p = sc.__dict__.get("_packed")
     e = None if p is None else p.engine
     if e is not None and (e[1] or not compiled):
@@ -190,8 +174,7 @@ def _engine(sc, compiled: bool = True, batch: bool = False):
     kernels = _kernels(sc)  # a missing or non-numba kernel is reported before anything else
     p = _packed(sc)
     try:
-        sig = _batch_run_signature if batch else _run_signature
-        mod = codegen.build(*kernels, knee=p.knee, nsub1=p.nsub1, signature=(lambda: sig(sc, p)) if compiled else None)
+        mod = codegen.build(*kernels, knee=p.knee, nsub1=p.nsub1, signature=(lambda: _run_signature(sc, p)) if compiled else None)
     except Exception as exc:  # a kernel numba cannot type: one sentence naming its component (kneelab.check)
         from ..contract import engine_error
 
@@ -631,7 +614,7 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
     else:
         seeds32 = np.array([_seed32_cached(int(s), seed32) for s in seeds_int.tolist()], dtype=np.uint32)
     out = np.empty((n, NACC))
-    mod = _engine(sc, batch=True)[1]
+    mod = _engine(sc)[1]
     args = (np.ascontiguousarray(pp), np.ascontiguousarray(pc), p.cs0, p.pr, p.ps, p.ss0, *p.pds, p.x0, *p.args, seeds32,
             out)  # the template's ``def batch``
     if codegen.jit_disabled():  # NUMBA_DISABLE_JIT=1: the Python engine's batch, one run after another

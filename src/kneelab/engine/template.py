@@ -33,7 +33,7 @@ run taken in chunks [k0, k1) gives the same bits as one call.
 """
 
 
-TEMPLATE_VERSION = "12"
+TEMPLATE_VERSION = "13"
 
 
 #: The plant's acceleration at a step and its RK4 step: one text, used by ``run`` and ``advance``
@@ -346,6 +346,9 @@ def advance(pp, pr, {dargs}x, u1, u2, k0, dt, nsub, vmax, f):
 @njit(cache=True, error_model="numpy", parallel=True)
 def batch(pp_set, pc_set, cs0, pr, ps, ss0, {dargs}x0, dt, N, nsub, Tc, lim, vmax, seeds, out):
     n = pc_set.shape[0]
+    # every = k0 = row0 = M = 0 (no logs, the whole run in one call), as a variable: run() is then
+    # typed as simulate() calls it, and the batch reuses that overload instead of compiling another
+    zero = N - N
     for i in prange(n):
         cs = cs0.copy()
         cu = cs0.copy()
@@ -355,8 +358,8 @@ def batch(pp_set, pc_set, cs0, pr, ps, ss0, {dargs}x0, dt, N, nsub, Tc, lim, vma
         ox = np.empty(4)
         carry = np.empty(10)
         e1 = np.empty(0)
-        run(pp_set[i], pc_set[i], cs, cu, pr, ps, ss, rs, {dargs}x0, dt, N, nsub, Tc, lim, vmax, seeds[i], 0, 0, N + 1,
-            carry, 0, e1, 0, acc, ox)
+        run(pp_set[i], pc_set[i], cs, cu, pr, ps, ss, rs, {dargs}x0, dt, N, nsub, Tc, lim, vmax, seeds[i], zero, zero,
+            N + 1, carry, zero, e1, zero, acc, ox)
         for j in range(NACC):
             out[i, j] = acc[j]
 '''
