@@ -14,9 +14,19 @@ def pytest_addoption(parser):
     parser.addoption("--runslow", action="store_true", help="also run the tests marked slow (the long campaigns; CI runs them)")
 
 
+#: the files whose tests take longest (most of it compiling engines, or commands run one after another):
+#: collected first, so that pytest-xdist's workers start them first and the run does not end on one
+#: of them while the other worker idles (the order of the other files and of the tests in a file is kept)
+LONG_FILES = ("test_readme.py", "test_compare.py", "test_plugins.py", "test_tuning.py", "test_benchmarks.py",
+              "test_speed_walks.py", "test_engine.py", "test_cli.py", "test_knee_only.py")
+
+
 def pytest_collection_modifyitems(config, items):
-    """Tests marked slow are skipped unless asked for: --runslow, or a -m expression naming slow
-    (`pytest -m slow` runs the slow set alone, as .ci/run does after the default run)."""
+    """The long files first (:data:`LONG_FILES`). Tests marked slow are skipped unless asked for:
+    --runslow, or a -m expression naming slow (`pytest -m slow` runs the slow set alone, as .ci/run
+    does after the default run)."""
+    rank = {name: i for i, name in enumerate(LONG_FILES)}
+    items.sort(key=lambda it: rank.get(it.path.name, len(LONG_FILES)))  # stable: the rest keep their order
     if config.getoption("--runslow") or "slow" in (config.getoption("-m") or ""):
         return
     skip = pytest.mark.skip(reason="slow: run with --runslow or pytest -m slow (CI runs them)")

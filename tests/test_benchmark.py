@@ -193,3 +193,22 @@ def test_sigkill_midway_then_resume_gives_the_same_files(tmp_path):
     # without --resume, a folder holding the logs is refused
     r = subprocess.run(cmd, capture_output=True, text=True)
     assert r.returncode == 2 and "--resume" in r.stderr
+
+
+@pytest.mark.slow
+def test_the_readme_benchmark_command_runs_as_written(tmp_path):
+    """The README's `kneelab benchmark` line, run as written (in a scratch folder): every controller
+    of paper-aim given and tuned, on every held-out scenario, with the paired comparisons."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    line = next(x for x in (root / "README.md").read_text().splitlines() if x.startswith("kneelab benchmark "))
+    args = [str(root / a) if a.startswith("examples/") else a for a in line.split("#")[0].split()[1:]]
+    r = subprocess.run([sys.executable, "-m", "kneelab", *args, "--quiet"], capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / args[args.index("--out") + 1]
+    rows = list(csv.DictReader((out / "summary.csv").read_text().splitlines()))
+    labels = {row["controller"] for row in rows}
+    assert len(labels) == 14 and all(f"{c} tuned" in labels and f"{c} given" in labels for c in ("BC", "ABC", "PID", "FSM"))
+    assert {"walk-knee-very-slow", "walk-knee-very-fast"} <= {row["scenario"] for row in rows}
+    assert (out / "pairs.csv").read_text().startswith("scenario,controller_a,controller_b,metric,diff_p50,diff_lo,diff_hi,p_value,p_holm")

@@ -113,9 +113,11 @@ def test_the_paper_suite_runs(tmp_path, capsys):
     np.testing.assert_allclose(float(abc["rms_q2_deg_p50"]), np.degrees(5.0719e-5), rtol=1e-3)
 
 
-#: the two longest campaigns run in the slow set: knee-200hz (4 controllers x 2 knee scenarios x 10 plants, its own
-#: 200 Hz engines) and walking-speeds (6 controllers x 5 speeds x 10 plants: bench_compare's campaign, also slow)
-SLOW_SUITES = ("knee-200hz", "walking-speeds")
+#: the longest campaigns run in the slow set: knee-200hz (4 controllers x 2 knee scenarios x 10 plants, its own
+#: 200 Hz engines), walking-speeds (6 controllers x 5 speeds x 10 plants: bench_compare's campaign, also slow),
+#: knee-uncertain (the README's compare line, which tests/test_readme.py runs as written in the default set) and
+#: speed-changes (its controllers two by two in tests/test_speed_walks.py's default set)
+SLOW_SUITES = ("knee-200hz", "walking-speeds", "knee-uncertain", "speed-changes")
 SUITES = [pytest.param(p, marks=pytest.mark.slow) if p.stem in SLOW_SUITES else p
           for p in sorted((ROOT / "examples" / "suites").glob("*.toml"))]
 

@@ -19,8 +19,9 @@ def test_readme_python_example_runs(monkeypatch):
 
 
 def test_readme_shell_commands_run_as_written(tmp_path):
-    """Every `kneelab` line of the README's shell block, in order, in a scratch folder (the tune
-    and reproduce lines have their own tests: tests/test_tuning.py, tests/test_paper.py)."""
+    """Every `kneelab` line of the README's shell block, in order, in a scratch folder (the tune,
+    reproduce and benchmark lines have their own tests: tests/test_tuning.py, tests/test_paper.py,
+    tests/test_benchmark.py)."""
     import subprocess
     import sys
 
@@ -30,7 +31,7 @@ def test_readme_shell_commands_run_as_written(tmp_path):
     assert len(lines) >= 8
     ran = 0
     for args in lines:
-        if args[1] in ("tune", "reproduce"):
+        if args[1] in ("tune", "reproduce", "benchmark"):
             continue
         args = [str(ROOT / a) if a.startswith("examples/") else a for a in args[1:]]
         r = subprocess.run([sys.executable, "-m", "kneelab", *args, *(["--quiet"] if args[0] in ("simulate", "compare", "run") else [])],
