@@ -9,12 +9,10 @@ import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
 
 import kneelab
 from kneelab.cli import main
-from kneelab.errors import ConfigError
 from kneelab.tuning.benchmark import DEFAULT_BOX, default_bounds, load_benchmark
 
 SCENARIO = """[model]

@@ -276,10 +276,6 @@ def _read(path: Path) -> dict:
 
 def load_problem(path) -> Problem:
     """Read a scenario file or a suite file that has a ``[tuning]`` table (see the module docstring)."""
-    from ..compare import suite_from_dict
-    from ..config import experiment_from_dict, load_experiment
-    from ..experiment import refuse_wrappers
-
     path = Path(path) if isinstance(path, (str, Path)) else path
     return problem_from_dict(_read(path), path)
 
