@@ -91,6 +91,13 @@ def test_the_loop_hash_follows_the_plant_kernels_and_not_the_reports():
     codegen._SOURCE_HASH.clear()
     codegen._SOURCE_HASH[_kernels.__file__] = "edited"
     assert codegen.loop_hash() != base
+    # the generated loop names the layout's indices and numba compiles their values in: a reordered
+    # accumulator must not load an engine compiled with the old offsets
+    from kneelab import layout
+
+    codegen._SOURCE_HASH.clear()
+    codegen._SOURCE_HASH[layout.__file__] = "edited"
+    assert codegen.loop_hash() != base
     codegen._SOURCE_HASH.clear()
 
 

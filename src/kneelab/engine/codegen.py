@@ -185,15 +185,18 @@ def reach_hash(*functions) -> str:
 
 def loop_hash() -> str:
     """:func:`reach_hash` of the generated loop's own helpers (what :mod:`.template` imports: the
-    plant's kernels, the solver, the random stream) and of the template and this generator: part of
+    plant's kernels, the solver, the random stream, the layout's indices) and of the template and
+    this generator: part of
     every engine's and tick module's key, so that an edited helper recompiles them and an edited
     report, CLI or docstring elsewhere does not."""
     key = "<loop>"
     if key not in _SOURCE_HASH:
+        from .. import layout
         from ..model import _kernels as plant
         from . import _core, rng
 
-        _SOURCE_HASH[key] = reach_hash(plant, _core, rng) + _file_hash(template.__file__) + _file_hash(__file__)
+        # layout: the generated module names its indices (A_FAIL_T, LOG_X, ...) and numba compiles their values in
+        _SOURCE_HASH[key] = reach_hash(plant, _core, rng, layout) + _file_hash(template.__file__) + _file_hash(__file__)
     return _SOURCE_HASH[key]
 
 
