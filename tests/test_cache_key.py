@@ -5,6 +5,7 @@ an edit elsewhere recompiles nothing."""
 import importlib
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 from numba import njit
@@ -73,7 +74,8 @@ def _controller_kernel(name):
 def test_a_kneelab_kernel_reaches_its_helpers_and_not_the_cli():
     files = {}
     codegen._reach_value(_controller_kernel("abc"), files, set(), 0)
-    names = {p.replace("\\", "/").split("/src/kneelab/")[-1] for p in files}
+    root = Path(kneelab.__file__).resolve().parent  # the package, installed or in a checkout
+    names = {Path(p).resolve().relative_to(root).as_posix() for p in files}
     assert "controllers/backstepping.py" in names
     assert "model/_kernels.py" in names  # the plant's terms, compiled into the controller
     assert not names & {"cli.py", "compare.py", "report/__init__.py", "scenario.py", "schema.py"}
