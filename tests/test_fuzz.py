@@ -326,6 +326,9 @@ def test_valid_files_from_the_schema_run(tmp_path_factory, data, engine):
         tgt[key] = data.draw(valid_value(spec))
     if d["reference"]["type"] == "gait" and d["reference"].get("dataset") == "gaitanalysistoolkit":
         d["reference"].pop("speed", None)  # speed classes are schwartz2008's
+    if d["reference"]["type"] == "gait" and "speed_profile" not in d["reference"]:
+        for k in ("seed", "stride_variability"):  # a walk's stride seed and variability apply with speed_profile only
+            d["reference"].pop(k, None)
     tmp = tmp_path_factory.mktemp("valid")
     code, err, out = _run_quiet(tmp, tomli_w.dumps(d), engine)
     assert code in (0, 1), err  # 1: the run diverged, said so, and still wrote its files
