@@ -72,6 +72,7 @@ def test_bench_compare_runs():
     ("bench_faults.py", ["--seeds", "1", "--fault-seeds", "1", "--duration", "5"], "controller-error"),
     ("bench_realtime.py", ["--duration", "1"], "kneelab run --realtime"),
     pytest.param("bench_sensors.py", ["--rounds", "1"], "noise + differentiated", marks=pytest.mark.slow),  # 21 engines
+    pytest.param("bench_runtime.py", ["--ticks", "300", "--phase"], "the estimator's cost", marks=pytest.mark.slow),
 ])
 def test_the_other_benchmarks_run(script, args, expect):
     p = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True, text=True, timeout=900)
