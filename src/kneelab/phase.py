@@ -56,6 +56,30 @@ PARAMS = 8  #: floats before the packed gait model in PhaseEKF.pack()
 STATE_SIZE = {3: 12, 2: 6}  #: the flat state's length per number of estimated states
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _gain(U0, U1, U2, W0, W1, W2, S00, S01, S11):
+    """K = P H' S^-1 for the 2x2 innovation covariance S and P H' = [U W] (rows: phase, rate, speed)."""
+    det = S00 * S11 - S01 * S01
+    i00 = S11 / det
+    i01 = -S01 / det
+    i11 = S00 / det
+    return (U0 * i00 + W0 * i01, U0 * i01 + W0 * i11, U1 * i00 + W1 * i01, U1 * i01 + W1 * i11,
+            U2 * i00 + W2 * i01, U2 * i01 + W2 * i11)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _phase_rate(p, s, r, K00, K01, K10, K11, e0, e1):
+    """The updated phase (wrapped) and rate (projected onto [p[6], p[7]])."""
+    s = s + K00 * e0 + K01 * e1
+    s = s - math.floor(s)
+    r = r + K10 * e0 + K11 * e1
+    if r < p[6]:
+        r = p[6]
+    elif r > p[7]:
+        r = p[7]
+    return s, r
+
+
 @njit(cache=True, error_model="numpy")
 def phase_ekf_kernel(p, x, dt, y_theta, y_omega):
     """One EKF step (module docstring): ``x`` updated in place; returns (phase, rate, speed)."""
@@ -101,25 +125,10 @@ def phase_ekf_kernel(p, x, dt, y_theta, y_omega):
         S00 = a0 * U0 + a2 * U2 + Rt
         S01 = a0 * W0 + a2 * W2
         S11 = b0 * W0 + b1 * W1 + b2 * W2 + Ro
-        det = S00 * S11 - S01 * S01
-        i00 = S11 / det
-        i01 = -S01 / det
-        i11 = S00 / det
-        K00 = U0 * i00 + W0 * i01
-        K01 = U0 * i01 + W0 * i11
-        K10 = U1 * i00 + W1 * i01
-        K11 = U1 * i01 + W1 * i11
-        K20 = U2 * i00 + W2 * i01
-        K21 = U2 * i01 + W2 * i11
+        K00, K01, K10, K11, K20, K21 = _gain(U0, U1, U2, W0, W1, W2, S00, S01, S11)
         e0 = y_theta - th
         e1 = y_omega - ths * r
-        s = s + K00 * e0 + K01 * e1
-        s = s - math.floor(s)
-        r = r + K10 * e0 + K11 * e1
-        if r < p[6]:
-            r = p[6]
-        elif r > p[7]:
-            r = p[7]
+        s, r = _phase_rate(p, s, r, K00, K01, K10, K11, e0, e1)
         v = v + K20 * e0 + K21 * e1
         # the projection onto the bounds (module docstring)
         lo = p[PARAMS + 4]
@@ -166,23 +175,10 @@ def phase_ekf_kernel(p, x, dt, y_theta, y_omega):
         S00 = a0 * U0 + Rt
         S01 = a0 * W0
         S11 = b0 * W0 + b1 * W1 + Ro
-        det = S00 * S11 - S01 * S01
-        i00 = S11 / det
-        i01 = -S01 / det
-        i11 = S00 / det
-        K00 = U0 * i00 + W0 * i01
-        K01 = U0 * i01 + W0 * i11
-        K10 = U1 * i00 + W1 * i01
-        K11 = U1 * i01 + W1 * i11
+        K00, K01, K10, K11, _, _ = _gain(U0, U1, 0.0, W0, W1, 0.0, S00, S01, S11)
         e0 = y_theta - th
         e1 = y_omega - ths * r
-        s = s + K00 * e0 + K01 * e1
-        s = s - math.floor(s)
-        r = r + K10 * e0 + K11 * e1
-        if r < p[6]:
-            r = p[6]
-        elif r > p[7]:
-            r = p[7]
+        s, r = _phase_rate(p, s, r, K00, K01, K10, K11, e0, e1)
         x[0] = s
         x[1] = r
         x[2] = P00 - (K00 * U0 + K01 * W0)

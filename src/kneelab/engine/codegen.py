@@ -547,18 +547,10 @@ def compile_lock(name: str):
     except OSError:
         yield
         return
-    with fh:
-        try:
+    with fh:  # closing the file releases the lock
+        with contextlib.suppress(OSError):  # a file system without locks (some network mounts): compile unlocked
             fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
-        except OSError:
-            pass
-        try:
-            yield
-        finally:
-            try:
-                fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
-            except OSError:
-                pass
+        yield
 
 
 def compile_under_lock(dispatcher, module_name: str, sig) -> None:

@@ -63,6 +63,19 @@ HEADER = 9
 N_OUT = 10  #: gait_model_kernel returns q1, q2, d/ds (2), d2/ds2 (2), d/dv (2), d2/(ds dv) (2)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _held_speed(p, o, v):
+    """The speed ``v`` held to the data range of the model packed at ``p[o:]``, and 1.0 inside it,
+    0.0 outside (where the speed derivatives are zero: the model holds the end's gait)."""
+    lo = p[o + 4]
+    hi = p[o + 5]
+    if v < lo:
+        return lo, 0.0
+    if v > hi:
+        return hi, 0.0
+    return v, 1.0
+
+
 @njit(cache=True, error_model="numpy")
 def gait_model_kernel(p, o, s, v):
     """The model packed at ``p[o:]`` at phase ``s`` [cycles] and speed ``v`` [m/s]:
@@ -70,16 +83,8 @@ def gait_model_kernel(p, o, s, v):
     rad/(m/s), rad/(cycle m/s). ``v`` is clamped to the data range (speed derivatives zero outside)."""
     H = int(p[o])
     D = int(p[o + 1])
-    lo = p[o + 4]
-    hi = p[o + 5]
     a = p[o + 2]
-    inside = 1.0
-    if v < lo:
-        v = lo
-        inside = 0.0
-    elif v > hi:
-        v = hi
-        inside = 0.0
+    v, inside = _held_speed(p, o, v)
     u = a * v + p[o + 3]
     nf = 2 * H + 1
     nd = D + 1
@@ -147,15 +152,7 @@ def gait_model_kernel(p, o, s, v):
 def gait_period_kernel(p, o, v):
     """The stride period [s] of the model packed at ``p[o:]`` at speed ``v`` [m/s] (clamped to the data
     range) and its derivative dT/dv [s/(m/s)] (zero outside the range)."""
-    lo = p[o + 4]
-    hi = p[o + 5]
-    inside = 1.0
-    if v < lo:
-        v = lo
-        inside = 0.0
-    elif v > hi:
-        v = hi
-        inside = 0.0
+    v, inside = _held_speed(p, o, v)
     if p[o + 7] == 0.0:
         return math.exp(p[o + 6]), 0.0
     T = math.exp(p[o + 6] + p[o + 7] * math.log(v))

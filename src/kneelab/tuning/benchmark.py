@@ -27,7 +27,6 @@ from __future__ import annotations
 import copy
 import csv
 import dataclasses
-import io
 import math
 import time
 from pathlib import Path
@@ -36,6 +35,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..text import brief, kind_of, printable_key
+from .store import csv_text
 
 DEFAULT_BOX = 10.0  #: a default bound is [v / 10, 10 v] around the controller's given value v
 #: units of elements no default bound searches: angles, times, rates of thresholds and boundary
@@ -126,9 +126,7 @@ def _other_draws(exp):
 def load_benchmark(path) -> Benchmark:
     """Read a benchmark suite (see the module docstring); bad input raises one ConfigError."""
     from ..compare import suite_from_dict
-    from ..config import load_experiment
-    from ..experiment import refuse_wrappers
-    from .problem import TUNING_KEYS, problem_from_dict
+    from .problem import TUNING_KEYS, holdout_files, problem_from_dict
 
     path = Path(path)
     where = str(path)
@@ -176,21 +174,13 @@ def load_benchmark(path) -> Benchmark:
     if isinstance(hd, bool) or not isinstance(hd, int) or not 1 <= hd <= 100_000:
         raise ConfigError(f"{where}: tuning.holdout_draws = {brief(hd)} must be a whole number from 1 to 100000 "
                           "(the held-out runs per scenario)")
-    hold = t.get("holdout", [])
-    if not isinstance(hold, list) or not all(isinstance(f, str) for f in hold):
-        raise ConfigError(f"{where}: tuning.holdout must be a list of scenario file names, e.g. [\"walk-very-fast.toml\"]")
     held = []
     for lb, sc in scenarios:
         if unc is not None:
             sc = sc.replace(uncertainty=unc)
         if sc.sensors.random or sc.uncertainty is not None:
             held.append((f"{lb}-other-draws", _other_draws(sc)))
-    for f in hold:
-        p = Path(f) if Path(f).is_absolute() else path.parent / f
-        if not p.is_file():
-            raise ConfigError(f"{where}: tuning.holdout names {f[:200]!r}, which does not exist (looked for {str(p)[:200]!r})")
-        exp = load_experiment(p)
-        refuse_wrappers(exp, f"kneelab benchmark's held-out scenario {f!r}", allowed=("uncertainty",))
+    for f, exp in holdout_files(t, path, where, "kneelab benchmark", "walk-very-fast.toml"):
         if unc is not None:
             exp = exp.replace(uncertainty=unc)
         exp = _other_draws(exp)
@@ -204,15 +194,6 @@ def load_benchmark(path) -> Benchmark:
         raise ConfigError(f"{where}: no held-out runs: the training scenarios are deterministic (no sensor noise, no "
                           "[uncertainty]) and tuning.holdout names no file; give held-out scenarios")
     return Benchmark(path, name, controllers, problems, bounds_from, held, hd, None, [lb for lb, _ in scenarios])
-
-
-def _csv(rows, header) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
-    for r in rows:
-        w.writerow([repr(v) if isinstance(v, float) else v for v in r])
-    return buf.getvalue()
 
 
 def benchmark(path, out_dir, optimizer=None, budget: int = 300, seeds: int = 3, backend: str = "local", scheduler=None,
@@ -268,7 +249,7 @@ def gains_csv(bench: Benchmark, summaries: dict) -> str:
             n = b["name"]
             rows.append([label, problem.controller.type_name, n, float(s["start"]["gains"][n]), float(s["best"]["gains"][n]),
                          float(b["low"]), float(b["high"]), b["scale"], bench.bounds_from[label], int(n in on)])
-    return _csv(rows, ["controller", "type", "gain", "given", "tuned", "low", "high", "scale", "bounds", "on_bound"])
+    return csv_text(rows, ["controller", "type", "gain", "given", "tuned", "low", "high", "scale", "bounds", "on_bound"])
 
 
 def pareto_csv(bench: Benchmark, dirs: dict) -> str:
@@ -282,7 +263,7 @@ def pareto_csv(bench: Benchmark, dirs: dict) -> str:
             gains = "; ".join(f"{n}={row[n]}" for n in problem.space.names)
             rows.append([label, row["optimizer"], int(row["seed"]), int(row["index"]), int(row["generation"]),
                          *(row[o] for o in objectives), row["cost"], int(row["chosen"]), gains])
-    return _csv(rows, ["controller", "optimizer", "seed", "index", "generation", *objectives, "cost", "chosen", "gains"])
+    return csv_text(rows, ["controller", "optimizer", "seed", "index", "generation", *objectives, "cost", "chosen", "gains"])
 
 
 def appendix_md(bench: Benchmark, summaries: dict, opt: str, budget: int, seeds: int) -> str:

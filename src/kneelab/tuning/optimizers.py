@@ -355,8 +355,8 @@ class Optimizer(abc.ABC):
         self._pending = X
         return X.copy()
 
-    def tell(self, X, f):
-        """Report the costs ``f`` (shape ``(k,)``) of the points ``X`` returned by the last ``ask()``."""
+    def _asked(self, X):
+        """The points of the pending ``ask()``, which ``X`` must be (unchanged): tell() reports on them."""
         if self._pending is None:
             raise RuntimeError("tell() without a pending ask()")
         P = self._pending
@@ -364,6 +364,11 @@ class Optimizer(abc.ABC):
         if X.shape != P.shape or not np.array_equal(X, P):
             raise ConfigError(f"tell() needs the array the last ask() returned (shape {P.shape}), got one of shape {X.shape} "
                               "or with changed values")
+        return P
+
+    def tell(self, X, f):
+        """Report the costs ``f`` (shape ``(k,)``) of the points ``X`` returned by the last ``ask()``."""
+        P = self._asked(X)
         f = _clean_costs(f, P.shape[0])
         self._tell(P, f)
         i = int(np.argmin(f))
@@ -1032,13 +1037,7 @@ class NSGA2(Optimizer):
 
     def tell(self, X, F):
         """Report the objectives ``F`` (shape ``(k, n_obj)``) of the points ``X`` of the last ``ask()``."""
-        if self._pending is None:
-            raise RuntimeError("tell() without a pending ask()")
-        P = self._pending
-        X = np.asarray(X, dtype=float)
-        if X.shape != P.shape or not np.array_equal(X, P):
-            raise ConfigError(f"tell() needs the array the last ask() returned (shape {P.shape}), got one of shape {X.shape} "
-                              "or with changed values")
+        P = self._asked(X)
         F = np.asarray(F, dtype=float)
         k = P.shape[0]
         if F.shape != (k, self.n_obj):

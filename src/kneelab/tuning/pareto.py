@@ -28,6 +28,7 @@ import math
 import numpy as np
 
 from ..errors import ConfigError
+from .store import csv_text
 
 
 def nondominated(F: np.ndarray) -> np.ndarray:
@@ -105,19 +106,6 @@ def pareto_of(problem, evals) -> dict:
     return out
 
 
-def _csv(rows, header) -> str:
-    """CSV text, floats as their shortest repr (bit-exact), as tune's evaluations.csv writes them."""
-    import csv
-    import io
-
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
-    for r in rows:
-        w.writerow([repr(v) if isinstance(v, float) else v for v in r])
-    return buf.getvalue()
-
-
 def pareto_csv(problem, p: dict, scen=None) -> str:
     """The front as CSV; ``scen`` ({scenario: (j, m)}, :func:`per_scenario`) adds ``<scenario>:<objective>`` columns."""
     ch = p["chosen"]
@@ -129,7 +117,7 @@ def pareto_csv(problem, p: dict, scen=None) -> str:
         chosen = int(ch is not None and (o, s, ix) == (ch["optimizer"], ch["seed"], ch["index"]))
         rows.append([o, s, ix, g, *map(float, x), *map(float, f), float(c), chosen,
                      *(float(v) for F in scen.values() for v in F[j])])
-    return _csv(rows, header)
+    return csv_text(rows, header)
 
 
 def pareto_figure(p: dict, all_F: np.ndarray, title: str) -> bytes:

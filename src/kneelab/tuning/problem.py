@@ -284,7 +284,7 @@ def problem_from_dict(d: dict, path) -> Problem:
     """:func:`load_problem` on the parsed table ``d`` of the file ``path`` (its files are found
     relative to it); ``d`` is not changed. ``kneelab benchmark`` builds one per controller."""
     from ..compare import suite_from_dict
-    from ..config import experiment_from_dict, load_experiment
+    from ..config import experiment_from_dict
     from ..experiment import refuse_wrappers
 
     path = Path(path)
@@ -357,22 +357,36 @@ def problem_from_dict(d: dict, path) -> Problem:
     if isinstance(dc, bool) or not isinstance(dc, (int, float)) or not (_finite(dc) and dc > 0):
         raise ConfigError(f"{where}: tuning.diverged_cost = {brief(dc)} must be a finite number > 0")
     objectives, cap = _objectives(t, where)
-    hold = t.get("holdout", [])
-    if not isinstance(hold, list) or not all(isinstance(f, str) for f in hold):
-        raise ConfigError(f"{where}: tuning.holdout must be a list of scenario file names, e.g. [\"walk-fast.toml\"]")
     holdout = []
-    for f in hold:
-        p = Path(f) if Path(f).is_absolute() else path.parent / f
-        if not p.is_file():
-            raise ConfigError(f"{where}: tuning.holdout names {f[:200]!r}, which does not exist (looked for {str(p)[:200]!r})")
-        sc = load_experiment(p)
-        refuse_wrappers(sc, f"kneelab tune's held-out scenario {f!r}", allowed=("uncertainty",))
+    for f, sc in holdout_files(t, path, where, "kneelab tune", "walk-fast.toml"):
         try:
             sc = sc.replace(controller=ctrl)
         except ConfigError as exc:
             raise ConfigError(f"{where}: held-out scenario {f!r} cannot run the tuned controller: {exc}") from None
         holdout.append((Path(f).stem, sc))
     return Problem(str(path), training, holdout, space, weights, popsize, draws, hdraws, float(dc), objectives, cap)
+
+
+def holdout_files(t: dict, path, where: str, command: str, example: str) -> list:
+    """``[(name, Experiment)]``: the files ``tuning.holdout`` names (relative to ``path``'s folder),
+    each checked (a list of names, files that exist) and read, with no wrapper table but
+    ``[uncertainty]``; ``command`` names the reader in the refusal, ``example`` is a file name for
+    the fix."""
+    from ..config import load_experiment
+    from ..experiment import refuse_wrappers
+
+    hold = t.get("holdout", [])
+    if not isinstance(hold, list) or not all(isinstance(f, str) for f in hold):
+        raise ConfigError(f'{where}: tuning.holdout must be a list of scenario file names, e.g. ["{example}"]')
+    out = []
+    for f in hold:
+        p = Path(f) if Path(f).is_absolute() else Path(path).parent / f
+        if not p.is_file():
+            raise ConfigError(f"{where}: tuning.holdout names {f[:200]!r}, which does not exist (looked for {str(p)[:200]!r})")
+        exp = load_experiment(p)
+        refuse_wrappers(exp, f"{command}'s held-out scenario {f!r}", allowed=("uncertainty",))
+        out.append((f, exp))
+    return out
 
 
 def _objectives(t: dict, where: str):

@@ -277,3 +277,18 @@ class Store:
 
     def count(self) -> int:
         return self.db.execute("SELECT COUNT(*) FROM evals").fetchone()[0]
+
+
+def csv_text(rows, header) -> str:
+    """The CSV text tune, its Pareto front and the benchmark write: ``header``, then the rows, each
+    float as its shortest repr (the same bits read back), a non-finite float as an empty cell."""
+    import csv
+    import io
+    import math
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for r in rows:
+        w.writerow(["" if isinstance(v, float) and not math.isfinite(v) else (repr(v) if isinstance(v, float) else v) for v in r])
+    return buf.getvalue()

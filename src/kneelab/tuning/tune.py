@@ -8,8 +8,6 @@ evaluated in *one* batch call (all cores, or the dask cluster), then told back.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 from pathlib import Path
@@ -19,7 +17,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..text import brief as _shown
 from .problem import COST_PARTS, Problem, fingerprint_diff, load_problem
-from .store import STORE_NAME, LogLock, Store, bad_state, read_evals, read_fingerprint, read_log
+from .store import STORE_NAME, LogLock, Store, bad_state, csv_text, read_evals, read_fingerprint, read_log
 
 ALL = "all"
 MAX_SEEDS = 1000
@@ -337,15 +335,6 @@ def _curves(evals, names, seeds, budget):
     return {n: np.fmin.accumulate(np.where(np.isnan(c), np.inf, c), axis=1) for n, c in out.items()}
 
 
-def _csv(rows, header) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
-    for r in rows:
-        w.writerow(["" if isinstance(v, float) and not math.isfinite(v) else (repr(v) if isinstance(v, float) else v) for v in r])
-    return buf.getvalue()
-
-
 def finish(problem: Problem, names, budget, seeds, evals, backend):
     """The summary and the output files from the complete log."""
     from ..config import scenario_to_toml
@@ -353,14 +342,14 @@ def finish(problem: Problem, names, budget, seeds, evals, backend):
     space = problem.space
     header = ["optimizer", "seed", "index", "generation", *space.names, "cost", *COST_PARTS, "diverged"]
     rows = [[o, s, i, g, *map(float, x), float(c), *map(float, parts), int(dv)] for o, s, i, g, x, c, *parts, dv in evals]
-    files = {"evaluations.csv": _csv(rows, header)}
+    files = {"evaluations.csv": csv_text(rows, header)}
     curves = _curves(evals, names, seeds, budget)
     conv = []
     for n, c in curves.items():
         for i in range(budget):
             col = c[:, i]
             conv.append([n, i + 1, float(np.median(col)), float(np.min(col)), float(np.max(col))])
-    files["convergence.csv"] = _csv(conv, ["optimizer", "evaluations", "best_cost_median", "best_cost_min", "best_cost_max"])
+    files["convergence.csv"] = csv_text(conv, ["optimizer", "evaluations", "best_cost_median", "best_cost_min", "best_cost_max"])
 
     finals = {n: c[:, -1] for n, c in curves.items()}
     per_run_best = {}
