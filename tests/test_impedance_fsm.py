@@ -241,3 +241,96 @@ def test_the_logged_phase_is_one_control_sample_behind_the_phase_of_tau(walk):
     for i in rows:
         assert walk.tau[i, 1] == pytest.approx(law(ph[i + 1], i), rel=1e-12, abs=1e-12)
         assert abs(walk.tau[i, 1] - law(ph[i], i)) > 1e-3
+
+
+# -- transitions on the estimated phase (transitions = "phase", docs/phase.md) --------------------
+
+def _entry_phases(r, T, skip=1):
+    """{phase: [fraction of the cycle at which it was entered]} after ``skip`` strides (the logged
+    phase is one control sample behind: the row after a change is the first row of the new phase)."""
+    t, to, _ = _transitions(r)
+    keep = t > skip * T
+    return {k: np.mod(t[keep][to[keep] == k], T) / T for k in range(4)}
+
+
+def test_the_default_boundaries_are_where_the_events_fire_at_free_speed(walk):
+    """PHASE_BOUNDARIES (after heel strike) are the phases at which the event transitions fire at
+    Schwartz's free speed with the defaults: measured again here, to the 0.01 they are rounded to."""
+    from kneelab.controllers.impedance_fsm import PHASE_BOUNDARIES
+
+    got = _entry_phases(walk, GAIT.period)
+    assert PHASE_BOUNDARIES[0] == 0.0
+    for k in (1, 2, 3):
+        assert len(got[k]) >= STRIDES - 1
+        np.testing.assert_allclose(got[k], PHASE_BOUNDARIES[k], atol=0.006)
+
+
+@pytest.mark.parametrize("speed", ["very-slow", "very-fast"])
+def test_phase_transitions_fire_at_the_boundaries_at_any_speed_where_events_drift(speed):
+    """Fed the EKF's phase (reference = "phase"), each phase begins at its boundary (within 1 % of the
+    cycle) at the slowest and fastest speeds; the event stand-ins fire elsewhere there (the module doc's
+    64 % / 52 % early swing, and heel strike at 6 % at very-fast)."""
+    from kneelab.controllers.impedance_fsm import PHASE_BOUNDARIES
+    from kneelab.controllers.phase_reference import wrap
+
+    g = Gait(dataset="schwartz2008", speed=speed)
+    T = g.period
+    sc = Scenario(model=KNEE_LEG, controller=wrap(ImpedanceFSM(transitions="phase"), "phase"), reference=g,
+                  duration=round(4 * T + 0.05, 3))
+    r = kneelab.simulate(sc)
+    assert r.success
+    got = _entry_phases(r, T)
+    ev = _entry_phases(kneelab.simulate(sc.replace(controller=ImpedanceFSM())), T)
+    for k in range(4):
+        want = PHASE_BOUNDARIES[k]
+        d = np.abs((got[k] - want + 0.5) % 1.0 - 0.5)  # cyclic distance
+        assert len(got[k]) >= 2 and np.all(d < 0.01), (k, got[k])
+    early_swing_events = float(np.median(ev[2]))
+    assert abs(early_swing_events - PHASE_BOUNDARIES[2]) > 0.02  # the events drift with speed; the phase does not
+    # the one-sample order: the row after a change logs the new phase, and the phase column of the wrapper
+    # (phase_hat, the estimate for the next sample) has passed the boundary by then
+    ph, hat = r.state("phase").astype(int), r.state("phase_hat")
+    i = np.flatnonzero(ph[1:] != ph[:-1]) + 1
+    i = i[r.t[i] > T]
+    nb = np.array(PHASE_BOUNDARIES)[ph[i]]
+    assert np.all(np.abs((hat[i - 1] - nb + 0.5) % 1.0 - 0.5) < 0.01)
+
+
+def test_phase_transitions_on_the_interpreted_engine_agree_bit_for_bit():
+    from kneelab.controllers.phase_reference import wrap
+
+    sc = Scenario(model=KNEE_LEG, controller=wrap(ImpedanceFSM(transitions="phase"), "phase"), reference=GAIT, duration=1.2)
+    a, b = kneelab.simulate(sc), kneelab.simulate(sc, engine="python")
+    assert a.x.tobytes() == b.x.tobytes() and a.controller_state.tobytes() == b.controller_state.tobytes()
+    assert set(np.unique(a.state("phase"))) == {0.0, 1.0, 2.0, 3.0}
+
+
+def test_phase_transitions_need_a_phase_estimate_and_ordered_boundaries():
+    from kneelab.controllers.phase_reference import controller_from_table, controller_table, wrap
+
+    with pytest.raises(kneelab.ConfigError, match=r"transitions = 'phase'.*reference = 'phase'"):
+        Scenario(model=KNEE_LEG, controller=ImpedanceFSM(transitions="phase"), reference=GAIT, duration=0.2)
+    with pytest.raises(kneelab.ConfigError, match=r"transitions = 'phase'"):
+        Scenario(model=KNEE_LEG, controller=wrap(ImpedanceFSM(transitions="phase"), "intent"), reference=GAIT, duration=0.2)
+    with pytest.raises(kneelab.ConfigError, match="transitions"):
+        ImpedanceFSM(transitions="phases")
+    with pytest.raises(kneelab.ConfigError, match=r"phase_boundaries = \[0.0, 0.5, 0.3, 0.7\] must follow each other"):
+        ImpedanceFSM(phase_boundaries=[0.0, 0.5, 0.3, 0.7])
+    with pytest.raises(kneelab.ConfigError, match="below 1"):
+        ImpedanceFSM(phase_boundaries=[0.0, 0.3, 0.6, 1.0])
+    ImpedanceFSM(phase_boundaries=[0.95, 0.3, 0.55, 0.71])  # around the cycle: early stance before heel strike
+    # the file's keys round-trip, with the wrapper's reference
+    c = controller_from_table({"type": "impedance-fsm", "transitions": "phase", "phase_boundaries": [0.02, 0.3, 0.55, 0.7],
+                               "reference": "phase"})
+    assert c.inner() == ImpedanceFSM(transitions="phase", phase_boundaries=[0.02, 0.3, 0.55, 0.7])
+    t = controller_table(c)
+    assert t["transitions"] == "phase" and t["reference"] == "phase"
+    assert controller_from_table(t) == c
+
+
+def test_phase_of_maps_each_interval_to_its_phase():
+    from kneelab.controllers.impedance_fsm import phase_of
+
+    p = ImpedanceFSM(phase_boundaries=[0.95, 0.3, 0.55, 0.71]).bind(KNEE_LEG).pack()
+    for ph, k in [(0.96, 0), (0.0, 0), (0.29, 0), (0.30, 1), (0.54, 1), (0.55, 2), (0.70, 2), (0.71, 3), (0.94, 3)]:
+        assert phase_of.py_func(p, ph) == k, (ph, k)

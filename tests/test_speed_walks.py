@@ -361,3 +361,75 @@ def test_a_phase_referenced_run_replays_through_the_runtime_bit_for_bit():
         states.append(ctl.controller_state)
     assert np.array_equal(np.array(out)[:, 1], r.tau[ks][:, 1])
     assert np.array_equal(np.array(states)[:-1], r.controller_state[ks[1:]])
+
+
+# -- the phase reference behind the supervisor, with faults, and in tune ---------------------------
+
+@pytest.mark.parametrize("fault", ["stuck", "spike"])
+def test_a_phase_referenced_controller_behind_the_supervisor_detects_faults_without_false_alarms(fault):
+    """The fault examples with the knee fed the gait model at the EKF's phase: the fault is detected
+    (within the bound tests/test_sil.py holds the time-based runs to), no false alarm before it, the
+    safe mode takes over and the torque stays within the limit."""
+    from kneelab.runtime.sil import simulate_sil
+
+    exp = kneelab.load_experiment(ROOT / "examples" / "faults" / f"{fault}.toml")
+    ctrl = wrap_phase(exp.scenario.controller)
+    exp = exp.replace(controller=ctrl)
+    assert isinstance(exp.scenario.controller, Referenced) and exp.scenario.controller.reference == "phase"
+    run = simulate_sil(exp)
+    fm = run.fault_metrics
+    assert fm["faults_injected"] == 1 and fm["faults_detected"] == 1 and fm["false_alarms"] == 0, run.events
+    f = exp.faults[0]
+    bound = {"stuck": 30, "spike": 0}[fault] * exp.scenario.control_period + 1e-12
+    assert fm["detection_latency_s"][0] <= bound
+    assert run.events[0].kind == fault and run.events[0].t >= f.time - 1e-12
+    assert any(e.action == "safe-mode" for e in run.events)
+    s = run.result
+    assert np.all(np.isfinite(s.tau[:, 1])) and np.all(np.abs(s.tau[:, 1]) <= exp.scenario.torque_limit)
+    # before the fault the estimate has locked on: it tracks the true phase of the fixed cycle
+    T = exp.scenario.reference.period
+    hat = s.controller_state[:, list(exp.scenario.controller.state_names).index("phase_hat")]
+    before = (s.t > T) & (s.t < f.time - 0.01)
+    d = hat[before] - np.mod(s.t[before] + exp.scenario.control_period, T) / T
+    assert np.max(np.abs(d - np.round(d))) < 0.03
+
+
+def wrap_phase(ctrl):
+    from kneelab.controllers.phase_reference import wrap
+
+    return wrap(ctrl, "phase")
+
+
+def test_tune_keeps_the_phase_reference_and_its_best_replays(tmp_path):
+    """A tuning file whose controller is phase-referenced: the batch evaluates the wrapper (a logged
+    cost that one simulate of best.toml reproduces), and best.toml keeps reference = "phase" and the
+    estimator's table."""
+    from kneelab.tuning.tune import tune
+
+    walk = (ROOT / "examples" / "scenarios" / "walk-speed-changes.toml").read_text()
+    walk = walk.replace("[[0, \"slow\"], [2, \"slow\"], [7, \"fast\"], [9, \"fast\"], [14, \"slow\"]]", "[[0, \"slow\"], [2, \"fast\"]]")
+    (tmp_path / "walk.toml").write_text(walk.replace("duration = 14.0", "duration = 2.5"))
+    suite = tmp_path / "suite.toml"
+    suite.write_text('[suite]\nscenarios = ["walk.toml"]\nseeds = 1\n'
+                     '[[controller]]\ntype = "backstepping"\ngains = [11, 12, 15, 20]\nreference = "phase"\n'
+                     '[controller.estimator]\nphase_noise = 0.05\n'
+                     '[tuning]\nbounds = { c3 = [5.0, 40.0], c4 = [5.0, 40.0] }\npopsize = 4\n'
+                     '[tuning.cost]\ntracking = 1.0\n')
+    out = tune(suite, tmp_path / "o", optimizers="random", budget=4, seeds=1)
+    best = kneelab.load_experiment(tmp_path / "o" / "best.toml")
+    c = best.scenario.controller
+    assert isinstance(c, Referenced) and c.reference == "phase" and c.estimator.phase_noise == 0.05
+    assert [float(g) for g in c.gains[2:]] == [out["best"]["gains"]["c3"], out["best"]["gains"]["c4"]]
+    from kneelab.seeds import child_seeds
+
+    sc = best.scenario
+    r = kneelab.simulate(sc.replace(seed=int(child_seeds(sc.seed, 1, 0)[0])))  # tune's one sensor draw (docs/tuning.md)
+    assert r.success
+    assert out["training"]["tracking"][0] == pytest.approx(_tracking(r), rel=1e-9)
+    assert out["training"]["tracking"][0] != pytest.approx(_tracking(kneelab.simulate(sc)), rel=1e-4)  # the draw matters
+
+
+def _tracking(r):
+    """The tuning cost's tracking part of one run (docs/tuning.md): the RMS of both joints' errors, summed."""
+    e = r.q - r.q_ref
+    return float(np.sum(np.sqrt(np.mean(e ** 2, axis=0))))

@@ -113,6 +113,21 @@ very-fast speed the knee is still above 30 deg at heel strike and the "loaded" s
 early stance at 6 % of the cycle. And kneelab has no ground reaction yet (unless a stance-load disturbance is added), so the
 stance impedance holds a hanging shank.
 
+Transitions on the estimated phase (``transitions = "phase"``)
+---------------------------------------------------------------
+The event stand-ins above fire late or early as the walking speed changes (the percentages
+above). With ``transitions = "phase"`` and ``[controller] reference = "phase"`` (docs/phase.md)
+the FSM switches on the gait phase that the phase EKF estimates from the measured thigh: phase
+``k`` begins when the estimate enters ``[phase_boundaries[k], phase_boundaries[k+1])`` (cyclic),
+by default heel strike (0) and the phases at which the event transitions fire at Schwartz's free
+speed with the defaults (0.30, 0.55, 0.71; :data:`PHASE_BOUNDARIES`). As with events, a
+transition needs ``min_time_in_phase`` in the current phase, goes one phase forward at a time
+(an estimate that jumps two phases ahead takes two samples) and the impedance law is unchanged.
+With ``reference = "time"`` on a walk whose speed changes, the phase is the fixed-period clock's.
+The wrapper (:mod:`kneelab.controllers.phase_reference`) puts the sample's phase estimate in the
+state entry after this controller's own two; a Scenario refuses ``transitions = "phase"`` without
+it.
+
 ``actuated = "both"``: the controller drives only the knee and returns ``tau1 = 0`` (the hip is
 the wearer's; ``warnings()`` says so). The tests and the intended use are knee-only.
 
@@ -133,12 +148,19 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..schema import Real, Vector, param, register
+from ..errors import ConfigError
+from ..schema import Choice, Real, Vector, param, register
 from .base import Controller
 
 DEG = math.pi / 180.0
 PHASES = ("early stance", "late stance", "early swing", "late swing")
 _PHASE_NAMES = ", ".join(PHASES)
+
+TRANSITIONS = ("events", "phase")  #: the values of ``transitions``
+#: The phase (fraction of the gait cycle) at which each phase begins with ``transitions = "phase"``:
+#: heel strike, then where the event transitions fire at Schwartz's free speed (knee-only, ideal
+#: sensors, the defaults), rounded to 0.01 (tests/test_impedance_fsm.py measures them again).
+PHASE_BOUNDARIES = (0.0, 0.30, 0.55, 0.71)
 
 #: The published knee impedance (module docstring), SI: N m/rad, N m s/rad, rad.
 OSL_STIFFNESS = (99.372, 99.372, 39.749, 15.899)
@@ -174,6 +196,12 @@ class ImpedanceFSM(Controller):
                                      "late swing -> early stance once the knee extends below this (OSL: 30 deg), or the leg is loaded")
     min_time_in_phase: float = param(0.05, Real(unit="s", nonnegative=True, high=10.0),
                                      "no transition before this long in the current phase (OSL compiled example: 0.2 s at an adult's stride)")
+    transitions: str = param("events", Choice(options=TRANSITIONS),
+                             '"events" (the measured gait events above) or "phase" (the estimated gait phase crosses phase_boundaries; '
+                             'needs [controller] reference = "phase")')
+    phase_boundaries: np.ndarray = param(
+        PHASE_BOUNDARIES, Vector(n=4, broadcast=False, nonnegative=True, high=1.0, unit="cycle", names=_PHASE_NAMES),
+        'with transitions = "phase": the gait phase (fraction of the cycle from heel strike) at which each phase begins')
 
     state_names = ("phase", "phase_start")
 
@@ -185,11 +213,21 @@ class ImpedanceFSM(Controller):
             out.append("controller impedance-fsm switches on gait events, but the reference is not a gait cycle: its phases may never advance")
         return out
 
+    def validate(self):
+        b = np.asarray(self.phase_boundaries, dtype=float)
+        if np.any(b >= 1.0):
+            raise ConfigError(f"controller.phase_boundaries = {b.tolist()} must each be below 1 (a fraction of the gait cycle, 0 = heel strike)")
+        rel = (b - b[0]) % 1.0
+        if not np.all(np.diff(rel) > 0):
+            raise ConfigError(f"controller.phase_boundaries = {b.tolist()} must follow each other around the cycle "
+                              f"({_PHASE_NAMES}), e.g. [0.0, 0.30, 0.55, 0.71]")
+
 
 _L = ImpedanceFSM.layout()
 _K, _B, _EQ = _L["stiffness"].start, _L["damping"].start, _L["equilibrium"].start
 _LOAD, _UNLOAD, _SHANK = _L["loaded_thigh_rate"].start, _L["unloaded_thigh_rate"].start, _L["midstance_shank_angle"].start
 _SWA, _SWR, _STA, _TMIN = (_L[k].start for k in ("swing_knee_angle", "swing_knee_rate", "stance_knee_angle", "min_time_in_phase"))
+_MODE, _BND = _L["transitions"].start, _L["phase_boundaries"].start
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -208,13 +246,31 @@ def next_phase(p, k, knee, knee_rate, shank, thigh_rate):
     return (k + 1) % 4 if go else k
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def phase_of(p, ph):
+    """The phase (0-3) whose interval of ``phase_boundaries`` holds the gait phase ``ph`` in [0, 1)."""
+    b0 = p[_BND]
+    x = (ph - b0) - math.floor(ph - b0)
+    k = 0
+    for j in range(1, 4):
+        bj = (p[_BND + j] - b0) - math.floor(p[_BND + j] - b0)
+        if x >= bj:
+            k = j
+    return k
+
+
 @njit(cache=True, error_model="numpy")
 def impedance_fsm_kernel(p, s, t, y, r, Tc, lim):
     k = min(max(int(s[0]), 0), 3)
     knee = y[0] - y[1]
     knee_rate = y[2] - y[3]
     if t - s[1] >= p[_TMIN]:
-        n = next_phase(p, k, knee, knee_rate, y[1], y[2])
+        if p[_MODE] == 0.0:
+            n = next_phase(p, k, knee, knee_rate, y[1], y[2])
+        elif s.size > 2:  # the estimated phase, which the phase-reference wrapper puts after this state (module doc)
+            n = k if phase_of(p, s[2]) == k else (k + 1) % 4
+        else:  # not wrapped (only a direct step() can do this; a Scenario refuses it): no phase, no transition
+            n = k
         if n != k:
             k = n
             s[1] = t

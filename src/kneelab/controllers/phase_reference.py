@@ -130,11 +130,13 @@ def _make_kernel(inner, O):
             rr = (y[0], y[0] - k, y[2], y[2] - kd, a1, a1 - kdd)
         else:
             rr = (m[0], m[1], m[2] * rate, m[3] * rate, a1, m[5] * r2)
+        s[ni] = ph  # this sample's phase, for an inner controller that switches on it (the impedance FSM)
+        out = inner(p, s, t, y, rr, Tc, lim)
         nxt = ph + rate * Tc
         s[ni] = nxt - math.floor(nxt)
         s[ni + 1] = rate
         s[ni + 2] = v
-        return inner(p, s, t, y, rr, Tc, lim)
+        return out
 
     return referenced_kernel
 
@@ -260,7 +262,16 @@ def wrap(inner: Controller, reference: str = "phase", time_speed=None, estimator
 def bind_reference(ctrl: Controller, ref) -> Controller:
     """The controller a scenario with reference ``ref`` runs: a plain controller on a ``speed_profile``
     walk is fed the fixed-period clock at the profile's mean speed (``reference = "time"``); a wrapper
-    is bound to ``ref``'s gait model; any other controller is returned as it is."""
+    is bound to ``ref``'s gait model; any other controller is returned as it is. A controller that
+    switches on the phase (the impedance FSM's ``transitions = "phase"``) must end up fed one."""
+    bound = _bind(ctrl, ref)
+    if getattr(bound, "transitions", None) == "phase" and (not isinstance(bound, Referenced) or bound.reference == "intent"):
+        raise ConfigError(f"controller {ctrl.type_name!r} with transitions = 'phase' switches on an estimated gait phase; "
+                          "set [controller] reference = 'phase' (or use transitions = 'events')")
+    return bound
+
+
+def _bind(ctrl: Controller, ref) -> Controller:
     from ..references.gait import CsvCycle, Gait
     from ..references.gait_model import GaitModel, fit_gait_model
 
