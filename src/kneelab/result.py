@@ -108,8 +108,57 @@ class Result:
         raise AttributeError(f"Result is frozen: cannot delete {name!r}")
 
     def __repr__(self):
-        shown = ", ".join(f"{k}={getattr(self, k)!r}" for k in _FIELDS if k not in ("stats", "scenario"))
-        return f"Result({shown})"
+        """One line: the scenario and controller, the samples and the time they span, the outcome and
+        the headline metrics (the arrays are attributes: ``result.q``, ...)."""
+        sc = self.scenario
+        who = f"{sc.name!r}, controller={sc.controller.type_name!r}" if sc is not None else "from a file"
+        n = len(self.t)
+        span = f"{float(self.t[-1] - self.t[0]):.6g} s" if n else "0 s"
+        outcome = "ok" if self.success else (
+            f"diverged at t = {self.failure_time:.6g} s" if self.failure_time is not None else "failed")
+        shown = [who, f"{n} samples over {span}", outcome]
+        if self.stats:
+            shown.append("rms_error=[" + ", ".join(_num(v) for v in self.rms_error) + "] rad")
+            shown.append("rms_torque=[" + ", ".join(_num(v) for v in self.rms_torque) + "] N m")
+        return f"Result({', '.join(shown)})"
+
+    def to_pandas(self):
+        """A ``pandas.DataFrame`` with result.csv's columns (:meth:`columns`, ``t`` [s] the first of them,
+        not the index: the index is the sample number 0 ... N-1) and its numbers (:meth:`table`), bit for
+        bit. Needs pandas: ``pip install 'kneelab[pandas]'``."""
+        pd = _pandas("Result.to_pandas()")
+        return pd.DataFrame(self.table(), columns=list(self.columns()))
+
+    def plot(self, figsize=(10.0, 6.0)):
+        """A matplotlib ``Figure`` of the run: per link (columns) the angle and its reference [deg] (top
+        row) and the applied torque [N m] (bottom row). Drawn without pyplot (nothing is shown, nothing
+        is left in pyplot's figure list; it works headless); save it with ``fig.savefig("plot.png")``,
+        or let a notebook show it."""
+        from matplotlib.figure import Figure
+
+        deg = 180.0 / math.pi
+        fig = Figure(figsize=figsize, layout="constrained")
+        axes = fig.subplots(2, 2, sharex=True, squeeze=False)
+        knee = self.scenario is not None and self.scenario.model.actuated == "knee"
+        for j in range(2):
+            a = axes[0, j]
+            a.plot(self.t, self.q[:, j] * deg, label=rf"$\theta_{j + 1}$")
+            a.plot(self.t, self.q_ref[:, j] * deg, "--", label=rf"$\theta_{{{j + 1},d}}$")
+            a.set_ylabel(rf"$\theta_{j + 1}$ [deg]")
+            a.set_title(f"link {j + 1}")
+            a.legend(fontsize=8, loc="upper right")
+            b = axes[1, j]
+            b.plot(self.t, self.tau[:, j], color="C2", label=rf"$\tau_{j + 1}$")
+            b.set_ylabel(rf"$\tau_{j + 1}$ [N$\,$m]")
+            b.set_xlabel(r"$t$ [s]")
+            if knee and j == 0:
+                b.set_title("hip torque the wearer supplies (computed, not applied)", fontsize=9)
+        sc = self.scenario
+        head = f"{sc.name}: {sc.controller.type_name}" if sc is not None else "kneelab run"
+        if not self.success:
+            head += f" ({_short_message(self.message)})"
+        fig.suptitle(head)
+        return fig
 
     def __getstate__(self):
         state = {k: getattr(self, k) for k in _FIELDS}
@@ -303,6 +352,30 @@ class Result:
         return self
 
 
+PANDAS_HINT = "pip install 'kneelab[pandas]'"  #: what the messages of to_pandas() say when pandas is missing
+
+
+def _pandas(what: str):
+    """pandas, imported when first needed, or a ConfigError naming the extra that installs it."""
+    try:
+        import pandas
+    except ImportError:
+        raise ConfigError(f"{what} needs pandas, which is not installed; {PANDAS_HINT}") from None
+    return pandas
+
+
+def _num(v) -> str:
+    return f"{float(v):.4g}"
+
+
+def _short_message(text: str, n: int = 60) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= n else text[: n - 1] + "\u2026"
+
+
+#: BatchResult's per-joint metrics, (n, 2) each: the columns ``<name>_1``, ``<name>_2`` of :meth:`BatchResult.run_table`
+BATCH_METRICS = ("rms_error", "max_abs_error", "rms_torque", "rms_torque_rate", "saturated_fraction")
+
 _STATS = ("rms_error", "max_abs_error", "rms_torque", "rms_torque_rate", "saturated_fraction", "rms_knee_error")
 
 
@@ -437,9 +510,102 @@ class BatchResult:
     rms_knee_error: np.ndarray = None  #: (n,) [rad] RMS of the knee angle's (q1 - q2) error
     params: dict = field(default_factory=dict)
     plant: dict = field(default_factory=dict)
+    #: the scenario the batch ran (None for a BatchResult built by hand): :meth:`scenario_of` and :meth:`result` need it
+    scenario: object = field(default=None, repr=False)
+    #: the function that runs one member (``kneelab.simulate``, given by ``simulate_batch``): :meth:`result` calls it
+    rerun: object = field(default=None, repr=False)
 
     def __len__(self):
         return len(self.success)
+
+    def __repr__(self):
+        """One line: the scenario, the runs and how many diverged, what varied, the median RMS error."""
+        n = len(self)
+        who = f"{self.scenario.name!r}, " if self.scenario is not None else ""
+        varied = [*self.params, *self.plant] + (["seeds"] if len(set(np.asarray(self.seeds).tolist())) > 1 else [])
+        shown = [f"{who}{n} runs", f"{self.n_diverged} diverged", f"varied: {', '.join(varied) or 'nothing'}"]
+        ok = np.asarray(self.success, dtype=bool)
+        if ok.any():
+            med = np.median(np.asarray(self.rms_error)[ok], axis=0)
+            shown.append("median rms_error=[" + ", ".join(_num(v) for v in med) + "] rad")
+        return f"BatchResult({', '.join(shown)})"
+
+    def _index(self, i) -> int:
+        n = len(self)
+        if isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)) or not -n <= int(i) < n:
+            raise ConfigError(f"run {i!r} is not in this batch of {n} runs; give a whole number from 0 to {n - 1} "
+                              "(or from -1 back to -n)")
+        return int(i) % n
+
+    def scenario_of(self, i: int):
+        """The scenario of member ``i``: the batch's scenario with that member's controller fields
+        (``params``), simulated leg (``plant``) and seed (``seeds[i]``). ``kneelab.simulate`` of it gives
+        that member's metrics bit for bit (:meth:`result`)."""
+        i = self._index(i)
+        sc = self.scenario
+        if sc is None:
+            raise ConfigError("this BatchResult does not carry the scenario it ran (it was built by hand or joined from "
+                              "parts); run the batch with kneelab.simulate_batch(scenario, ...) to re-run its members")
+        changes = {"seed": int(np.asarray(self.seeds)[i])}
+        if self.params:
+            from .schema import spec_fields
+
+            ctrl = sc.controller
+            sizes = {f.name: f.metadata["spec"].size for f in spec_fields(ctrl)}
+            values = {}
+            for key, a in self.params.items():
+                row = np.asarray(a, dtype=np.float64)[i]
+                if sizes[key] == 1:
+                    values[key] = float(np.ravel(row)[0])
+                else:  # a per-joint field given as (n,): the same value on both joints, as simulate_batch reads it
+                    values[key] = (np.full(sizes[key], float(row)) if row.ndim == 0 else row).tolist()
+            changes["controller"] = ctrl.replace(**values)
+        if self.plant:
+            from .model import TwoLinkLeg
+
+            leg = sc.true_plant
+            params = leg.params.replace(**{k: float(np.asarray(v, dtype=np.float64)[i]) for k, v in self.plant.items()})
+            changes["plant"] = TwoLinkLeg(params, gravity=leg.gravity_convention, actuated=leg.actuated)
+        return sc.replace(**changes)
+
+    def result(self, i: int, engine: str = "compiled") -> Result:
+        """Member ``i`` run again with its full logs (a :class:`Result`): :meth:`scenario_of` ``(i)``
+        simulated, never raising (a member that diverged gives its diverged Result). Its metrics are
+        the batch's row ``i``, bit for bit (a diverged member's batch row is NaN)."""
+        sc = self.scenario_of(i)
+        if self.rerun is None:
+            raise ConfigError("this BatchResult has no simulate function to re-run a member with; run the batch with "
+                              "kneelab.simulate_batch(scenario, ...)")
+        return self.rerun(sc, engine=engine, throw=False)
+
+    def run_table(self) -> dict:
+        """One column per name, one row per run, in SI units: ``run``, ``seed``, ``success``,
+        ``failure_time`` [s], each per-joint metric as ``<metric>_1``, ``<metric>_2`` (:data:`BATCH_METRICS`),
+        ``rms_knee_error`` [rad], then what varied: ``params`` (``gains_1`` ... per element, or the
+        field's name for one number) and ``plant`` (``plant_m2``, ...)."""
+        n = len(self)
+        cols = {"run": np.arange(n), "seed": np.asarray(self.seeds), "success": np.asarray(self.success, dtype=bool),
+                "failure_time": np.asarray(self.failure_time, dtype=np.float64)}
+        for name in BATCH_METRICS:
+            a = np.asarray(getattr(self, name), dtype=np.float64)
+            cols[f"{name}_1"], cols[f"{name}_2"] = a[:, 0], a[:, 1]
+        cols["rms_knee_error"] = (np.full(n, np.nan) if self.rms_knee_error is None
+                                  else np.asarray(self.rms_knee_error, dtype=np.float64))
+        for key, v in self.params.items():
+            a = np.asarray(v, dtype=np.float64).reshape(n, -1)
+            if a.shape[1] == 1:
+                cols[key] = a[:, 0]
+            else:
+                cols.update({f"{key}_{k + 1}": a[:, k] for k in range(a.shape[1])})
+        for key, v in self.plant.items():
+            cols[f"plant_{key}"] = np.asarray(v, dtype=np.float64)
+        return cols
+
+    def to_pandas(self):
+        """A ``pandas.DataFrame`` of :meth:`run_table`: one row per run (index: the run number, also
+        the ``run`` column). Needs pandas: ``pip install 'kneelab[pandas]'``."""
+        pd = _pandas("BatchResult.to_pandas()")
+        return pd.DataFrame(self.run_table())
 
     @property
     def max_error(self) -> np.ndarray:

@@ -644,6 +644,7 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
         rms_knee_error=st["rms_knee_error"], rms_torque=st["rms_torque"], rms_torque_rate=st["rms_torque_rate"],
         saturated_fraction=st["saturated_fraction"], seeds=seeds_int,
         params={k: np.asarray(v) for k, v in params.items()}, plant={k: np.asarray(v) for k, v in plant.items()},
+        scenario=sc, rerun=simulate,  # BatchResult.result(i) re-runs member i
     )
 
 
