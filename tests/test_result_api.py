@@ -212,3 +212,28 @@ def test_batch_repr_is_short(sweep, monte_carlo):
     med = np.median(sweep.rms_error, axis=0)
     assert f"{med[0]:.4g}" in text
     assert "varied: m2, I2, r2, seeds" in repr(monte_carlo)
+
+
+# ----- kneelab simulate --plot
+
+
+def test_simulate_plot_writes_plot_png_beside_result_csv(tmp_path, capsys):
+    from kneelab.cli import main
+    from kneelab.config import scenario_to_toml
+
+    f = tmp_path / "bc.toml"
+    f.write_text(scenario_to_toml(kneelab.scenarios.paper("bc").replace(duration=0.2)))
+    out = tmp_path / "run"
+    assert main(["simulate", str(f), "--out", str(out), "--plot", "--quiet"]) == 0
+    said = capsys.readouterr().out
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "plot.png", "result.csv", "scenario.toml"]
+    png = (out / "plot.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    from PIL import Image
+
+    with Image.open(out / "plot.png") as im:
+        w, h = im.size
+        assert w > 600 and h > 400 and len(im.convert("L").getcolors(maxcolors=256 ** 2) or ()) > 16  # drawn, not blank
+    assert said.splitlines()[-1] == f"wrote {out}/"
+    assert main(["simulate", str(f), "--out", str(out), "--quiet"]) == 0  # without --plot: the old figure goes
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "result.csv", "scenario.toml"]

@@ -110,6 +110,10 @@ def _cmd_simulate(args) -> int:
         st.write("scenario.toml", resolved)
         for name, text in extra.items():
             st.write(name, text)
+        if args.plot:  # Result.plot(), beside result.csv
+            st.write("plot.png", lambda fh: result.plot().savefig(fh, format="png", dpi=110))
+        else:  # an earlier run's figure would be stale
+            st.remove("plot.png")
         rms = ", ".join("non-finite" if v is None else f"{v:.4g}" for v in summary["rms_error"])
         _say(f"{_line(scenario.name)}: {_line(result.message)}; RMS error [{rms}] rad")  # stdout works
         st.commit()
@@ -293,10 +297,29 @@ def _cmd_animate(args) -> int:
 
 
 def _cmd_scenario(args) -> int:
-    from .config import scenario_to_toml
-    from .scenarios import get
+    from . import scenarios
 
-    print(scenario_to_toml(get(args.name)), end="")
+    given = [flag for flag, v in (("NAME", args.name), ("--list", args.list), ("--copy", args.copy)) if v]
+    if len(given) != 1:
+        raise ConfigError("kneelab scenario takes one of NAME, --list or --copy DIR"
+                          + (f", not {' and '.join(given)}" if given else "") + "; e.g. 'kneelab scenario --list'")
+    if args.list:
+        rows = scenarios.listing()
+        width = max(len(n) for n, _ in rows)
+        _say("\n".join(f"{n:<{width}}  {_line(d)}".rstrip() for n, d in rows))
+        return 0
+    if args.copy:
+        names = scenarios.copy_examples(args.copy)
+        _say(f"copied {len(names)} example files to {_line(args.copy)}/ (e.g. kneelab simulate "
+             f"{_line(Path(args.copy) / 'scenarios' / 'paper-bc.toml')} --out run)")
+        return 0
+    kind, key = scenarios.lookup(args.name)
+    if kind == "builtin":
+        from .config import scenario_to_toml
+
+        print(scenario_to_toml(scenarios.get(key)), end="")
+    else:
+        sys.stdout.write(scenarios.example_text(key))
     return 0
 
 
@@ -325,6 +348,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--format", default="csv", choices=["csv", "npz"],
                    help="result.csv (default) or result.npz: numpy arrays, the same numbers, written faster "
                         "(kneelab.Result.from_dir reads either)")
+    s.add_argument("--plot", action="store_true",
+                   help="also write plot.png: each link's angle and its reference [deg] and torque (kneelab.Result.plot)")
     s.set_defaults(func=_cmd_simulate)
     m = sub.add_parser("compare", help="run every controller of a suite on every scenario and seed; writes a report")
     m.add_argument("suite", help="path of the suite .toml file (docs/compare.md)")
@@ -358,10 +383,14 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument("result_dir", help="a folder written by 'kneelab simulate'")
     an.add_argument("--out", required=True, help="the .gif file to write")
     an.set_defaults(func=_cmd_animate)
-    c = sub.add_parser("scenario", help="print a built-in scenario as TOML")
-    from .scenarios import REGISTRY
-
-    c.add_argument("name", choices=sorted(REGISTRY))
+    c = sub.add_parser("scenario", help="print a built-in scenario as TOML, or any shipped example (--list names them; "
+                                        "--copy DIR copies the examples/ folder out)")
+    c.add_argument("name", nargs="?", default=None,
+                   help="a built-in scenario (paper-bc, ...) or a shipped example: scenarios/walk-knee-free, "
+                        "examples/suites/paper.toml, or a bare name such as walk-knee-free")
+    c.add_argument("--list", action="store_true", help="list the built-in scenarios and every shipped example")
+    c.add_argument("--copy", metavar="DIR", default=None,
+                   help="copy the shipped examples into the new or empty folder DIR (e.g. --copy examples)")
     c.set_defaults(func=_cmd_scenario)
     return p
 
