@@ -122,6 +122,17 @@ def test_plot_draws_the_angles_in_degrees_and_the_torque(run):
     assert buf.getvalue()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_a_notebook_shows_the_plot_without_pyplot(run):
+    """IPython shows an object with _repr_png_; a Figure made without pyplot has no other display hook."""
+    import pickle
+
+    fig = run.plot()
+    png = fig._repr_png_()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    back = pickle.loads(pickle.dumps(fig))  # the class is importable: kneelab.result.ResultFigure
+    assert type(back) is kneelab.result.ResultFigure and len(back.get_axes()) == 4
+
+
 # ----- BatchResult
 
 

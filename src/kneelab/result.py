@@ -132,12 +132,10 @@ class Result:
     def plot(self, figsize=(10.0, 6.0)):
         """A matplotlib ``Figure`` of the run: per link (columns) the angle and its reference [deg] (top
         row) and the applied torque [N m] (bottom row). Drawn without pyplot (nothing is shown, nothing
-        is left in pyplot's figure list; it works headless); save it with ``fig.savefig("plot.png")``,
-        or let a notebook show it."""
-        from matplotlib.figure import Figure
-
+        is left in pyplot's figure list; it works headless); save it with ``fig.savefig("plot.png")``.
+        A notebook shows it as the cell's value (:class:`ResultFigure`), pyplot imported or not."""
         deg = 180.0 / math.pi
-        fig = Figure(figsize=figsize, layout="constrained")
+        fig = _figure_class()(figsize=figsize, layout="constrained")
         axes = fig.subplots(2, 2, sharex=True, squeeze=False)
         knee = self.scenario is not None and self.scenario.model.actuated == "knee"
         for j in range(2):
@@ -350,6 +348,36 @@ class Result:
         self.__dict__["_percent"] = percent
         self.__dict__["_truth"] = truth
         return self
+
+
+def _figure_class():
+    """:class:`ResultFigure`, made when first needed (matplotlib is imported only by plot())."""
+    cls = globals().get("_RESULT_FIGURE")
+    if cls is None:
+        import io
+
+        from matplotlib.figure import Figure
+
+        class ResultFigure(Figure):
+            """A matplotlib Figure that a notebook (IPython) shows as a PNG without pyplot: figures drawn
+            without pyplot have no display hook unless pyplot's inline backend was set up (then that one
+            is used)."""
+
+            def _repr_png_(self):
+                buf = io.BytesIO()
+                self.savefig(buf, format="png", dpi=100)
+                return buf.getvalue()
+
+        ResultFigure.__module__ = __name__  # pickles as kneelab.result.ResultFigure (the module's __getattr__)
+        ResultFigure.__qualname__ = "ResultFigure"
+        cls = globals()["_RESULT_FIGURE"] = ResultFigure
+    return cls
+
+
+def __getattr__(name):  # kneelab.result.ResultFigure, made when first asked for
+    if name == "ResultFigure":
+        return _figure_class()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 PANDAS_HINT = "pip install 'kneelab[pandas]'"  #: what the messages of to_pandas() say when pandas is missing
