@@ -248,3 +248,27 @@ def test_simulate_plot_writes_plot_png_beside_result_csv(tmp_path, capsys):
     assert said.splitlines()[-1] == f"wrote {out}/"
     assert main(["simulate", str(f), "--out", str(out), "--quiet"]) == 0  # without --plot: the old figure goes
     assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "result.csv", "scenario.toml"]
+
+
+def test_join_keeps_what_result_needs():
+    """Chunks of one batch (kneelab.backends cuts long batches) joined: the whole batch, bit for bit,
+    and any member re-runs."""
+    import dataclasses
+
+    sc = kneelab.load_scenario("examples/scenarios/walk-knee-free.toml").replace(duration=0.2)
+    kp = np.array([[11.0, 12.0, 15.0, 20.0], [9.0, 9.0, 9.0, 9.0], [14.0, 12.0, 15.0, 25.0]])
+    seeds = np.array([4, 5, 6])
+    whole = kneelab.simulate_batch(sc, params={"gains": kp}, seeds=seeds)
+    parts = [kneelab.simulate_batch(sc, params={"gains": kp[a:b]}, seeds=seeds[a:b]) for a, b in ((0, 1), (1, 3))]
+    joined = kneelab.BatchResult.join(parts)
+    for f in dataclasses.fields(kneelab.BatchResult):
+        a, b = getattr(whole, f.name), getattr(joined, f.name)
+        if f.name in ("params", "plant"):
+            assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+        elif f.name in ("scenario", "rerun"):
+            assert b is getattr(parts[0], f.name)
+        else:
+            assert np.array_equal(a, b, equal_nan=True), f.name
+    assert np.array_equal(joined.result(2).rms_error, whole.rms_error[2])
+    with pytest.raises(ConfigError, match="vary different params keys"):
+        kneelab.BatchResult.join([parts[0], kneelab.simulate_batch(sc, seeds=[1])])

@@ -558,6 +558,26 @@ class BatchResult:
             shown.append("median rms_error=[" + ", ".join(_num(v) for v in med) + "] rad")
         return f"BatchResult({', '.join(shown)})"
 
+    @classmethod
+    def join(cls, parts) -> "BatchResult":
+        """One BatchResult of ``parts`` (batches of one scenario, e.g. the chunks of one job), in order:
+        every per-run array concatenated, the first part's scenario and simulate function kept (so
+        :meth:`result` re-runs any member)."""
+        parts = list(parts)
+        if not parts:
+            raise ConfigError("BatchResult.join() got no parts; give at least one BatchResult")
+        first = parts[0]
+        kw = {name: np.concatenate([np.asarray(getattr(p, name)) for p in parts])
+              for name in ("success", "failure_time", *BATCH_METRICS, "seeds")}
+        kw["rms_knee_error"] = (None if first.rms_knee_error is None
+                                else np.concatenate([np.asarray(p.rms_knee_error) for p in parts]))
+        for what in ("params", "plant"):
+            keys = set(getattr(first, what))
+            if any(set(getattr(p, what)) != keys for p in parts):
+                raise ConfigError(f"BatchResult.join(): the parts vary different {what} keys; join parts of one batch")
+            kw[what] = {k: np.concatenate([np.asarray(getattr(p, what)[k]) for p in parts]) for k in getattr(first, what)}
+        return cls(**kw, scenario=first.scenario, rerun=first.rerun)
+
     def _index(self, i) -> int:
         n = len(self)
         if isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)) or not -n <= int(i) < n:
