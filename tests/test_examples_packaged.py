@@ -99,7 +99,7 @@ def _tree(d: Path) -> dict:
 def test_copy_writes_the_examples_tree(tmp_path, capsys):
     out = tmp_path / "new" / "examples"
     assert main(["scenario", "--copy", str(out)]) == 0
-    assert "copied 36 example files" in capsys.readouterr().out or len(REPO) != 36
+    assert f"copied {len(REPO)} example files to {out}/" in capsys.readouterr().out
     assert _tree(out) == REPO
     assert sorted(p.name for p in (tmp_path / "new").iterdir()) == ["examples"]  # no staging folder left
     empty = tmp_path / "empty"

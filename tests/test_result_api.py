@@ -3,6 +3,7 @@ numbers, plot(), and BatchResult.result(i) re-running one member with the batch'
 
 import io
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from kneelab.errors import ConfigError
 from kneelab.result import BATCH_METRICS
 
 DEG = 180.0 / np.pi
+WALK = Path(__file__).resolve().parents[1] / "examples" / "scenarios" / "walk-knee-free.toml"
 METRICS = ("rms_error", "max_abs_error", "rms_torque", "rms_torque_rate", "saturated_fraction", "rms_knee_error")
 
 
@@ -23,7 +25,7 @@ def run():
 @pytest.fixture(scope="module")
 def walk():
     """A gait run (result.csv has its percent column) with noisy sensors."""
-    return kneelab.simulate(kneelab.load_scenario("examples/scenarios/walk-knee-free.toml").replace(duration=0.3))
+    return kneelab.simulate(kneelab.load_scenario(WALK).replace(duration=0.3))
 
 
 def _csv_frame(result):
@@ -146,7 +148,7 @@ def sweep():
 @pytest.fixture(scope="module")
 def monte_carlo():
     """Noisy sensors, plants drawn around the scenario's leg, and per-run seeds."""
-    sc = kneelab.load_scenario("examples/scenarios/walk-knee-free.toml").replace(duration=0.4)
+    sc = kneelab.load_scenario(WALK).replace(duration=0.4)
     from kneelab.uncertainty import Uncertainty
 
     plants = Uncertainty("uniform", {"m2": 0.3, "I2": 0.2}, seed=5).draw(sc.true_plant, 4)
@@ -255,7 +257,7 @@ def test_join_keeps_what_result_needs():
     and any member re-runs."""
     import dataclasses
 
-    sc = kneelab.load_scenario("examples/scenarios/walk-knee-free.toml").replace(duration=0.2)
+    sc = kneelab.load_scenario(WALK).replace(duration=0.2)
     kp = np.array([[11.0, 12.0, 15.0, 20.0], [9.0, 9.0, 9.0, 9.0], [14.0, 12.0, 15.0, 25.0]])
     seeds = np.array([4, 5, 6])
     whole = kneelab.simulate_batch(sc, params={"gains": kp}, seeds=seeds)
