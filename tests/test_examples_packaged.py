@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from kneelab import scenarios
 from kneelab.cli import main
@@ -203,3 +204,20 @@ def test_a_wheel_installed_in_a_fresh_venv_runs_the_readme_lines(tmp_path):
     assert "paper-bc" in out and (work / "run" / "result.csv").is_file()
     proc = subprocess.run([*kneelab, "scenario", "--copy", "examples"], cwd=work, env=env, capture_output=True, text=True)
     assert proc.returncode == 2 and "is not empty" in proc.stderr
+
+
+def test_every_key_and_path_finds_its_example():
+    for key, f in scenarios.example_files().items():
+        rel = f"{key}.{f.name.rsplit('.', 1)[1]}"
+        assert scenarios.lookup(key) == scenarios.lookup(rel) == scenarios.lookup(f"examples/{rel}") == ("example", key)
+    for name in scenarios.REGISTRY:
+        assert scenarios.lookup(name) == ("builtin", name)
+
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.text(st.characters(blacklist_categories=("Cs",)), max_size=400))
+def test_a_description_is_one_short_line_whatever_the_file(text):
+    d = scenarios.describe(text)
+    assert "\n" not in d and "\r" not in d and len(d) <= scenarios.DESCRIPTION_CHARS
+    assert d == d.strip()
