@@ -274,3 +274,20 @@ def test_join_keeps_what_result_needs():
     assert np.array_equal(joined.result(2).rms_error, whole.rms_error[2])
     with pytest.raises(ConfigError, match="vary different params keys"):
         kneelab.BatchResult.join([parts[0], kneelab.simulate_batch(sc, seeds=[1])])
+
+
+def test_a_chunked_batch_re_runs_any_member():
+    """kneelab.backends.run_batch (compare's and tune's path) joins its chunks with the scenario kept:
+    result(i) of a member of a later chunk is that member's run, bit for bit."""
+    import numpy as np
+
+    import kneelab
+    from kneelab.backends import run_batch
+
+    sc = kneelab.scenarios.paper("bc").replace(duration=0.3)
+    gains = np.linspace(5.0, 15.0, 24)[:, None] * np.ones(4)
+    b = run_batch(sc, params={"gains": gains}, chunk_seconds=1e-9)  # the smallest chunks: several parts
+    assert len(b) == 24
+    r = b.result(21)
+    assert float(r.rms_error[0]) == float(b.rms_error[21, 0]) and float(r.rms_error[1]) == float(b.rms_error[21, 1])
+    assert np.array_equal(np.asarray(r.scenario.controller.gains), gains[21])

@@ -143,14 +143,7 @@ def _run_chunked(job: Job, progress, target: float):
 def _concat(parts):
     from .result import BatchResult
 
-    first = parts[0]
-    kw = {}
-    for name in ("success", "failure_time", "rms_error", "max_abs_error", "rms_torque", "rms_torque_rate",
-                 "saturated_fraction", "seeds", "rms_knee_error"):
-        kw[name] = np.concatenate([getattr(p, name) for p in parts])
-    kw["params"] = {k: np.concatenate([p.params[k] for p in parts]) for k in first.params}
-    kw["plant"] = {k: np.concatenate([p.plant[k] for p in parts]) for k in first.plant}
-    return BatchResult(**kw)
+    return BatchResult.join(parts)  # the scenario kept: result(i) re-runs any member of a chunked batch
 
 
 #: a dask scheduler's address: tcp:// (or tls://) HOST:PORT
