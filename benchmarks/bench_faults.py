@@ -101,7 +101,7 @@ def part(scs, args, tick, bounds):
             lo, hi = sc.supervisor.knee_limits_rad
             for s in range(args.fault_seeds):
                 at = float(np.round(rng.uniform(2.0, args.duration - 2.0) / tick) * tick)
-                f = Fault(type=ft, time=at, joint=2, duration=0.02 if ft in ("dropout", "deadline-miss") else 0.0)
+                f = Fault(type=ft, time=at, duration=0.02 if ft in ("dropout", "deadline-miss") else 0.0)
                 run = simulate_sil(sc.replace(seed=5000 + s, faults=(f,)))
                 m = run.fault_metrics
                 if any(e.action == "safe-mode" and e.t < at for e in run.events):

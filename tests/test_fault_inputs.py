@@ -39,7 +39,7 @@ def test_a_400_digit_integer_is_one_line(tmp_path, key):
     err = io.StringIO()
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
         code = main(["simulate", str(p), "--out", str(tmp_path / "o")])
-    assert code == 2 and f"fault[0]: fault.{key} = 1000" in err.getvalue() and "Traceback" not in err.getvalue()
+    assert code == 2 and f"fault[0].{key} = 1000" in err.getvalue() and "Traceback" not in err.getvalue()
     assert len(err.getvalue().strip().splitlines()) == 1 and not (tmp_path / "o").exists()
 
 

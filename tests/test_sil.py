@@ -184,7 +184,7 @@ def test_the_simulated_clock_runs_faster_than_real_time(tmp_path):
 
 
 @pytest.mark.parametrize("fault, match", [
-    ('type = "melt"\ntime = 1.0', "fault.type = 'melt' is unknown"),
+    ('type = "melt"\ntime = 1.0', "fault[0].type = 'melt' is unknown"),
     ('type = "nan"\njoint = 3\ntime = 1.0', "joint = 3 does not exist"),
     ('type = "nan"\ntime = 99.0', "outside the run"),
     ('type = "spike"\ntime = 1.0\nmagnitude = 0', "do nothing"),

@@ -37,12 +37,15 @@ import numpy as np
 from .errors import ConfigError
 from .text import SHOW_CHARS, brief, class_label, is_number, kind_of, numbers_brief, printable_key  # noqa: F401  (SHOW_CHARS re-exported)
 
-KINDS = ("controller", "reference", "disturbance", "sensors")
+KINDS = ("controller", "reference", "disturbance", "sensors")  #: the kinds with a kernel, run by the engine
+#: the kinds whose components run in Python around the engine, without a kernel: kind -> (its base
+#: class as "module:Class", how a user names it). A ``[[fault]]`` of the supervised run is one.
+PYTHON_KINDS = {"fault": ("kneelab.runtime.faults:Fault", "kneelab.runtime.faults.Fault")}
 #: |angle| [rad] a scenario's initial state and a reference accept: two full turns. Every pose of
 #: the leg has its (absolute) angles within +-pi; the margin allows an angle carried over from a
 #: wound-up run, and the bound refuses 1e6 rad and degrees typed as radians beyond 720.
 MAX_ANGLE = 4 * math.pi
-REGISTRY: dict[str, dict[str, type]] = {kind: {} for kind in KINDS}
+REGISTRY: dict[str, dict[str, type]] = {kind: {} for kind in (*KINDS, *PYTHON_KINDS)}
 
 
 class ArgumentError(ConfigError, TypeError):
@@ -374,8 +377,26 @@ def param(default, spec: Spec, doc: str = ""):
 
 
 def spec_fields(cls_or_obj) -> list[dataclasses.Field]:
-    """The TOML fields of a component, in order."""
+    """The TOML fields of a component (or of any dataclass with :func:`param` fields), in order."""
     return [f for f in dataclasses.fields(cls_or_obj) if "spec" in f.metadata]
+
+
+def check_fields(obj, where: str) -> None:
+    """Check and normalise every :func:`param` field of the frozen dataclass ``obj`` in place, in
+    order (``__post_init__`` of a component, of ``[simulation]``'s Scenario); an error names the
+    key as ``<where>.<field>``."""
+    for f in spec_fields(obj):
+        object.__setattr__(obj, f.name, f.metadata["spec"].check(getattr(obj, f.name), f"{where}.{f.name}"))
+
+
+def fields_table(obj) -> dict:
+    """Every :func:`param` field of ``obj`` as its TOML value, in order (a None is left out)."""
+    out = {}
+    for f in spec_fields(obj):
+        v = getattr(obj, f.name)
+        if v is not None:
+            out[f.name] = f.metadata["spec"].to_toml(v)
+    return out
 
 
 class Component(metaclass=CheckedCall):
@@ -400,10 +421,7 @@ class Component(metaclass=CheckedCall):
     plain_fields: tuple = ()
 
     def __post_init__(self):
-        where = f"{self.kind}"
-        for f in spec_fields(self):
-            spec = f.metadata["spec"]
-            object.__setattr__(self, f.name, spec.check(getattr(self, f.name), f"{where}.{f.name}"))
+        check_fields(self, self.kind)
         self.validate()
 
     def validate(self):
@@ -557,21 +575,37 @@ KERNEL_SIGNATURES = {
 DATACLASS_FIX = "@dataclass(frozen=True, eq=False)"
 
 
+def kind_base(kind) -> tuple[str, str] | None:
+    """(the base class of ``kind`` as ``"module:Class"``, how a user names it), for a kind with a
+    kernel (:data:`KERNEL_SIGNATURES`) or without one (:data:`PYTHON_KINDS`); None for no kind."""
+    sig = KERNEL_SIGNATURES.get(kind)
+    if sig is not None:
+        return sig.base, sig.base_public
+    return PYTHON_KINDS.get(kind)
+
+
+def _base_class(path: str):
+    mod, _, attr = path.partition(":")
+    return getattr(importlib.import_module(mod), attr)
+
+
 def check_class(cls, kind: str | None = None) -> None:
     """The contract a component class meets, checked without running anything: a subclass of its
     kind's base, itself decorated with ``@dataclass(frozen=True, eq=False)``, every field made with
     :func:`param` (else it is silently not a TOML key), and, if it has one, a kernel that
     :func:`check_kernel` accepts. Raises :class:`ConfigError`: one sentence naming the class and the fix.
     :func:`register` runs it; so does :func:`kneelab.check_component`."""
-    sig = KERNEL_SIGNATURES.get(kind or getattr(cls, "kind", None))
+    kind = kind or getattr(cls, "kind", None)
+    sig = KERNEL_SIGNATURES.get(kind)
+    base = kind_base(kind)
     name = class_label(cls)
     if not isinstance(cls, type) or not issubclass(cls, Component):
-        base = sig.base_public if sig else "kneelab.schema.Component"
-        raise ConfigError(f"{name} is not a kneelab component class; write a class deriving from {base}, "
+        public = base[1] if base else "kneelab.schema.Component"
+        raise ConfigError(f"{name} is not a kneelab component class; write a class deriving from {public}, "
                           f"decorated with {DATACLASS_FIX}")
-    if sig is not None and not issubclass(cls, sig.base_class()):
-        raise ConfigError(f"{name} is registered as a {sig.kind} but does not derive from {sig.base_public}; "
-                          f"write class {name}({sig.base_public})")
+    if base is not None and not issubclass(cls, _base_class(base[0])):
+        raise ConfigError(f"{name} is registered as a {kind} but does not derive from {base[1]}; "
+                          f"write class {name}({base[1]})")
     if "__dataclass_fields__" not in cls.__dict__:
         raise ConfigError(f"{name} is not a dataclass: decorate it with {DATACLASS_FIX}, below @kneelab.register(...)")
     flags = cls.__dict__.get("__dataclass_params__")
@@ -690,13 +724,14 @@ def typing_error(cls, exc):
 
 def register(kind: str, name: str):
     """Class decorator: register a component class under ``kind`` (controller, reference,
-    disturbance, sensors) and TOML ``type = name``. Registering a name twice replaces the entry (so a
+    disturbance, sensors; or fault, a kind without a kernel: :data:`PYTHON_KINDS`) and TOML
+    ``type = name``. Registering a name twice replaces the entry (so a
     user can re-run a script); a name of a built-in cannot be taken by a different class.
 
     The class's contract is checked first (:func:`check_class`): a :class:`ConfigError` names the
     class and the fix."""
     if kind not in REGISTRY:
-        raise ConfigError(f"kind {kind!r} is unknown; use one of {', '.join(KINDS)}")
+        raise ConfigError(f"kind {kind!r} is unknown; use one of {', '.join(REGISTRY)}")
 
     def deco(cls):
         old = REGISTRY[kind].get(name)
@@ -774,16 +809,16 @@ def _accept(kind: str, obj, where: str, what: str, name: str):
     """``obj`` (loaded from ``what``: a class path or an entry point) as a component class of
     ``kind``: a registered class of that kind, or a component class of that kind, which is then
     registered under ``name``. Else a one-line :class:`ConfigError`."""
-    sig = KERNEL_SIGNATURES[kind]
+    public = kind_base(kind)[1]
     if not isinstance(obj, type) or not issubclass(obj, Component):
         got = f"the class {obj.__name__}" if isinstance(obj, type) else brief(obj, 40)
         raise ConfigError(f"{where} = {what}: {got} is not a kneelab component; name a class deriving from "
-                          f"{sig.base_public}, decorated with {DATACLASS_FIX}")
-    own = obj.kind if obj.kind in KERNEL_SIGNATURES else None
+                          f"{public}, decorated with {DATACLASS_FIX}")
+    own = obj.kind if obj.kind in REGISTRY else None
     if own != kind:
-        fix = f"name a {kind} class (deriving from {sig.base_public})"
-        if own in KINDS:
-            fix = f"use it as a {own} ({'[[disturbance]]' if own == 'disturbance' else '[' + own + ']'}) or {fix}"
+        fix = f"name a {kind} class (deriving from {public})"
+        if own in REGISTRY:
+            fix = f"use it as a {own} ({'[[' + own + ']]' if own in ('disturbance', 'fault') else '[' + own + ']'}) or {fix}"
         raise ConfigError(f"{where} = {what}: {obj.__name__} is a {own or 'component of no kind'}, not a {kind}; {fix}")
     if REGISTRY[kind].get(obj.type_name) is not obj:
         register(kind, name)(obj)  # its contract is checked here
@@ -893,13 +928,7 @@ def from_table(kind: str, table, where: str | None = None, default_type: str | N
 def to_table(obj) -> dict:
     """The TOML table of a component: ``type`` and every field, defaults made explicit. A class
     loaded from a file by a class path or an entry point's name is written with that name."""
-    out = {"type": type(obj).__dict__.get("_kneelab_written_as", obj.type_name)}
-    for f in spec_fields(obj):
-        v = getattr(obj, f.name)
-        if v is None:
-            continue
-        out[f.name] = f.metadata["spec"].to_toml(v)
-    return out
+    return {"type": type(obj).__dict__.get("_kneelab_written_as", obj.type_name), **fields_table(obj)}
 
 
 def field_docs(cls) -> list[tuple[str, object, str, str]]:

@@ -2,7 +2,7 @@
 and its clock do, in a software-in-the-loop run (:mod:`kneelab.runtime.sil`).
 
     [[fault]]
-    type = "spike"        # nan | stuck | spike | dropout | drift | deadline-miss | controller-error
+    type = "spike"        # a registered fault type (below), an entry point's name or "package.module:Class"
     joint = 2             # 1 = thigh, 2 = knee/shank (the result's columns)
     time = 3.0            # [s] when it starts
     duration = 0.0        # [s] how long it lasts (0: one tick); drift and stuck last to the end when 0
@@ -24,6 +24,13 @@ tick at ``time`` when ``duration = 0``):
 * ``controller-error``: the controller raises.
 
 Each fault's expected detection is the supervisor event of the same kind.
+
+Fault types are components of the kind ``"fault"`` (:mod:`kneelab.schema`): each is a frozen
+dataclass deriving from :class:`Fault` whose :func:`~kneelab.schema.param` fields are its
+``[[fault]]`` keys, registered with ``@kneelab.register("fault", "name")``, and whose
+:meth:`Fault.inject` changes one tick's :class:`Delivery`. The reader, the writer, the checks and
+the docs' key tables come from those fields, so a user's fault (``type = "mypkg.faults:Glitch"``)
+works like a built-in one.
 """
 
 from __future__ import annotations
@@ -31,69 +38,253 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..errors import ConfigError
-from ..text import brief, kind_of, printable_key
+import numpy as np
 
-FAULT_TYPES = ("nan", "stuck", "spike", "dropout", "drift", "deadline-miss", "controller-error")
-FAULT_KEYS = ("type", "joint", "time", "duration", "magnitude")
-NEEDS_JOINT = ("nan", "stuck", "spike", "drift")  #: the types that act on one joint's reading
-HAS_MAGNITUDE = ("spike", "drift")  #: the types with a size
-DEFAULT_MAGNITUDE = {"spike": 0.2, "drift": 0.5}  #: rad, rad/s
+from ..errors import ConfigError
+from ..schema import REGISTRY, REQUIRED, ArgumentError, CheckedCall, Component, Integer, Real, component_class, from_table
+from ..schema import keys_markdown, param, register, spec_fields, to_table
+from ..text import brief, is_number, kind_of
 
 
 def _finite(v) -> bool:
     """A finite real number (an integer too large for a float is not one)."""
     try:
         return math.isfinite(v)
-    except OverflowError:
+    except (OverflowError, TypeError):
         return False
 
 
 @dataclass(frozen=True)
-class Fault:
-    type: str
-    time: float  #: [s]
-    joint: int = 2
-    duration: float = 0.0  #: [s]
-    magnitude: float | None = None  #: rad (spike) or rad/s (drift)
+class Seconds(Real):
+    """A time [s] from 0 on: a fault's start and its length."""
 
-    def __post_init__(self):
-        if not isinstance(self.type, str) or self.type not in FAULT_TYPES:
-            raise ConfigError(f"fault.type = {str(self.type)[:80]!r} is unknown; use one of {', '.join(FAULT_TYPES)}")
-        if isinstance(self.joint, bool) or not isinstance(self.joint, int) or self.joint not in (1, 2):
-            raise ConfigError(f"fault.joint = {printable_key(self.joint)} does not exist; use 1 (thigh) or 2 (knee/shank)")
-        for key in ("time", "duration"):
-            v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v) or v < 0:
-                raise ConfigError(f"fault.{key} = {brief(v, 40)} must be a finite number of seconds >= 0")
-            object.__setattr__(self, key, float(v))
-        m = self.magnitude if self.magnitude is not None else DEFAULT_MAGNITUDE.get(self.type, 0.0)
-        if isinstance(m, bool) or not isinstance(m, (int, float)) or not _finite(m):
-            raise ConfigError(f"fault.magnitude = {brief(self.magnitude, 40)} must be a finite number (rad, or rad/s for a drift)")
-        if self.type in ("spike", "drift") and m == 0:
-            raise ConfigError(f"fault.magnitude = 0 makes a {self.type} fault do nothing; give a non-zero magnitude")
-        object.__setattr__(self, "magnitude", float(m))
+    nonnegative: bool = True
+    unit: str = "s"
+
+    def check(self, value, key):
+        if isinstance(value, (bool, np.bool_)) or not is_number(value) or not _finite(value) or value < 0:
+            raise ConfigError(f"{key} = {brief(value, 40)} must be a finite number of seconds >= 0")
+        return float(value)
+
+
+@dataclass(frozen=True)
+class Joint(Integer):
+    """The joint whose reading a fault corrupts: 1 = thigh, 2 = knee/shank (the result's columns)."""
+
+    low: int = 1
+    high: int = 2
+
+    def check(self, value, key):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value not in (1, 2):
+            raise ConfigError(f"{key} = {brief(value, 40)} does not exist; use 1 (thigh) or 2 (knee/shank)")
+        return int(value)
+
+    def describe(self):
+        return "1 (thigh) or 2 (knee/shank)"
+
+
+@dataclass
+class Delivery:
+    """One tick's sample as the faults change it, in their order: what the controller and the
+    supervisor are given. ``q``, ``qd``, ``qa`` are lists [thigh, knee]."""
+
+    t: float  #: the sample's time [s]
+    q: list  #: the joints' angles [rad]
+    qd: list  #: their velocities [rad/s]
+    qa: list  #: the redundant (motor-side) encoders' angles [rad]
+    last: tuple | None  #: the sample delivered the tick before, (t, q, qd); None on the first tick
+    differentiated_velocity: bool  #: the sensors differentiate the angle (else they measure the velocity)
+    stale: bool = False  #: deliver ``last`` again, timestamp and all (a dropout)
+    late: bool = False  #: the tick overran its period (a deadline miss)
+    controller_error: bool = False  #: the controller raises this tick
+
+
+class _FaultCall(CheckedCall):
+    """``Fault(type="spike", time=1.0)``: the base class called with a ``type`` builds that fault
+    type, named as a file names it (a registered name, an entry point's name, a class path)."""
+
+    def __call__(cls, *args, **kwargs):
+        if cls is Fault:
+            if args or "type" not in kwargs:
+                raise ArgumentError(f"Fault() needs type by name, e.g. Fault(type=\"spike\", time=1.0); fault types: "
+                                    f"{', '.join(REGISTRY['fault'])}")
+            cls = component_class("fault", kwargs.pop("type"), "fault.type")
+        return CheckedCall.__call__(cls, *args, **kwargs)
+
+
+@dataclass(frozen=True, eq=False)
+class Fault(Component, metaclass=_FaultCall):
+    """A fault injected into a supervised run (``[[fault]]``): from ``time`` for ``duration``
+    seconds (0: one tick, or to the end of the run for a ``persistent`` type). A fault type
+    derives from this class, adds its keys with :func:`~kneelab.schema.param` and overrides
+    :meth:`inject`; ``joint`` and ``magnitude`` are None and 0 for a type without them."""
+
+    time: float = param(REQUIRED, Seconds(), "when it starts")
+    duration: float = param(0.0, Seconds(), "how long it lasts (0: one tick, or to the end for stuck and drift)")
+
+    kind = "fault"
+    persistent = False  #: with duration = 0 it lasts to the end of the run (else one tick)
+    detected_as = None  #: the supervisor event kind that detects it (kneelab.runtime.EVENT_KINDS); None: its type name
+    joint = None  #: a type that acts on one joint's reading has it as a key
+    magnitude = 0.0  #: a type with a size has it as a key
+
+    @property
+    def type(self) -> str:
+        """The fault's type name (as files name it; also the supervisor event that detects it)."""
+        return type(self).__dict__.get("_kneelab_written_as", self.type_name)
+
+    @property
+    def detection(self) -> str:
+        """The supervisor event kind that detects this fault (:func:`score` looks for it)."""
+        return self.detected_as or self.type
 
     def active(self, t: float, tick: float) -> bool:
+        """Whether the fault acts on the tick sampled at ``t`` [s] (``tick``: the control period)."""
         if self.duration > 0:
             return self.time <= t < self.time + self.duration
-        if self.type in ("stuck", "drift"):
+        if self.persistent:
             return t >= self.time
         return self.time <= t < self.time + tick
 
+    def inject(self, d: Delivery, memory: dict) -> None:
+        """Change this tick's delivery ``d`` in place; ``memory`` is this fault's own, kept from
+        tick to tick of one run (empty on its first active tick)."""
+        raise ConfigError(f"{type(self).__name__} does not say what it does: a fault type overrides inject(d, memory)")
+
+    def __post_init__(self):
+        if type(self).inject is Fault.inject:
+            name = type(self).__name__
+            raise ConfigError(f"the fault type {name} does not say what it does; define {name}.inject(self, d, memory), "
+                              "which changes the tick's Delivery d (kneelab.runtime.faults)")
+        super().__post_init__()
+
     def to_table(self) -> dict:
-        """The ``[[fault]]`` table: ``joint`` and ``magnitude`` only for the types that use them."""
-        out = {"type": self.type}
-        if self.type in NEEDS_JOINT:
-            out["joint"] = self.joint
-        out.update(time=self.time, duration=self.duration)
-        if self.type in HAS_MAGNITUDE:
-            out["magnitude"] = self.magnitude
-        return out
+        """The ``[[fault]]`` table: ``type`` and the keys of its type, defaults explicit."""
+        return to_table(self)
+
+
+def _magnitude(default: float, unit: str, doc: str):
+    return param(default, Real(unit=unit), doc)
+
+
+class _Sized:
+    """The check of a fault whose ``magnitude`` is its size: 0 would do nothing."""
+
+    def validate(self):
+        if self.magnitude == 0:
+            raise ConfigError(f"fault.magnitude = 0 makes a {self.type} fault do nothing; give a non-zero magnitude")
+
+
+@register("fault", "nan")
+@dataclass(frozen=True, eq=False)
+class NanReading(Fault):
+    """The joint's angle reads NaN."""
+
+    joint: int = param(2, Joint(), "the joint whose angle it corrupts: 1 thigh, 2 knee/shank")
+
+    def inject(self, d, memory):
+        d.q[self.joint - 1] = math.nan
+
+
+@register("fault", "stuck")
+@dataclass(frozen=True, eq=False)
+class StuckReading(Fault):
+    """The joint's angle repeats the value it had when the fault began; duration = 0: to the end.
+
+    A differentiated velocity then reads 0; a measured one goes on."""
+
+    joint: int = param(2, Joint(), "the joint whose angle it corrupts: 1 thigh, 2 knee/shank")
+    persistent = True
+
+    def inject(self, d, memory):
+        j = self.joint - 1
+        if "held" not in memory:
+            memory["held"] = d.q[j] if d.last is None else d.last[1][j]
+        d.q[j] = memory["held"]
+        if d.differentiated_velocity:
+            d.qd[j] = 0.0
+
+
+@register("fault", "spike")
+@dataclass(frozen=True, eq=False)
+class Spike(_Sized, Fault):
+    """`magnitude` is added to the joint's angle."""
+
+    joint: int = param(2, Joint(), "the joint whose angle it corrupts: 1 thigh, 2 knee/shank")
+    magnitude: float = _magnitude(0.2, "rad", "added to the angle, non-zero")
+
+    def inject(self, d, memory):
+        d.q[self.joint - 1] += self.magnitude
+
+
+@register("fault", "dropout")
+@dataclass(frozen=True, eq=False)
+class Dropout(Fault):
+    """The previous sample is delivered again, timestamp and all."""
+
+    def inject(self, d, memory):
+        d.stale = d.last is not None
+
+
+@register("fault", "drift")
+@dataclass(frozen=True, eq=False)
+class Drift(_Sized, Fault):
+    """The joint's angle drifts by `magnitude * (t - time)` from its redundant one; duration = 0: to the end.
+
+    The redundant measurement is the motor-side encoder, which the supervisor uses with
+    ``[supervisor] redundant_encoder = true``."""
+
+    joint: int = param(2, Joint(), "the joint whose angle it corrupts: 1 thigh, 2 knee/shank")
+    magnitude: float = _magnitude(0.5, "rad/s", "the drift's rate, non-zero")
+    persistent = True
+
+    def inject(self, d, memory):
+        d.q[self.joint - 1] += self.magnitude * (d.t - self.time)
+
+
+@register("fault", "deadline-miss")
+@dataclass(frozen=True, eq=False)
+class DeadlineMiss(Fault):
+    """Every tick is late (the watchdog sees the period overrun)."""
+
+    def inject(self, d, memory):
+        d.late = True
+
+
+@register("fault", "controller-error")
+@dataclass(frozen=True, eq=False)
+class ControllerError(Fault):
+    """The controller raises."""
+
+    def inject(self, d, memory):
+        d.controller_error = True
+
+
+#: the built-in fault types, in the order of the docs (a plugin's types are in REGISTRY["fault"] too)
+FAULT_TYPES = tuple(n for n, c in REGISTRY["fault"].items() if c.__module__ == __name__)
+
+
+def has_key(cls, key: str) -> bool:
+    """Whether the fault class ``cls`` has the ``[[fault]]`` key ``key``."""
+    return any(f.name == key for f in spec_fields(cls))
+
+
+def types_with(key: str) -> tuple[str, ...]:
+    """The registered fault types that have ``key`` (``joint``: they act on one joint's reading;
+    ``magnitude``: they have a size)."""
+    return tuple(n for n, c in REGISTRY["fault"].items() if has_key(c, key))
+
+
+NEEDS_JOINT = tuple(t for t in FAULT_TYPES if t in types_with("joint"))  #: the built-in types on one joint's reading
+HAS_MAGNITUDE = tuple(t for t in FAULT_TYPES if t in types_with("magnitude"))  #: the built-in types with a size
+
+#: what a key that a fault type does not have means, for the message that refuses it
+_NOT_ITS_KEY = {"joint": ("is not on one joint's reading", "joint is for"), "magnitude": ("has no size", "magnitude is for")}
 
 
 def faults_from_tables(tables, duration: float, where: str = "fault") -> tuple[Fault, ...]:
-    """``[[fault]]`` tables -> Faults, each checked against the run's duration."""
+    """``[[fault]]`` tables -> Faults (each ``type`` resolved through the registry, as a
+    component's), each checked against the run's duration [s]."""
     if isinstance(tables, dict):
         tables = [tables]
     if not isinstance(tables, list):
@@ -103,26 +294,28 @@ def faults_from_tables(tables, duration: float, where: str = "fault") -> tuple[F
         w = f"{where}[{i}]"
         if not isinstance(t, dict):
             raise ConfigError(f"{w} must be a table, got {kind_of(t)}")
-        for k in t:
-            if k not in FAULT_KEYS:
-                raise ConfigError(f"unknown key {w}.{printable_key(k)}; allowed keys: {', '.join(FAULT_KEYS)}")
-        if "type" not in t or "time" not in t:
-            raise ConfigError(f"{w} needs type and time, e.g. type = \"spike\", time = 2.0")
-        ftype = t["type"]
-        if isinstance(ftype, str) and ftype in FAULT_TYPES:
-            if "joint" in t and ftype not in NEEDS_JOINT:
-                raise ConfigError(f"{w}.joint: a {ftype} fault is not on one joint's reading (joint is for "
-                                  f"{', '.join(NEEDS_JOINT)}); remove it")
-            if "magnitude" in t and ftype not in HAS_MAGNITUDE:
-                raise ConfigError(f"{w}.magnitude: a {ftype} fault has no size (magnitude is for {', '.join(HAS_MAGNITUDE)}); remove it")
-        try:
-            f = Fault(**t)
-        except ConfigError as exc:
-            raise ConfigError(f"{w}: {exc}") from None
+        if "type" in t:
+            cls = component_class("fault", t["type"], f"{w}.type")
+            for key, (what, which) in _NOT_ITS_KEY.items():
+                if key in t and not has_key(cls, key):
+                    raise ConfigError(f"{w}.{key}: a {t['type']} fault {what} ({which} {', '.join(types_with(key))}); remove it")
+        f = from_table("fault", t, w)
         if f.time >= duration:
             raise ConfigError(f"{w}.time = {f.time:g} s is outside the run (duration = {duration:g} s); give a time before the end")
         out.append(f)
     return tuple(out)
+
+
+def keys_tables() -> str:
+    """The ``[[fault]]`` types and their keys as Markdown (docs/scenario-files.md, checked by a test)."""
+    out = []
+    for name, cls in REGISTRY["fault"].items():
+        if cls.__module__ != __name__:
+            continue  # a user's fault type is documented where it is written
+        out.append(f"#### `type = \"{name}\"`\n\n{(cls.__doc__ or '').strip().splitlines()[0]}\n")
+        out.append(keys_markdown(cls))
+        out.append("")
+    return "\n".join(out)
 
 
 class Injector:
@@ -132,41 +325,22 @@ class Injector:
         self.faults = tuple(faults)
         self.tick = tick
         self.diff_v = differentiated_velocity
-        self._stuck = {}
+        self._memory = [{} for _ in self.faults]  # each fault's own, kept from tick to tick
         self._last = None  # the last delivered sample (t, q, qd)
 
     def apply(self, t, q, qd, qa):
         """-> (t_delivered, q, qd, qa, late, controller_error); q, qd, qa are lists [thigh, knee]."""
-        late = error = False
-        q, qd, qa = list(q), list(qd), list(qa)
-        stale = False
-        for i, f in enumerate(self.faults):
-            if not f.active(t, self.tick):
-                continue
-            j = f.joint - 1
-            if f.type == "nan":
-                q[j] = math.nan
-            elif f.type == "stuck":
-                if i not in self._stuck:
-                    self._stuck[i] = q[j] if self._last is None else self._last[1][j]
-                q[j] = self._stuck[i]
-                if self.diff_v:
-                    qd[j] = 0.0
-            elif f.type == "spike":
-                q[j] += f.magnitude
-            elif f.type == "drift":
-                q[j] += f.magnitude * (t - f.time)
-            elif f.type == "dropout":
-                stale = self._last is not None
-            elif f.type == "deadline-miss":
-                late = True
-            elif f.type == "controller-error":
-                error = True
-        if stale:
+        if not self.faults:
+            return t, list(q), list(qd), list(qa), False, False
+        d = Delivery(t, list(q), list(qd), list(qa), self._last, self.diff_v)
+        for f, memory in zip(self.faults, self._memory):
+            if f.active(t, self.tick):
+                f.inject(d, memory)
+        if d.stale:
             ts, q, qd = self._last
-            return ts, list(q), list(qd), qa, late, error
-        self._last = (t, tuple(q), tuple(qd))
-        return t, q, qd, qa, late, error
+            return ts, list(q), list(qd), d.qa, d.late, d.controller_error
+        self._last = (t, tuple(d.q), tuple(d.qd))
+        return t, d.q, d.qd, d.qa, d.late, d.controller_error
 
 
 LIMIT_KINDS = ("joint-limit", "velocity-limit")  #: events about the joints' motion, not about a fault
@@ -185,7 +359,7 @@ def score(faults, events, tick: float) -> dict:
     for f in faults:
         hit = None
         for i, e in enumerate(events):
-            if e.kind == f.type and e.t >= f.time - 1e-12:
+            if e.kind == f.detection and e.t >= f.time - 1e-12:
                 hit = i
                 break
         lat.append(None if hit is None else max(0.0, events[hit].t - f.time))
