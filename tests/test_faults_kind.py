@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 import kneelab
 from kneelab.errors import ConfigError
-from kneelab.runtime.faults import (FAULT_TYPES, HAS_MAGNITUDE, NEEDS_JOINT, Fault, Injector, Joint,
+from kneelab.runtime.faults import (FAULT_TYPES, HAS_MAGNITUDE, NEEDS_JOINT, Fault, Injector, Joint, check_fault,
                                     faults_from_tables, keys_tables, score, types_with)
 from kneelab.schema import REGISTRY, ArgumentError, spec_fields
 
@@ -233,3 +233,38 @@ def test_joint_and_time_specs_refuse_what_the_old_checks_refused():
             faults_from_tables([{"type": "nan", "time": bad}], 10.0)
     with pytest.raises(ConfigError, match="outside the run"):
         faults_from_tables([{"type": "nan", "time": 10.0}], 10.0)
+
+
+@pytest.mark.parametrize("name", FAULT_TYPES)
+def test_every_built_in_fault_type_passes_the_fault_contract(name):
+    passed = check_fault(REGISTRY["fault"][name])
+    assert len(passed) == 4 and "the same twice" in passed[-1]
+
+
+def test_the_fault_contract_catches_memory_kept_on_the_class_and_a_lossy_key():
+    @kneelab.register("fault", "test-leaky")
+    @dataclass(frozen=True, eq=False)
+    class Leaky(Fault):
+        """Remembers across runs (wrong)."""
+
+        calls = [0]
+
+        def inject(self, d, memory):
+            self.calls[0] += 1
+            d.q[1] += 1e-3 * self.calls[0]
+
+    try:
+        with pytest.raises(ConfigError, match="two runs of the same ticks delivered different samples"):
+            check_fault(Leaky)
+    finally:
+        REGISTRY["fault"].pop("test-leaky")
+
+    @dataclass(frozen=True, eq=False)
+    class Unregistered(Fault):
+        """Not registered."""
+
+        def inject(self, d, memory):
+            d.late = True
+
+    with pytest.raises(ConfigError, match="it is not registered"):
+        check_fault(Unregistered)

@@ -42,7 +42,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..schema import REGISTRY, REQUIRED, ArgumentError, CheckedCall, Component, Integer, Real, component_class, from_table
-from ..schema import keys_markdown, param, register, spec_fields, to_table
+from ..schema import check_class, keys_markdown, param, register, spec_fields, to_table
 from ..text import brief, is_number, kind_of
 
 
@@ -316,6 +316,59 @@ def keys_tables() -> str:
         out.append(keys_markdown(cls))
         out.append("")
     return "\n".join(out)
+
+
+def check_fault(fault) -> list[str]:
+    """The contract every fault type meets (a class, or an instance to check with its values):
+    it derives from :class:`Fault` as a frozen dataclass with every key made with
+    :func:`~kneelab.schema.param` and says what it does (``inject``); it is registered; its
+    defaults (with a ``time``) are valid; its ``[[fault]]`` table round-trips and an unknown key
+    is refused; injected into ticks of a moving leg, with either velocity, it delivers two joints'
+    samples and booleans, the same twice. Raises :class:`ConfigError` naming the first failure;
+    returns the checks passed."""
+    cls = fault if isinstance(fault, type) else type(fault)
+    name = getattr(cls, "__name__", brief(cls, 40))
+    check_class(cls, "fault")
+    passed = ["it is a frozen dataclass deriving from Fault, every key made with param()"]
+    if REGISTRY["fault"].get(cls.type_name) is not cls:
+        raise ConfigError(f"check_fault({name}): it is not registered; decorate the class with @kneelab.register('fault', 'your-name')")
+    try:
+        obj = cls(time=0.01) if isinstance(fault, type) else fault
+    except ConfigError as exc:
+        raise ConfigError(f"check_fault({name}): its defaults are not valid ({exc}); give every key but time a default, "
+                          f"or pass an instance: check_fault({name}(...))") from None
+    passed.append("it is registered, says what it does, and its defaults are valid")
+    table = to_table(obj)
+    back = from_table("fault", table)
+    if back != obj or to_table(back) != table:
+        raise ConfigError(f"check_fault({name}): the TOML round-trip lost data: {table} read back as {back!r}; "
+                          "give every key a Spec that writes what it reads")
+    try:
+        from_table("fault", {**table, "no_such_key_xyz": 1})
+    except ConfigError:
+        passed.append("its [[fault]] table round-trips losslessly and an unknown key is refused")
+    else:
+        raise ConfigError(f"check_fault({name}): an unknown key was accepted; build its fields with kneelab.schema.param")
+    for diff_v in (False, True):
+        runs = []
+        for _ in range(2):
+            inj = Injector([obj], 0.002, diff_v)
+            out = []
+            for k in range(25):
+                t = k * 0.002
+                got = inj.apply(t, [0.3 * math.sin(t), 0.5 + math.cos(3 * t)], [0.3, -3.0], [0.3 * math.sin(t), 0.5])
+                ts, q, qd, qa, late, error = got
+                if not (len(q) == len(qd) == len(qa) == 2 and isinstance(late, bool) and isinstance(error, bool)):
+                    raise ConfigError(f"check_fault({name}): its inject left the tick's delivery malformed at t = {t:g} s "
+                                      f"({brief(got, 80)}); change d.q, d.qd, d.qa element by element and set d.stale, "
+                                      "d.late, d.controller_error to True or False")
+                out.append(repr(got))
+            runs.append(out)
+        if runs[0] != runs[1]:
+            raise ConfigError(f"check_fault({name}): two runs of the same ticks delivered different samples; keep what a "
+                              "fault remembers in its memory dict (one per run), not on the class or the instance")
+    passed.append("injected into 25 ticks with either velocity it delivers well-formed samples, the same twice")
+    return passed
 
 
 class Injector:
