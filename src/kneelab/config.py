@@ -17,7 +17,7 @@ from .errors import ConfigError
 from .model import ACTUATION, GRAVITY_CONVENTIONS, LegParams, TwoLinkLeg
 from .controllers.phase_reference import controller_from_table, controller_table
 from .scenario import Scenario
-from .schema import from_table, spec_fields, to_table
+from .schema import fields_table, from_table, spec_fields, to_table
 from .text import brief, kind_of, printable_key
 from .sensors import Sensors
 
@@ -26,7 +26,7 @@ TOP_KEYS = ("name", "description", "model", "plant", "controller", "reference", 
 PARAM_KEYS = tuple(LegParams.__dataclass_fields__)
 MODEL_KEYS = ("preset", "gravity", "actuated", *PARAM_KEYS)
 PLANT_TABLE_KEYS = (*PARAM_KEYS, "scale")
-SIMULATION_KEYS = ("duration", "dt", "control_period", "torque_limit", "initial_state", "max_velocity", "seed", "log_every")
+SIMULATION_KEYS = tuple(f.name for f in spec_fields(Scenario))  #: the [simulation] keys: the Scenario's param() fields
 PRESETS = {"paper": LegParams.paper}
 
 
@@ -318,11 +318,7 @@ def scenario_to_dict(sc) -> dict:
     if type(sc.sensors) is Sensors:
         sens.pop("type")  # the built-in model: [sensors] without a type, as files write it
     d["sensors"] = sens
-    init = sc.initial_state if isinstance(sc.initial_state, str) else [float(v) for v in sc.initial_state]
-    d["simulation"] = {
-        "duration": sc.duration, "dt": sc.dt, "control_period": sc.control_period, "torque_limit": sc.torque_limit,
-        "initial_state": init, "max_velocity": sc.max_velocity, "seed": sc.seed, "log_every": sc.log_every,
-    }
+    d["simulation"] = fields_table(sc)
     if exp.uncertainty is not None:
         d["uncertainty"] = exp.uncertainty.to_table()
     if exp.supervisor is not None:

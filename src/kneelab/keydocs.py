@@ -1,6 +1,7 @@
-"""The generated key tables of ``docs/scenario-files.md``: every registered component's keys and
-``[sensors]``'. Above both the schema and the components it documents (``kneelab.schema``
-renders one class's table, :func:`kneelab.schema.keys_markdown`).
+"""The generated key tables of ``docs/scenario-files.md``: every registered component's keys,
+``[sensors]``' and ``[simulation]``'s (the Scenario's param() fields). Above the schema, the
+components and the scenario it documents (``kneelab.schema`` renders one class's table,
+:func:`kneelab.schema.keys_markdown`).
 
 ``docs/scenario-files.md`` holds :func:`markdown_tables` between its ``<!-- keys -->`` markers; a
 test checks that it is current. Regenerate every generated block with
@@ -10,11 +11,12 @@ test checks that it is current. Regenerate every generated block with
 from __future__ import annotations
 
 from .schema import REGISTRY, keys_markdown, spec_fields
+from .scenario import Scenario
 from .sensors import Sensors
 
 
 def markdown_tables() -> str:
-    """The key tables of every built-in registered component and of ``[sensors]``, as Markdown."""
+    """The key tables of every built-in registered component, of ``[sensors]`` and of ``[simulation]``, as Markdown."""
     out = []
     for kind, title in (("controller", "[controller]"), ("reference", "[reference]"), ("disturbance", "[[disturbance]]")):
         out.append(f"### `{title}` types\n")
@@ -27,4 +29,6 @@ def markdown_tables() -> str:
             out.append("")
     out.append("### `[sensors]`\n")
     out.append(keys_markdown(Sensors))
+    out.append("\n### `[simulation]`\n")
+    out.append(keys_markdown(Scenario))
     return "\n".join(out) + "\n"

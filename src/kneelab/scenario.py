@@ -7,13 +7,12 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from ._validate import scalar
 from .errors import ConfigError
 from .layout import LOG_ROW_DOUBLES
 from .model import TwoLinkLeg
 from .references import Sine
 from .seeds import seed32  # noqa: F401  (kneelab.scenario.seed32, as before)
-from .schema import MAX_ANGLE, ArgumentError, CheckedCall, closest, kernel_of
+from .schema import MAX_ANGLE, ArgumentError, CheckedCall, Integer, Real, Spec, Vector, check_fields, closest, kernel_of, param
 from .text import brief
 from .sensors import Sensors
 
@@ -65,6 +64,37 @@ def tuple_of(value, cls, key: str, example: str, not_one: str) -> tuple:
     return items
 
 
+@dataclass(frozen=True)
+class InitialState(Spec):
+    """``[simulation] initial_state``: ``"on-reference"`` or the state [q1, q2, qd1, qd2] in rad
+    and rad/s, its angles within +-:data:`MAX_ANGLE` (two turns)."""
+
+    unit: str = "rad, rad/s"
+    numeric = False
+
+    def check(self, value, key):
+        if isinstance(value, str):
+            if value != "on-reference":
+                raise ConfigError(f"{key} = {brief(value)} is not allowed; use 'on-reference' or [q1, q2, qd1, qd2] in rad and rad/s")
+            return value
+        x0 = Vector(n=4, broadcast=False, names="q1, q2, qd1, qd2").check(value, key)
+        if np.max(np.abs(x0[:2])) > MAX_ANGLE:
+            raise ConfigError(
+                f"{key} has an angle of {np.max(np.abs(x0[:2])):g} rad, beyond +-4 pi = {MAX_ANGLE:.4g} rad "
+                "(two turns); give angles in rad (every pose of the leg is within +-pi), not degrees"
+            )
+        return x0
+
+    def encode(self, value):
+        return []
+
+    def to_toml(self, value):
+        return value if isinstance(value, str) else [float(v) for v in value]
+
+    def describe(self):
+        return "'on-reference' or a list of 4 numbers [q1, q2, qd1, qd2]"
+
+
 @dataclass(frozen=True, eq=False, kw_only=True)
 class Scenario(metaclass=CheckedCall):
     """A nominal model, a plant, a controller, a reference, disturbances, sensors and the
@@ -84,14 +114,22 @@ class Scenario(metaclass=CheckedCall):
     disturbances: tuple = ()
     sensors: Sensors = field(default_factory=Sensors)
     plant: TwoLinkLeg | None = None
-    duration: float = 10.0  #: [s]
-    dt: float = 1e-3  #: RK4 step [s]
-    control_period: float | None = None  #: [s], an integer multiple of dt (None: = dt)
-    torque_limit: float = 100.0  #: symmetric saturation [N m]
-    initial_state: object = "on-reference"  #: or (4,) [q1, q2, qd1, qd2]
-    max_velocity: float = 100.0  #: |qd| beyond this [rad/s] counts as divergence
-    seed: int = 0  #: seeds the sensor noise (see seed32)
-    log_every: int = 1  #: keep every k-th sample in the logs
+    # the [simulation] keys: their Specs check them (messages name simulation.<key>), write them
+    # (kneelab.config) and document them (kneelab.keydocs), as a component's fields
+    duration: float = param(10.0, Real(positive=True, high=1e9, unit="s"),
+                            "the run's length, an integer multiple of dt; at most 1e9 steps (duration / dt)")
+    dt: float = param(1e-3, Real(positive=True, high=1.0, unit="s"), "the fixed RK4 step")
+    control_period: float | None = param(None, Real(positive=True, optional=True, unit="s"),
+                                         "the controller's sample period, an integer multiple of dt (default: dt); "
+                                         "the torque is held in between")
+    torque_limit: float = param(100.0, Real(positive=True, unit="N m"), "symmetric saturation of both torques")
+    initial_state: object = param("on-reference", InitialState(),
+                                  "angles within +-4 pi (two turns; beyond +-pi is warned about); a knee-only "
+                                  "prosthesis's thigh starts on the reference")
+    max_velocity: float = param(100.0, Real(positive=True, unit="rad/s"), "a run with a joint rate above this is stopped as diverged")
+    seed: int = param(0, Integer(low=0, high=2**63 - 1), "from 0 to 2^63 - 1: seeds the sensor noise (kneelab.seeds); the same seed gives the same bits")
+    log_every: int = param(1, Integer(low=1, high=int(MAX_STEPS)),
+                           "k >= 1: keep every k-th sample in result.csv (1: every sample); the metrics still use every sample")
     name: str = "scenario"
     description: str = ""
 
@@ -145,8 +183,15 @@ class Scenario(metaclass=CheckedCall):
             raise ConfigError(f"sensors must be a kneelab.Sensors, got {type(self.sensors).__name__}")
         for comp in (ctrl, self.reference, *self.disturbances, self.sensors):
             kernel_of(type(comp))  # a component without a kernel: named now, not when the run starts
-        object.__setattr__(self, "duration", scalar(self.duration, "simulation.duration", positive=True, high=1e9))
-        object.__setattr__(self, "dt", scalar(self.dt, "simulation.dt", positive=True, high=1.0))
+        check_fields(self, "simulation")
+        if not isinstance(self.name, str):
+            raise ConfigError(f"name = {self.name!r} must be a string")
+        if not isinstance(self.description, str):
+            raise ConfigError(f"description = {self.description!r} must be a string")
+        self._check_simulation()
+
+    def _check_simulation(self):
+        """The [simulation] checks across keys (each key alone is its Spec's)."""
         steps = self.duration / self.dt
         if not steps <= MAX_STEPS:
             raise ConfigError(
@@ -155,28 +200,13 @@ class Scenario(metaclass=CheckedCall):
                 f"{STEPS_PER_SECOND:.0e} steps/s; logging every step would need {_human_bytes(steps * 8 * LOG_ROW_DOUBLES)}); "
                 "shorten the duration or use a larger dt ([simulation] log_every thins the logs, not the computing)"
             )
-        cp = self.dt if self.control_period is None else scalar(self.control_period, "simulation.control_period", positive=True)
+        cp = self.dt if self.control_period is None else self.control_period
         if cp > self.duration:
             raise ConfigError(
                 f"simulation.control_period = {cp:g} s is longer than the run (duration = {self.duration:g} s): the "
                 "controller would be sampled once; give a control period of at most the duration"
             )
         object.__setattr__(self, "control_period", cp)
-        object.__setattr__(self, "torque_limit", scalar(self.torque_limit, "simulation.torque_limit", positive=True))
-        object.__setattr__(self, "max_velocity", scalar(self.max_velocity, "simulation.max_velocity", positive=True))
-        for key in ("seed", "log_every"):
-            v = getattr(self, key)
-            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
-                raise ConfigError(f"simulation.{key} = {v!r} must be a whole number")
-            object.__setattr__(self, key, int(v))
-        if self.seed < 0 or self.seed >= 2**63:
-            raise ConfigError(f"simulation.seed = {self.seed} must be a whole number from 0 to 2^63 - 1")
-        if self.log_every < 1 or self.log_every > MAX_STEPS:
-            raise ConfigError(f"simulation.log_every = {self.log_every} must be >= 1 (1 keeps every sample) and at most {MAX_STEPS:.0e}")
-        if not isinstance(self.name, str):
-            raise ConfigError(f"name = {self.name!r} must be a string")
-        if not isinstance(self.description, str):
-            raise ConfigError(f"description = {self.description!r} must be a string")
         _ratio(
             cp,
             self.dt,
@@ -194,27 +224,12 @@ class Scenario(metaclass=CheckedCall):
                 f"simulation.duration / dt = {self.n_steps} steps would log {rows} rows, more than {MAX_LOG_ROWS}; "
                 "set [simulation] log_every (e.g. log_every = 10), shorten the duration or use a larger dt"
             )
-        if isinstance(self.initial_state, str):
-            if self.initial_state != "on-reference":
-                raise ConfigError(
-                    f"simulation.initial_state = {self.initial_state!r} is not allowed; "
-                    "use 'on-reference' or [q1, q2, qd1, qd2] in rad and rad/s"
-                )
-        else:
-            from .schema import Vector
-
-            x0 = Vector(n=4, broadcast=False, names="q1, q2, qd1, qd2").check(self.initial_state, "simulation.initial_state")
-            if np.max(np.abs(x0[:2])) > MAX_ANGLE:
-                raise ConfigError(
-                    f"simulation.initial_state has an angle of {np.max(np.abs(x0[:2])):g} rad, beyond +-4 pi = {MAX_ANGLE:.4g} rad "
-                    "(two turns); give angles in rad (every pose of the leg is within +-pi), not degrees"
-                )
-            if np.max(np.abs(x0[2:])) > self.max_velocity:
-                raise ConfigError(
-                    f"simulation.initial_state has a velocity of {np.max(np.abs(x0[2:])):g} rad/s, above max_velocity = "
-                    f"{self.max_velocity:g} rad/s: the run would count as diverged at once; lower it or raise max_velocity"
-                )
-            object.__setattr__(self, "initial_state", x0)
+        x0 = self.initial_state
+        if not isinstance(x0, str) and np.max(np.abs(x0[2:])) > self.max_velocity:
+            raise ConfigError(
+                f"simulation.initial_state has a velocity of {np.max(np.abs(x0[2:])):g} rad/s, above max_velocity = "
+                f"{self.max_velocity:g} rad/s: the run would count as diverged at once; lower it or raise max_velocity"
+            )
 
     def warnings(self) -> list[str]:
         """What is suspicious but possible (the CLI prints each once and records them in metrics.json)."""
