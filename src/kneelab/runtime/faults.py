@@ -23,7 +23,8 @@ tick at ``time`` when ``duration = 0``):
 * ``deadline-miss``: every tick is late (the watchdog sees the period overrun).
 * ``controller-error``: the controller raises.
 
-Each fault's expected detection is the supervisor event of the same kind.
+Each fault's expected detection is the supervisor event of the same kind (a type's ``detected_as``,
+its type name by default); :func:`score` measures it.
 
 Fault types are components of the kind ``"fault"`` (:mod:`kneelab.schema`): each is a frozen
 dataclass deriving from :class:`Fault` whose :func:`~kneelab.schema.param` fields are its
