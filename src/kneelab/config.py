@@ -1,7 +1,8 @@
 """Scenario files (TOML): load, validate, and write. Every key is documented in
 ``docs/scenario-files.md``. The component tables (``[controller]``, ``[reference]``,
-``[[disturbance]]``, ``[sensors]``) are read and written from the registry's schema
-(:mod:`kneelab.schema`), so a new component needs no edit here. Unknown keys are errors.
+``[[disturbance]]``, ``[sensors]``, ``[[fault]]``), ``[supervisor]`` and ``[simulation]`` (the
+Scenario's ``param()`` fields) are read and written from the schema (:mod:`kneelab.schema`), so a
+new component or key needs no edit here. Unknown keys are errors.
 """
 
 from __future__ import annotations
