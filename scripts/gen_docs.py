@@ -18,11 +18,13 @@ ROOT = Path(__file__).resolve().parents[1]
 def blocks() -> list[tuple[str, str, object]]:
     """``[(file relative to the repository, block name, function giving the block's text)]``."""
     import kneelab
+    from kneelab.runtime.faults import keys_tables as fault_keys
     from kneelab.runtime.supervisor import keys_table
     from kneelab.tuning.space import bound_names_table
 
     return [
         ("docs/scenario-files.md", "keys", kneelab.keydocs.markdown_tables),
+        ("docs/scenario-files.md", "fault-keys", fault_keys),
         ("docs/hardware.md", "supervisor-keys", keys_table),
         ("docs/tuning.md", "bound-names", bound_names_table),
     ]

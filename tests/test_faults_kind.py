@@ -268,3 +268,11 @@ def test_the_fault_contract_catches_memory_kept_on_the_class_and_a_lossy_key():
 
     with pytest.raises(ConfigError, match="it is not registered"):
         check_fault(Unregistered)
+
+
+def test_check_component_checks_a_fault_type_with_the_fault_contract():
+    """kneelab.check_component takes a fault type too (it has no kernel): the same passes as check_fault."""
+    from kneelab.runtime.faults import StuckReading, check_fault
+
+    assert kneelab.check_component(StuckReading) == check_fault(StuckReading)
+    assert kneelab.check_component(StuckReading(time=0.5)) == check_fault(StuckReading(time=0.5))

@@ -189,7 +189,8 @@ def _scenario_arg(name, scenario, duration, where="check_component"):
 
 def check_component(component, scenario=None, duration: float = 0.2) -> list[str]:
     """Check a component class or instance of any kind (controller, reference, disturbance,
-    sensors) against the contract (``docs/architecture.md``):
+    sensors; a fault type gets :func:`kneelab.runtime.faults.check_fault`) against the contract
+    (``docs/architecture.md``):
 
     1. the class: a frozen dataclass with ``eq=False`` deriving from its kind's base, every field
        made with ``kneelab.schema.param``, an ``@njit`` kernel with the kind's arguments;
@@ -207,6 +208,10 @@ def check_component(component, scenario=None, duration: float = 0.2) -> list[str
     """
     cls = component if isinstance(component, type) else type(component)
     name = class_label(cls)
+    from .runtime.faults import Fault, check_fault
+
+    if isinstance(cls, type) and issubclass(cls, Fault):  # a fault type has no kernel: its own contract
+        return check_fault(component)
     kind = _kind_of_class(cls)
     if kind is None:
         bases = ", ".join(KERNEL_SIGNATURES[k].base_public for k in KERNEL_SIGNATURES)
