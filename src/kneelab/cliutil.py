@@ -17,3 +17,14 @@ def number_flag(flag: str, kind=float):
             raise argparse.ArgumentTypeError(f"{flag} {text[:80]!r} is not {what}") from None
 
     return conv
+
+
+FIGURE_FORMATS = ("png", "pdf", "svg")  #: the figure formats of ``--format`` (kneelab.report.figures.save writes them)
+
+
+def add_figure_format(parser) -> None:
+    """``--format png|pdf|svg`` on a figure-writing command's parser (reproduce, compare, tune,
+    stability-map): the file names keep their stem, the extension changes, report.md links follow.
+    Here, not beside the figures, so that building the parser does not import matplotlib."""
+    parser.add_argument("--format", default="png", choices=list(FIGURE_FORMATS),
+                        help="the figures' file format (default png); the names keep their stem, report.md links follow")
