@@ -41,7 +41,9 @@ def test_cli_writes_the_map(tmp_path, capsys):
                  "value = [1.212, 0.5843]\n[simulation]\nduration = 2.0\n")
     assert main(["stability-map", str(p), "--rates", "200,1000", "--out", str(tmp_path / "o")]) == 0
     lines = (tmp_path / "o" / "stability.csv").read_text().splitlines()
-    assert lines[0] == "control_rate_hz,max_stable_gamma" and len(lines) == 3
+    # the contract's two columns first, then the absolute gamma per joint (factor x the scenario's [1, 1])
+    assert lines[0] == "control_rate_hz,max_stable_gamma,max_stable_gamma_link1,max_stable_gamma_link2" and len(lines) == 3
+    assert all(r.split(",")[1] == r.split(",")[2] == r.split(",")[3] for r in lines[1:])
     assert (tmp_path / "o" / "stability.png").stat().st_size > 1000
     assert main(["stability-map", str(p), "--rates", "fast", "--out", str(tmp_path / "x")]) == 2
     p.write_text("[controller]\ntype = 'backstepping'\n")

@@ -18,7 +18,7 @@ import signal
 import sys
 from pathlib import Path
 
-from .cliutil import number_flag
+from .cliutil import add_figure_format, number_flag
 from .errors import ConfigError, KneelabError
 
 EXIT_CODES = """\
@@ -41,9 +41,9 @@ def _cmd_reproduce(args) -> int:
     from ._io import check_out_dir
 
     check_out_dir(args.out)
-    data = reproduce(args.out)
+    data = reproduce(args.out, args.format)
     _say("\n".join(summary_lines(data)))
-    _say(f"wrote Table III, figures and report.md to {Path(args.out)}/")
+    _say(f"wrote Table III, figures ({args.format}) and report.md to {Path(args.out)}/")
     return 0
 
 
@@ -155,12 +155,13 @@ def _say(text: str) -> None:
 def _cmd_compare(args) -> int:
     from .compare import compare
 
-    out = compare(args.suite, args.out, backend=args.backend, scheduler=args.scheduler, progress=not args.quiet)
+    out = compare(args.suite, args.out, backend=args.backend, scheduler=args.scheduler, progress=not args.quiet,
+                  fmt=args.format)
     rows = out["rows"]
     for r in rows:
         _say(f"{r['scenario']:<24} {r['controller']:<28} runs {r['runs']:>5}  diverged {r['diverged']:>4}  "
              f"knee RMS p50 {r['rms_knee_deg_p50']:.3g} deg  p95 {r['rms_knee_deg_p95']:.3g} deg")
-    _say(f"wrote summary.csv, runs.csv, report.md and figures to {args.out}/")
+    _say(f"wrote summary.csv, runs.csv, report.md and figures ({args.format}) to {args.out}/")
     return 0
 
 
@@ -268,12 +269,15 @@ def _cmd_stability_map(args) -> int:
     except ConfigError as exc:
         raise ConfigError(f"--rates {args.rates!r}: {exc}") from None
     rows = stability.stability_map(sc, rates)
-    text = "control_rate_hz,max_stable_gamma\n" + "".join(f"{r:g},{g:.6g}\n" for r, g in rows)
-    png = figures.to_png(stability.plot(rows, f"{sc.name}: sampled adaptation loop"))
+    gamma0 = stability.scenario_gamma(sc)
+    text = stability.csv_text(rows, gamma0)
+    fig_name = figures.figure_name("stability.png", args.format)
+    data = figures.save(stability.plot(rows, f"{sc.name}: sampled adaptation loop", gamma0), args.format)
     for r, g in rows:
-        _say(f"{r:>8g} Hz  largest stable factor on gamma {g:.4g}")
-    write_all(args.out, {"stability.csv": text, "stability.png": png})
-    _say(f"wrote stability.csv and stability.png to {args.out}/")
+        _say(f"{r:>8g} Hz  largest stable factor on gamma = {stability.gamma_text(gamma0)}: {g:.4g} "
+             f"(gamma {stability.gamma_text(stability.absolute_gamma(g, gamma0))})")
+    write_all(args.out, {"stability.csv": text, fig_name: data})
+    _say(f"wrote stability.csv and {fig_name} to {args.out}/")
     return 0
 
 
@@ -281,13 +285,14 @@ def _cmd_animate(args) -> int:
     from .report.animate import animate
 
     out = Path(args.out)
+    ext = f".{args.format}"
     if not str(args.out).strip() or out.is_dir():
-        raise ConfigError(f"--out {args.out!r} must be a file name such as leg.gif")
-    if out.suffix.lower() != ".gif":
-        raise ConfigError(f"--out {args.out!r} must end in .gif")
+        raise ConfigError(f"--out {args.out!r} must be a file name such as leg{ext}")
+    if out.suffix.lower() != ext:
+        raise ConfigError(f"--out {args.out!r} must end in {ext}" + ("" if args.format == "mp4" else " (or give --format mp4 for a .mp4)"))
     if not out.parent.is_dir() and str(out.parent):
         raise ConfigError(f"--out {args.out!r}: the folder {str(out.parent)!r} does not exist")
-    n = animate(args.result_dir, out)
+    n = animate(args.result_dir, out, fps=args.fps, fmt=args.format)
     _say(f"wrote {out} ({n} frames)")
     return 0
 
@@ -314,6 +319,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     r = sub.add_parser("reproduce", help="write the paper's Table III, figures and a report")
     r.add_argument("--out", default="paper-results", help="output directory (default: paper-results)")
+    add_figure_format(r)
     r.set_defaults(func=_cmd_reproduce)
     s = sub.add_parser("simulate", help="run a scenario TOML file; writes result.csv (or result.npz), metrics.json and the resolved scenario.toml")
     s.add_argument("scenario", help="path of the scenario .toml file (docs/scenario-files.md)")
@@ -332,6 +338,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--backend", default="local", choices=["local", "dask"], help="local (all cores) or a dask cluster")
     m.add_argument("--scheduler", default=None, help="address of a dask scheduler (default: a LocalCluster)")
     m.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_figure_format(m)
     m.set_defaults(func=_cmd_compare)
     rn = sub.add_parser("run", help="run a scenario's controller tick by tick behind the supervisor, on the simulated "
                                     "leg (software in the loop); --realtime paces it by the wall clock (docs/hardware.md)")
@@ -353,10 +360,15 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("scenario", help="scenario .toml file with an adaptive controller")
     sm.add_argument("--rates", default="100,200,500,1000,2000,5000,10000", help="control rates in Hz, comma-separated")
     sm.add_argument("--out", required=True, help="output directory")
+    add_figure_format(sm)
     sm.set_defaults(func=_cmd_stability_map)
     an = sub.add_parser("animate", help="draw a simulated run as a stick-figure GIF, the reference as a ghost")
     an.add_argument("result_dir", help="a folder written by 'kneelab simulate'")
-    an.add_argument("--out", required=True, help="the .gif file to write")
+    an.add_argument("--out", required=True, help="the file to write: a .gif (or a .mp4 with --format mp4)")
+    an.add_argument("--fps", type=number_flag("--fps"), default=None,
+                    help="frames per second (default 25; a GIF shows each frame a whole number of 1/100 s, "
+                         "and the motion plays at real time whatever the rate)")
+    an.add_argument("--format", default="gif", choices=["gif", "mp4"], help="gif (default) or mp4 (needs ffmpeg on the PATH)")
     an.set_defaults(func=_cmd_animate)
     c = sub.add_parser("scenario", help="print a built-in scenario as TOML")
     from .scenarios import REGISTRY

@@ -395,7 +395,42 @@ def verdict(ps) -> tuple[str | None, str]:
     return None, f"{a} and {b}: no detectable difference ({effects})."
 
 
-def report_md(name, rows, seeds, unc_desc, pairs=()) -> str:
+#: the effort metrics a tracking verdict is weighed against: (summary column, name, unit)
+EFFORT = (("rms_torque_rate_Nm_s_p50", "torque rate", "N m/s"), ("rms_torque_Nm_p50", "RMS torque", "N m"),
+          ("saturated_fraction_p50", "saturated fraction", ""))
+WORSE = 1.05  #: a median this many times the other's (or more) is "higher" in a trade-off sentence
+
+
+def _num(v) -> str:
+    return f"{v:.3g}"
+
+
+def tradeoff(w: dict, others: list[dict]) -> str:
+    """What the winner ``w`` (a summary row) pays against each of ``others`` (their rows) on the
+    metrics the summary has besides tracking (:data:`EFFORT`) and on divergence, from the
+    medians: ``"It pays for it with a median torque rate 3.3x BC's (1.23e+03 against 374 N m/s)."``,
+    or that it is higher on none of them. One sentence."""
+    parts, names = [], [r["controller"] for r in others]
+    for col, what, unit in EFFORT:
+        for o in others:
+            a, b = float(w[col]), float(o[col])
+            if not (math.isfinite(a) and math.isfinite(b)) or a <= 0:
+                continue
+            u = f" {unit}" if unit else ""
+            if b > 0 and a >= WORSE * b:
+                parts.append(f"a median {what} {a / b:.2g}x {o['controller']}'s ({_num(a)} against {_num(b)}{u})")
+            elif b == 0:
+                parts.append(f"a median {what} of {_num(a)}{u} where {o['controller']}'s is 0")
+    for o in others:
+        if w["diverged"] > o["diverged"]:
+            parts.append(f"{w['diverged']} diverged runs of {w['runs']} against {o['controller']}'s {o['diverged']}")
+    if not parts:
+        return (f"It is not higher than {', '.join(names)} on torque rate, RMS torque or saturation either "
+                f"(medians within {100 * (WORSE - 1):.0f} % or lower).")
+    return f"It pays for it with {'; '.join(parts)}."
+
+
+def report_md(name, rows, seeds, unc_desc, pairs=(), fmt="png") -> str:
     from .report.stats import ALPHA, RESAMPLES
 
     lines = [f"# kneelab compare: {name}", "", f"{seeds} Monte Carlo run(s) per controller and scenario; {unc_desc}.",
@@ -440,7 +475,9 @@ def report_md(name, rows, seeds, unc_desc, pairs=()) -> str:
         if len(labels) < 2:
             lines.append("One controller: nothing to compare.")
         elif best:
-            lines.append(f"**{best[0]}** is the best here, judged on {judged}: better than every other controller.")
+            row = {r["controller"]: r for r in rs}
+            lines.append(f"**{best[0]}** is the best here, judged on {judged}: it tracks better than every other controller. "
+                         + tradeoff(row[best[0]], [r for r in rs if r["controller"] != best[0]]))
         elif not any(w for w, _ in verdicts.values()) and not any(_testable(ps) for ps in sp.values()):
             lines.append("No two controllers both completed 2 or more of the same plants here: no interval, no test, "
                          "and no controller is declared better (the table gives the runs).")
@@ -451,7 +488,11 @@ def report_md(name, rows, seeds, unc_desc, pairs=()) -> str:
         lines.append("")
         order = sorted(verdicts, key=lambda k: (best[0] not in k) if best else False)
         # a pair without a winner and without 2 common plants says nothing: named once, not one bullet each
-        bullets = [f"- {verdicts[k][1]}" for k in order if verdicts[k][0] is not None or _testable(sp[k])]
+        row = {r["controller"]: r for r in rs}
+        # a winner's trade-off, said once: in the line above for the best, in its pair's bullet for any other winner
+        bullets = [f"- {verdicts[k][1]}" + ("" if verdicts[k][0] in (None, *best[:1]) else " " + tradeoff(
+            row[verdicts[k][0]], [row[c] for c in k if c != verdicts[k][0]]))
+                   for k in order if verdicts[k][0] is not None or _testable(sp[k])]
         mute = [f"{a} and {b}" for a, b in order if verdicts[(a, b)][0] is None and not _testable(sp[(a, b)])]
         if mute and len(mute) < len(order):
             bullets.append(f"- Fewer than 2 plants on which both completed, so no interval and no test: {'; '.join(mute)}.")
@@ -467,7 +508,8 @@ def report_md(name, rows, seeds, unc_desc, pairs=()) -> str:
                 bullets.append(f"- {r['controller']}: {r['diverged']} of {r['runs']} runs diverged{every}.")
         lines += (bullets + [""]) if bullets else []
     lines += ["## Files", "", "`summary.csv` (with the intervals), `pairs.csv` (every pair of controllers per scenario), "
-              "`runs.csv` (every run with its seed and drawn plant), `box_*.png`, `tracking_*.png`."]
+              f"`runs.csv` (every run with its seed and drawn plant), `box_*.{fmt}`, `tracking_*.{fmt}` (each scenario's own "
+              "plant, no Monte Carlo draw)."]
     return "\n".join(lines) + "\n"
 
 
@@ -483,7 +525,13 @@ def figure_scenario(sc):
     return sc if every == sc.log_every else sc.replace(log_every=every)
 
 
-def _figures(results, meta, rows) -> dict:
+def plant_note(sc) -> str:
+    """Which leg a tracking figure shows: the scenario's own simulated leg, not a Monte Carlo draw."""
+    which = "[plant]" if sc.plant is not None else "[model] (no [plant]: the nominal leg)"
+    return f"the scenario's own plant, {which}, no Monte Carlo draw"
+
+
+def _figures(results, meta, rows, fmt="png") -> dict:
     from .report import figures
 
     files = {}
@@ -494,28 +542,32 @@ def _figures(results, meta, rows) -> dict:
                           ("rms_torque_rate_Nm_s", "RMS torque rate [N m/s]")):
         data = {s: [(c, run_table(b, sc)[metric][b.success]) for c, b, sc in v] for s, v in by_sc.items()}
         div = {s: {c: (int(np.sum(~b.success)), len(b)) for c, b, _sc in v} for s, v in by_sc.items()}
-        files[f"box_{metric}.png"] = figures.to_png(figures.boxes(data, label, div))
+        files[f"box_{metric}.{fmt}"] = figures.save(figures.boxes(data, label, div), fmt)
     for slabel, v in by_sc.items():
         runs = {}
         for clabel, _b, sc in v:
             from .engine import simulate
 
             runs[clabel] = simulate(figure_scenario(sc), throw=False)
-        files[f"tracking_{file_label(slabel)}.png"] = figures.to_png(figures.cycle_overlay(runs, slabel))
+        title = f"{slabel}: knee tracking on {plant_note(v[0][2])}"
+        files[f"tracking_{file_label(slabel)}.{fmt}"] = figures.save(figures.cycle_overlay(runs, title), fmt)
     return files
 
 
-def compare(suite_path, out_dir, backend="local", scheduler=None, progress=False) -> dict:
-    """Run a suite and write its files into ``out_dir`` (all or nothing); returns the summary rows."""
+def compare(suite_path, out_dir, backend="local", scheduler=None, progress=False, fmt="png") -> dict:
+    """Run a suite and write its files into ``out_dir`` (all or nothing; the figures in format
+    ``fmt``: png, pdf or svg); returns the summary rows."""
     from ._io import check_out_dir
+    from .report.figures import check_format
 
+    check_format(fmt)
     check_out_dir(out_dir)
     name, scenarios, seeds, controllers, unc = load_suite(suite_path)
-    return run_suite(out_dir, name, scenarios, seeds, controllers, unc, backend, scheduler, progress)
+    return run_suite(out_dir, name, scenarios, seeds, controllers, unc, backend, scheduler, progress, fmt=fmt)
 
 
 def run_suite(out_dir, name, scenarios, seeds, controllers, unc, backend="local", scheduler=None, progress=False,
-              extra_files=None, appendix="") -> dict:
+              extra_files=None, appendix="", fmt="png") -> dict:
     """:func:`compare` on a suite already read (``kneelab benchmark`` runs its tuned and given
     controllers through it): ``extra_files`` ({name: data}) are written with compare's, and
     ``appendix`` (Markdown) ends report.md."""
@@ -545,10 +597,10 @@ def run_suite(out_dir, name, scenarios, seeds, controllers, unc, backend="local"
         unc_desc = "the plants of each scenario (its [uncertainty] if any)"
     pairs = pairs_rows(results, meta, rows)
     files = {"summary.csv": _csv(rows, SUMMARY_COLUMNS), "runs.csv": _csv(runs, run_cols), "pairs.csv": _csv(pairs, PAIRS_COLUMNS)}
-    report = report_md(name, rows, seeds, unc_desc, pairs)
+    report = report_md(name, rows, seeds, unc_desc, pairs, fmt)
     files["summary.md"] = report.split("## Files")[0]
     files["report.md"] = report + appendix
-    files.update(_figures(results, meta, rows))
+    files.update(_figures(results, meta, rows, fmt))
     files.update(extra_files or {})
     with Staged(out_dir) as st:
         for k, v in files.items():

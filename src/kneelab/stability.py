@@ -127,15 +127,50 @@ def stability_map(sc, rates) -> list[tuple[float, float]]:
     return [(r, max_stable_factor(sc, r)) for r in rates]
 
 
-def plot(rows, title):
+#: stability.csv's columns: the first two are a contract (the factor on the scenario's gamma);
+#: then the absolute gamma of each joint at that factor, in the units of ``controller.gamma``
+CSV_COLUMNS = ("control_rate_hz", "max_stable_gamma", "max_stable_gamma_link1", "max_stable_gamma_link2")
+
+
+def scenario_gamma(sc) -> np.ndarray:
+    """The scenario's adaptation gain ``gamma`` per joint, which the map's factor multiplies."""
+    sc = getattr(sc, "scenario", sc)
+    return np.asarray(sc.controller.gamma, dtype=float)
+
+
+def absolute_gamma(factor, gamma0) -> np.ndarray:
+    """``factor`` x the scenario's gamma per joint (a joint whose gamma is 0 stays 0, even at an
+    infinite factor)."""
+    g = np.broadcast_to(np.asarray(gamma0, dtype=float), (2,))
+    return np.array([0.0 if gj == 0 else float(factor) * gj for gj in g])
+
+
+def csv_text(rows, gamma0) -> str:
+    """stability.csv (:data:`CSV_COLUMNS`): per rate, the largest stable factor and the absolute
+    gamma per joint it gives (factor x the scenario's gamma; inf where the whole grid is stable)."""
+    out = [",".join(CSV_COLUMNS) + "\n"]
+    for r, f in rows:
+        out.append(f"{r:g},{f:.6g}," + ",".join(f"{v:.6g}" for v in absolute_gamma(f, gamma0)) + "\n")
+    return "".join(out)
+
+
+def gamma_text(gamma0) -> str:
+    g = np.broadcast_to(np.asarray(gamma0, dtype=float), (2,))
+    return f"[{g[0]:.4g}, {g[1]:.4g}]"
+
+
+def plot(rows, title, gamma0=None):
+    """The largest stable factor against the control rate; the y label says what it multiplies
+    (the scenario's gamma, ``gamma0``, when given)."""
     from .report.figures import plt
 
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), layout="constrained")
     r = np.array([a for a, _ in rows])
     g = np.array([b for _, b in rows])
     ax.loglog(r, g, "o-")
     ax.set_xlabel("control rate [Hz]")
-    ax.set_ylabel("largest stable factor on gamma")
+    of = r"the scenario's $\gamma$" if gamma0 is None else rf"the scenario's $\gamma$ = {gamma_text(gamma0)}"
+    ax.set_ylabel(f"largest stable factor $k$ on {of}\n" + r"(stable gain per joint: $k\,\gamma_i$)", fontsize=9)
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     return fig

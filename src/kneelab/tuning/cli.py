@@ -19,6 +19,9 @@ def add_parser(sub, func) -> None:
     t.add_argument("--scheduler", default=None, help="address of a dask scheduler (default: a LocalCluster of 2 workers)")
     t.add_argument("--resume", action="store_true", help="continue the log in --out (the same file and options)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
+    from ..cliutil import add_figure_format
+
+    add_figure_format(t)
     t.set_defaults(func=func)
 
 
@@ -28,7 +31,8 @@ def run(args, say) -> int:
     from .tune import tune
 
     s = tune(args.file, args.out, args.optimizer, args.budget, args.seeds, backend=args.backend,
-             scheduler=args.scheduler, resume=args.resume, progress=not args.quiet)
+             scheduler=args.scheduler, resume=args.resume, progress=not args.quiet,
+             fmt=args.format)
     b = s["best"]
     gains = ", ".join(f"{k} = {v:.4g}" for k, v in b["gains"].items())
     say(f"best: {b['optimizer']} seed {b['seed']}: cost {b['cost']:.6g} (start {s['start']['cost']:.6g}); {gains}")
@@ -39,5 +43,6 @@ def run(args, say) -> int:
         say(f"Pareto front: {p['n_front']} point(s), hypervolume {p['hypervolume']:.6g}; chosen: {p['rule']}"
             if p["chosen"] is not None else "Pareto front: no stable evaluation")
     more = ", pareto.csv/png" if p is not None else ""
-    say(f"wrote best.toml, evaluations.csv, convergence.csv/png{more}, summary.json and report.md to {args.out}/")
+    say(f"wrote best.toml, evaluations.csv, convergence.csv, convergence.{args.format}{more}, summary.json and report.md "
+        f"to {args.out}/")
     return 0

@@ -222,17 +222,20 @@ def brief(v, n=100) -> str:
 
 
 def tune(path, out_dir, optimizers="bat", budget: int = 3000, seeds: int = 5, backend: str = "local", scheduler=None,
-         resume: bool = False, progress: bool = False, workers: int = 2) -> dict:
+         resume: bool = False, progress: bool = False, workers: int = 2, fmt: str = "png") -> dict:
     """Tune the controller of the scenario/suite file ``path``; write the outputs into ``out_dir``.
 
     Returns the summary (also ``summary.json``). Interrupt it at any time: ``resume=True`` continues
     from ``out_dir/tuning.sqlite`` to the same result, bit for bit. ``budget``, ``seeds`` and
     ``workers`` (the dask ``LocalCluster``'s processes, >= 1) are whole numbers: ``int`` or a numpy
     integer. Everything is checked before anything is written; while it runs it holds
-    ``out_dir/tuning.lock``, and a second ``tune`` into the same folder is refused.
+    ``out_dir/tuning.lock``, and a second ``tune`` into the same folder is refused. ``fmt`` (png,
+    pdf or svg) is the convergence figure's format; it is not part of the log's fingerprint.
     """
     from ..backends import Backend
+    from ..report.figures import check_format
 
+    check_format(fmt)
     workers = _check_workers(workers)
     problem, names, fp, store_path, resuming = prepare(path, out_dir, optimizers, budget, seeds, resume)
     budget, seeds = fp["budget"], fp["seeds"]
@@ -251,7 +254,7 @@ def tune(path, out_dir, optimizers="bat", budget: int = 3000, seeds: int = 5, ba
                 if not resuming:
                     _remove_if_empty(store_path)  # a new log without one generation would only block a rerun
                 raise
-            summary, files = finish(problem, names, budget, seeds, evals, be)
+            summary, files = finish(problem, names, budget, seeds, evals, be, fmt)
             _write(out_dir, files)
     return summary
 
@@ -335,8 +338,8 @@ def _curves(evals, names, seeds, budget):
     return {n: np.fmin.accumulate(np.where(np.isnan(c), np.inf, c), axis=1) for n, c in out.items()}
 
 
-def finish(problem: Problem, names, budget, seeds, evals, backend):
-    """The summary and the output files from the complete log."""
+def finish(problem: Problem, names, budget, seeds, evals, backend, fmt="png"):
+    """The summary and the output files from the complete log (convergence.<fmt>: png, pdf or svg)."""
     from ..config import scenario_to_toml
 
     space = problem.space
@@ -403,12 +406,13 @@ def finish(problem: Problem, names, budget, seeds, evals, backend):
             k: v for k, v in pareto["chosen"].items() if k != "x"}
     from .report import convergence_figure, report_md
 
-    files["report.md"] = report_md(summary, problem)
+    files["report.md"] = report_md(summary, problem, fmt)
     if pareto is not None:
         from .pareto import pareto_md
 
         files["report.md"] += pareto_md(summary["pareto"])
-    files["convergence.png"] = convergence_figure(curves)
+    title = f"{problem.controller.type_name}: best cost against evaluations ({seeds} seed(s), budget {budget})"
+    files[f"convergence.{fmt}"] = convergence_figure(curves, float(train["cost"][1]), title, fmt)
     files["summary.json"] = json.dumps(_clean(summary), indent=2, allow_nan=False) + "\n"
     return summary, files
 
