@@ -339,3 +339,12 @@ def test_tune_and_stability_map_write_svg_with_format_svg(tmp_path, capsys):
     assert g1 == pytest.approx(2 * k, rel=1e-5) and g2 == pytest.approx(0.5 * k, rel=1e-5)
     with pytest.raises(SystemExit):
         main(["stability-map", str(p), "--out", str(tmp_path / "x"), "--format", "jpg"])
+
+
+def test_convergence_is_on_a_linear_cost_axis_over_a_narrow_range():
+    from kneelab.tuning.report import convergence_plot
+
+    narrow = {"bat": np.array([[0.2, 0.1, 0.09]]), "random": np.array([[0.3, 0.15, 0.12]])}
+    assert convergence_plot(narrow, 0.15).axes[0].get_yscale() == "linear"
+    wide = {"bat": np.array([[50.0, 1.0, 0.09]])}
+    assert convergence_plot(wide, 0.15).axes[0].get_yscale() == "log"

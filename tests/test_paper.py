@@ -195,4 +195,6 @@ def test_reproduce_writes_everything(tmp_path, capsys):
     assert "fitted" in report.lower()
     assert "sinusoidal load" in report and "must have used different" not in report
     assert "match none" not in report and "9 - 1.16 = 7.84" in report
+    # one number format per column, and no "-0.000 %" (issue 21)
+    assert "-0.000" not in report and "94.8870" not in report and "| 94.887 % |" in report
     assert (out / "fig3_open_loop.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

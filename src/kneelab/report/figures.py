@@ -205,7 +205,7 @@ def boxes(data: dict, ylabel: str, diverged: dict | None = None):
             rng = np.random.default_rng([JITTER_SEED, p])
             for i in drawn:
                 x = i + 1 + rng.uniform(-0.14, 0.14, vals[i].size)
-                ax.scatter(x, vals[i], s=9, color="C0", alpha=0.55, linewidths=0, zorder=3)
+                ax.scatter(x, vals[i], s=14, color="C0", alpha=0.6, linewidths=0, zorder=3)
         labels, notes = [], []
         for c, _v in items:
             k = (diverged or {}).get(scen, {}).get(c)

@@ -206,7 +206,11 @@ def convergence_plot(curves: dict, start_cost=None, title=None):
         ax.axhline(start_cost, color="k", lw=1, ls=(0, (3, 3)), label=f"start gains (cost {start_cost:.4g})")
     ax.set_xlabel("evaluations")
     ax.set_ylabel("best cost so far (median; shaded: range over seeds)")
-    ax.set_yscale("log")
+    # the early evaluations, where the curves part, spread out; a log cost axis only over more than a decade
+    ax.set_xscale("log")
+    finite = np.concatenate([c[np.isfinite(c)] for c in curves.values()] + [np.array([start_cost or np.nan])])
+    finite = finite[np.isfinite(finite) & (finite > 0)]
+    ax.set_yscale("log" if finite.size and finite.max() / finite.min() > 10.0 else "linear")
     ax.set_title(title or "Convergence: best cost against evaluations")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
