@@ -348,3 +348,32 @@ def test_convergence_is_on_a_linear_cost_axis_over_a_narrow_range():
     assert convergence_plot(narrow, 0.15).axes[0].get_yscale() == "linear"
     wide = {"bat": np.array([[50.0, 1.0, 0.09]])}
     assert convergence_plot(wide, 0.15).axes[0].get_yscale() == "log"
+
+
+def test_compare_writes_its_figures_in_the_format_asked(tmp_path):
+    from pathlib import Path
+
+    from kneelab.cli import main
+
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "examples" / "scenarios" / "paper-bc.toml").read_text().replace("duration = 10.0", "duration = 0.3")
+    (tmp_path / "a.toml").write_text(text)
+    (tmp_path / "suite.toml").write_text('[suite]\nscenarios = ["a.toml"]\nseeds = 2\n[[controller]]\nlabel = "BC"\n'
+                                         'type = "backstepping"\n[[controller]]\ntype = "pid"\n[uncertainty]\nm2 = 0.2\n')
+    assert main(["compare", str(tmp_path / "suite.toml"), "--out", str(tmp_path / "o"), "--format", "pdf", "--quiet"]) == 0
+    names = {p.name for p in (tmp_path / "o").iterdir()}
+    assert {"box_rms_knee_deg.pdf", "box_rms_torque_Nm.pdf", "box_rms_torque_rate_Nm_s.pdf", "tracking_a.pdf"} <= names
+    assert not [n for n in names if n.endswith(".png")]
+    assert (tmp_path / "o" / "tracking_a.pdf").read_bytes().startswith(b"%PDF")
+    assert "`box_*.pdf`, `tracking_*.pdf`" in (tmp_path / "o" / "report.md").read_text()
+
+
+def test_a_bad_figure_format_is_refused_before_any_work(tmp_path):
+    from kneelab.compare import compare
+    from kneelab.tuning.tune import tune
+
+    with pytest.raises(ConfigError, match="'gif' is not one of png, pdf, svg"):
+        compare(tmp_path / "no-such-suite.toml", tmp_path / "o", fmt="gif")
+    with pytest.raises(ConfigError, match="'tiff' is not one of png, pdf, svg"):
+        tune(tmp_path / "no-such-file.toml", tmp_path / "t", fmt="tiff")
+    assert not (tmp_path / "o").exists() and not (tmp_path / "t").exists()

@@ -22,6 +22,14 @@ def number_flag(flag: str, kind=float):
 FIGURE_FORMATS = ("png", "pdf", "svg")  #: the figure formats of ``--format`` (kneelab.report.figures.save writes them)
 
 
+def figure_format_error(fmt) -> str | None:
+    """None if ``fmt`` is one of :data:`FIGURE_FORMATS`, else the one-sentence error that names it
+    (the caller raises it as a ConfigError: this module imports nothing of kneelab)."""
+    if fmt in FIGURE_FORMATS:
+        return None
+    return f"figure format {str(fmt)[:40]!r} is not one of {', '.join(FIGURE_FORMATS)}; give --format png, pdf or svg"
+
+
 def add_figure_format(parser) -> None:
     """``--format png|pdf|svg`` on a figure-writing command's parser (reproduce, compare, tune,
     stability-map): the file names keep their stem, the extension changes, report.md links follow.

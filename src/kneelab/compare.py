@@ -558,9 +558,10 @@ def compare(suite_path, out_dir, backend="local", scheduler=None, progress=False
     """Run a suite and write its files into ``out_dir`` (all or nothing; the figures in format
     ``fmt``: png, pdf or svg); returns the summary rows."""
     from ._io import check_out_dir
-    from .report.figures import check_format
+    from .cliutil import figure_format_error
 
-    check_format(fmt)
+    if figure_format_error(fmt):
+        raise ConfigError(figure_format_error(fmt))
     check_out_dir(out_dir)
     name, scenarios, seeds, controllers, unc = load_suite(suite_path)
     return run_suite(out_dir, name, scenarios, seeds, controllers, unc, backend, scheduler, progress, fmt=fmt)

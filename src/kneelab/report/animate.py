@@ -99,7 +99,8 @@ def _frame_times(t0, t1, max_frames, step=None):
 
 def read_frames(csv_path, max_frames: int = 300, step=None):
     """``(ft, {column: values at the frames}, speed)``: the frame times (:func:`_frame_times`) and,
-    for each of :data:`NEED` (and of :data:`OPTIONAL` that the file has), the value of the first row at or after each frame time, read from ``result.csv``
+    for each of :data:`NEED` (and of :data:`OPTIONAL` that the file has), the value of the first
+    row at or after each frame time, read from ``result.csv``
     block by block (about :data:`BLOCK_BYTES` of text at a time), so that the memory is bounded
     whatever the length of the run, and a Ctrl-C is acted on between two blocks."""
     csv_path = Path(csv_path)

@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 DEG = 180.0 / np.pi
-from ..cliutil import FIGURE_FORMATS as FORMATS  # noqa: E402  (png, pdf, svg: what ``--format`` offers)
+from ..cliutil import FIGURE_FORMATS as FORMATS  # noqa: E402, F401  (png, pdf, svg: what ``--format`` offers)
 ZOOM = (0.0, 0.5)  #: [s] the window of a zoom panel: the adaptive controller's transient in Table III's runs
 JITTER_SEED = 20260  #: the box plots' jitter of the points: the same positions, the same bits, every run
 #: per format: matplotlib's metadata that makes the file the same bytes for the same figure (no date)
@@ -21,10 +21,13 @@ _METADATA = {"png": {"Software": None}, "pdf": {"CreationDate": None, "Producer"
 
 def check_format(fmt) -> str:
     """``fmt`` if it is one of :data:`FORMATS`, else a ConfigError naming it."""
-    if fmt not in FORMATS:
+    from ..cliutil import figure_format_error
+
+    why = figure_format_error(fmt)
+    if why is not None:
         from ..errors import ConfigError
 
-        raise ConfigError(f"figure format {str(fmt)[:40]!r} is not one of {', '.join(FORMATS)}; give --format png, pdf or svg")
+        raise ConfigError(why)
     return fmt
 
 

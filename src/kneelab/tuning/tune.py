@@ -233,9 +233,10 @@ def tune(path, out_dir, optimizers="bat", budget: int = 3000, seeds: int = 5, ba
     pdf or svg) is the convergence figure's format; it is not part of the log's fingerprint.
     """
     from ..backends import Backend
-    from ..report.figures import check_format
+    from ..cliutil import figure_format_error
 
-    check_format(fmt)
+    if figure_format_error(fmt):  # checked before the lock, without importing matplotlib
+        raise ConfigError(figure_format_error(fmt))
     workers = _check_workers(workers)
     problem, names, fp, store_path, resuming = prepare(path, out_dir, optimizers, budget, seeds, resume)
     budget, seeds = fp["budget"], fp["seeds"]
