@@ -232,6 +232,7 @@ def test_the_stability_csv_adds_the_absolute_gamma_per_joint():
     fig = stability.plot(rows[:2], "t", g0)
     y = fig.axes[0].get_ylabel()
     assert r"$\gamma$" in y and stability.gamma_text(g0) in y and r"k\,\gamma_i" in y
+    assert [t.get_text() for t in fig.axes[0].get_xticklabels()] == ["200", "1000"]  # the rates, plain
 
 
 # -- tune: the convergence figure and the report -------------------------------------------------------

@@ -173,4 +173,12 @@ def plot(rows, title, gamma0=None):
     ax.set_ylabel(f"largest stable factor $k$ on {of}\n" + r"(stable gain per joint: $k\,\gamma_i$)", fontsize=9)
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
+    # plain numbers at the rates mapped and at the decades of the factor, no crowded minor labels
+    from matplotlib.ticker import FuncFormatter, NullFormatter
+
+    fin = np.isfinite(r) & (r > 0)
+    ax.set_xticks(r[fin], [f"{v:g}" for v in r[fin]])
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
+    ax.yaxis.set_minor_formatter(NullFormatter())
     return fig
