@@ -38,6 +38,25 @@ def compute() -> dict:
     return {"per-link": main, "vector": vector, "sine": sine, "open_loop_up": up, "open_loop_down": down}
 
 
+def pct(value, digits: int = 3, sign: bool = False) -> str:
+    """A percentage ``value`` (already in percent) as report text: ``digits`` decimals, a space
+    before "%", and a value that rounds to zero as "0.000 %" (never "-0.000 %"); ``sign``: "+"
+    before a positive value. NaN: "—"."""
+    v = float(value)
+    if not np.isfinite(v):
+        return "—"
+    text = f"{v:+.{digits}f}" if sign else f"{v:.{digits}f}"
+    if float(text) == 0.0:
+        text = f"{0.0:.{digits}f}"
+    return f"{text} %"
+
+
+def printed_pct(value) -> str:
+    """One of the paper's printed percentages as it printed it (six significant digits: 94.887,
+    99.1857), not padded with a digit the paper did not print."""
+    return f"{float(value):.6g} %"
+
+
 def _table_rows(t):
     """Rows [label, bc, abc, enhancement %, paper bc, paper abc, paper's printed rate %]."""
     bc, abc, enh = t["bc_rms"], t["abc_rms"], t["enhancement_pct"]
@@ -60,8 +79,8 @@ def _md_table(t) -> str:
     lines = ["| | BC RMS [rad] | ABC RMS [rad] | enhancement | paper BC | paper ABC | paper's printed rate |",
              "|---|---|---|---|---|---|---|"]
     for r in _table_rows(t):
-        paper = ["—"] * 3 if np.isnan(r[4]) else [f"{r[4]:.5g}", f"{r[5]:.4g}", f"{r[6]:.4f} %"]
-        lines.append(f"| {r[0]} | {r[1]:.5g} | {r[2]:.4g} | {r[3]:.3f} % | {paper[0]} | {paper[1]} | {paper[2]} |")
+        paper = ["—"] * 3 if np.isnan(r[4]) else [f"{r[4]:.5g}", f"{r[5]:.4g}", printed_pct(r[6])]
+        lines.append(f"| {r[0]} | {r[1]:.5g} | {r[2]:.4g} | {pct(r[3])} | {paper[0]} | {paper[1]} | {paper[2]} |")
     return "\n".join(lines)
 
 
@@ -92,22 +111,24 @@ def _sine_section(ts) -> str:
     lines = ["| | BC RMS [rad] | paper BC | deviation | ABC RMS [rad] | paper ABC | deviation |",
              "|---|---|---|---|---|---|---|"]
     for j in range(2):
-        lines.append(f"| link {j + 1} | {ts['bc_rms'][j]:.5g} | {TABLE3_BC[j]:.5g} | {ts['relative_deviation_bc'][j]:+.3%} "
-                     f"| {ts['abc_rms'][j]:.4g} | {TABLE3_ABC[j]:.4g} | {ts['relative_deviation_abc'][j]:+.2%} |")
+        lines.append(f"| link {j + 1} | {ts['bc_rms'][j]:.5g} | {TABLE3_BC[j]:.5g} | {pct(100 * ts['relative_deviation_bc'][j], 3, True)} "
+                     f"| {ts['abc_rms'][j]:.4g} | {TABLE3_ABC[j]:.4g} | {pct(100 * ts['relative_deviation_abc'][j], 2, True)} |")
     worst = max(abs(v) for v in ts["relative_deviation_bc"] + ts["relative_deviation_abc"])
     return f"""The same scenario with the constant load replaced by F = [{A[0]}, {A[1]}] sin(2 pi {f:.4g} t) N m (the
 reference's frequency, 1/(2 pi) Hz, zero phase: assumed, like the constant shape) and **one common adaptation
 gain** gamma1 = gamma2 = {g}. The amplitudes are fitted to the BC column as the constant load was (per-link BC is
 linear in the load); the common gain minimises the larger relative ABC error (`kneelab.paper.fit_table3_sine`).
-Three parameters for four numbers, all matched within {worst:.2%}:
+Three parameters for four numbers, all matched within {pct(100 * worst, 2)}:
 
 """ + "\n".join(lines) + """
 
 So Table III does not decide between a constant load with gains per link and a sinusoidal load with one gain."""
 
 
-def render(data: dict) -> dict:
-    """The output files as ``{name: bytes|str}``."""
+def render(data: dict, fmt: str = "png") -> dict:
+    """The output files as ``{name: bytes|str}``; the figures in format ``fmt`` (png, pdf or svg:
+    :data:`kneelab.report.figures.FORMATS`), their names' stems as in :data:`FIGURES`."""
+    figures.check_format(fmt)
     t, tv = data["per-link"], data["vector"]
     files = {}
     buf = io.StringIO()
@@ -153,17 +174,20 @@ def render(data: dict) -> dict:
         "fig_disturbance_estimate.png": figures.estimate(t["results"]["abc"]),
     }
     for name, fig in figs.items():
-        files[name] = figures.to_png(fig)
-    files["report.md"] = _report_md(data)
+        files[figures.figure_name(name, fmt)] = figures.save(fig, fmt)
+    files["report.md"] = _report_md(data, fmt)
     return files
 
 
-def _report_md(data) -> str:
+def _report_md(data, fmt: str = "png") -> str:
     t, tv = data["per-link"], data["vector"]
     up, down = data["open_loop_up"], data["open_loop_down"]
     ol_up = f"{np.degrees(np.max(np.abs(up.q))):.0f} deg" + ("" if up.success else f" before it stopped ({up.message})")
     ol_down = f"{np.degrees(np.max(np.abs(down.q))):.2f} deg"
-    figs = "\n\n".join(f"### {cap}\n\n![{cap}]({name})" for name, cap in FIGURES.items())
+    figs = "\n\n".join(f"### {cap}\n\n![{cap}]({figures.figure_name(name, fmt)})" for name, cap in FIGURES.items())
+
+    def dev(which, j):
+        return pct(100 * t[f"relative_deviation_{which}"][j], 3, True)
     return f"""# kneelab: reproduction of "Comparative Between Backstepping and Adaptive Backstepping Control for Controlling Prosthetic Knee"
 
 Generated by `kneelab reproduce`. Everything here is simulated by kneelab; see `docs/table3.md`
@@ -177,8 +201,8 @@ and `docs/paper-errata.md` in the repository for the derivations and the paper's
 
 {_md_table(t)}
 
-Deviation from the paper (link 1 / link 2): BC {t['relative_deviation_bc'][0]:+.3%} / {t['relative_deviation_bc'][1]:+.3%},
-ABC {t['relative_deviation_abc'][0]:+.3%} / {t['relative_deviation_abc'][1]:+.3%}.
+Deviation from the paper (link 1 / link 2): BC {dev('bc', 0)} / {dev('bc', 1)},
+ABC {dev('abc', 0)} / {dev('abc', 1)}.
 
 **The paper's printed rates are inconsistent with its own RMS values.** (BC - ABC)/BC from its RMS values is
 {100 * (1 - TABLE3_ABC[0] / TABLE3_BC[0]):.4f} % for link 1 (printed 94.887 %) and
@@ -229,9 +253,11 @@ def summary_lines(data) -> list[str]:
     return lines
 
 
-def reproduce(out_dir) -> dict:
-    """Compute, render and write the reproduction into ``out_dir``; returns the computed data."""
+def reproduce(out_dir, fmt: str = "png") -> dict:
+    """Compute, render and write the reproduction into ``out_dir`` (figures in format ``fmt``:
+    png, pdf or svg); returns the computed data."""
+    figures.check_format(fmt)
     data = compute()
-    files = render(data)
+    files = render(data, fmt)
     write_all(out_dir, files)
     return data
