@@ -483,7 +483,7 @@ def figure_scenario(sc):
     return sc if every == sc.log_every else sc.replace(log_every=every)
 
 
-def _figures(results, meta, rows) -> dict:
+def _figures(results, meta, rows, tracked=None) -> dict:
     from .report import figures
 
     files = {}
@@ -501,6 +501,8 @@ def _figures(results, meta, rows) -> dict:
             from .engine import simulate
 
             runs[clabel] = simulate(figure_scenario(sc), throw=False)
+        if tracked is not None:  # report.html draws the same runs
+            tracked[slabel] = runs
         files[f"tracking_{file_label(slabel)}.png"] = figures.to_png(figures.cycle_overlay(runs, slabel))
     return files
 
@@ -515,7 +517,7 @@ def compare(suite_path, out_dir, backend="local", scheduler=None, progress=False
 
 
 def run_suite(out_dir, name, scenarios, seeds, controllers, unc, backend="local", scheduler=None, progress=False,
-              extra_files=None, appendix="") -> dict:
+              extra_files=None, appendix="", html_parts=()) -> dict:
     """:func:`compare` on a suite already read (``kneelab benchmark`` runs its tuned and given
     controllers through it): ``extra_files`` ({name: data}) are written with compare's, and
     ``appendix`` (Markdown) ends report.md."""
@@ -548,7 +550,11 @@ def run_suite(out_dir, name, scenarios, seeds, controllers, unc, backend="local"
     report = report_md(name, rows, seeds, unc_desc, pairs)
     files["summary.md"] = report.split("## Files")[0]
     files["report.md"] = report + appendix
-    files.update(_figures(results, meta, rows))
+    tracked = {}
+    files.update(_figures(results, meta, rows, tracked))
+    from .report.html import compare_page
+
+    files["report.html"] = compare_page(name, files["report.md"], runs, tracked, html_parts)
     files.update(extra_files or {})
     with Staged(out_dir) as st:
         for k, v in files.items():

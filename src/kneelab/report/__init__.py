@@ -13,7 +13,7 @@ from .._io import write_all
 from ..engine import simulate
 from ..model import TwoLinkLeg
 from ..paper import TABLE3_ABC, TABLE3_BC, TABLE3_PRINTED_BOTH, TABLE3_PRINTED_RATES, table3, table3_sine
-from . import figures
+from . import figures, html
 
 FIGURES = {
     "fig3_open_loop.png": "Fig. 3: open-loop response from 10 deg (paper's inverted model, and the hanging leg for contrast)",
@@ -155,6 +155,7 @@ def render(data: dict) -> dict:
     for name, fig in figs.items():
         files[name] = figures.to_png(fig)
     files["report.md"] = _report_md(data)
+    files["report.html"] = html.reproduce_page(data, files["report.md"])
     return files
 
 

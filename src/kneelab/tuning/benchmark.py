@@ -203,6 +203,7 @@ def benchmark(path, out_dir, optimizer=None, budget: int = 300, seeds: int = 3, 
     Returns ``{"rows", "pairs", "tuned": {label: tune's summary}, "seconds"}``."""
     from .._io import check_out_dir
     from ..compare import file_label, run_suite
+    from ..report.html import benchmark_part
     from .tune import prepare, tune
 
     t0 = time.monotonic()
@@ -234,7 +235,8 @@ def benchmark(path, out_dir, optimizer=None, budget: int = 300, seeds: int = 3, 
         extra["pareto.csv"] = pareto_csv(bench, dirs)
     say(f"held-out runs: {len(controllers)} controllers x {len(bench.holdout)} scenario(s) x {bench.holdout_draws} draws")
     res = run_suite(out, bench.name, bench.holdout, bench.holdout_draws, controllers, None, backend, scheduler, progress,
-                    extra_files=extra, appendix=appendix_md(bench, summaries, opt, budget, seeds))
+                    extra_files=extra, appendix=appendix_md(bench, summaries, opt, budget, seeds),
+                    html_parts=[benchmark_part(bench, summaries, dirs)])
     res["tuned"] = summaries
     res["seconds"] = time.monotonic() - t0
     return res

@@ -409,6 +409,9 @@ def finish(problem: Problem, names, budget, seeds, evals, backend):
 
         files["report.md"] += pareto_md(summary["pareto"])
     files["convergence.png"] = convergence_figure(curves)
+    from ..report.html import tune_page
+
+    files["report.html"] = tune_page(summary, evals, curves, pareto, files["report.md"], COST_PARTS)
     files["summary.json"] = json.dumps(_clean(summary), indent=2, allow_nan=False) + "\n"
     return summary, files
 
