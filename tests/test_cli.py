@@ -145,7 +145,7 @@ def test_cli_simulate_writes_result_and_metrics(tmp_path, capsys):
     err = data[:, 1:3] - data[:, 5:7]
     np.testing.assert_allclose(m["rms_error"], np.sqrt(np.mean(err**2, axis=0)), rtol=1e-12)
     assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []  # no temporary files left
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "result.csv", "scenario.toml"]
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "report.html", "result.csv", "scenario.toml"]
 
 
 BUILTIN_AND_EXAMPLES = sorted(kneelab.scenarios.REGISTRY) + [str(p) for p in EXAMPLES]

@@ -3,13 +3,15 @@ console error, the expected figures and traces drawn, a selector and a click cha
 and a screenshot that is not blank. A page whose trace lost its data must fail the same check.
 
 The system's Chromium is used (``executable_path``; Playwright's own browser download is not used).
-Where no Chromium or no Playwright is installed the tests skip and say why; CI (.ci/run) installs both.
+Where no Chromium or no Playwright is installed the tests skip and say why; CI (.ci/run) installs both
+and sets ``KNEELAB_REQUIRE_BROWSER=1``, with which a missing one is an error instead.
 """
 
 from __future__ import annotations
 
 import io
 import json
+import os
 import re
 import shutil
 from pathlib import Path
@@ -85,6 +87,8 @@ def _skip_reason():
     return None
 
 
+if _skip_reason() is not None and os.environ.get("KNEELAB_REQUIRE_BROWSER") == "1":  # .ci/run sets it: CI must run them
+    raise RuntimeError(f"KNEELAB_REQUIRE_BROWSER=1 but {_skip_reason()}")
 pytestmark = pytest.mark.skipif(_skip_reason() is not None, reason=_skip_reason() or "")
 
 
@@ -169,7 +173,8 @@ def check_report(browser, path: Path, expect: dict, select: tuple | None = None,
     """Assert what every report must show. ``expect`` = {figure id: [a substring of a trace name, ...]}
     (each figure drawn with those traces, every drawn trace with points); ``select`` = (figure id,
     option) chosen in the figure's selector must change which traces are visible; ``click`` = (figure
-    id, details id): a real mouse click on one of the figure's points must change the details shown."""
+    id, details id), or a list of them: a real mouse click on one of the figure's points must change
+    the details shown."""
     from PIL import Image
 
     page, errors = open_report(browser, path)
@@ -182,7 +187,7 @@ def check_report(browser, path: Path, expect: dict, select: tuple | None = None,
             assert drawn >= 1, f"{fid} not drawn"
             for n in names:
                 assert any(n in t[0] for t in state[fid]), f"{fid}: no trace named like {n!r}: {[t[0] for t in state[fid]]}"
-            for name, visible, npts in state[fid]:
+            for name, _visible, npts in state[fid]:
                 assert npts > 0, f"{fid}: trace {name!r} has no finite point"
             layers = page.locator(f"#{fid} .scatterlayer .trace, #{fid} .boxlayer .trace, #{fid} .barlayer .trace").count()
             assert layers >= 1, f"{fid}: no trace in the SVG"
@@ -196,9 +201,9 @@ def check_report(browser, path: Path, expect: dict, select: tuple | None = None,
             assert [t[1] for t in after] != before, f"choosing {option!r} changed nothing in {fid}"
             shown = [t[0] for t in after if t[1] is True]
             assert shown, f"choosing {option!r} hid every trace of {fid}"
-        if click is not None:
-            fid, did = click
+        for fid, did in ([click] if isinstance(click, tuple) else click or []):
             before = page.get_attribute(f"#{did}", "data-shown")
+            text = page.inner_text(f"#{did}")
             points = page.locator(f"#{fid} .scatterlayer .trace .points path.point, #{fid} .boxlayer .trace path.point")
             n = points.count()
             assert n >= 2, f"{fid}: {n} clickable points"
@@ -216,11 +221,13 @@ def check_report(browser, path: Path, expect: dict, select: tuple | None = None,
             else:
                 raise AssertionError(f"no click on a point of {fid} changed the details {did} (shown: {before})")
             assert page.locator(f"#{did} .kl-detail-table td").count() >= 2
+            assert page.inner_text(f"#{did}") != text, f"the details {did} read the same after the click"
         page.evaluate("window.scrollTo(0, 0)")
         shot = np.asarray(Image.open(io.BytesIO(page.screenshot(full_page=True))).convert("RGB"), dtype=int)
         flat = shot.reshape(-1, 3)
-        colours, counts = np.unique(flat, axis=0, return_counts=True)
-        ground = colours[np.argmax(counts)]  # the page's background
+        code = (flat[:, 0] << 16) | (flat[:, 1] << 8) | flat[:, 2]
+        colours, counts = np.unique(code, return_counts=True)
+        ground = flat[np.argmax(code == colours[np.argmax(counts)])]  # the page's background
         ink = float(np.mean(np.max(np.abs(flat - ground), axis=1) > 40))
         assert len(colours) > 50 and ink > 0.01, f"the screenshot looks blank ({len(colours)} colours, {ink:.2%} drawn)"
         assert errors == [], errors
@@ -259,17 +266,12 @@ def test_compare_report_selects_the_plant_and_shows_a_clicked_run(browser, outpu
     assert "<table" in (out / "report.html").read_text()  # report.md's tables
 
 
-def test_tune_report_click_on_the_front_shows_the_evaluation(browser, outputs):
+def test_tune_report_a_click_on_the_front_or_the_convergence_shows_the_evaluation(browser, outputs):
     out = _folder(outputs, "tune")
     check_report(browser, out / "report.html",
                  {"fig-convergence": ["nsga2: median best so far", "start gains' cost", "nsga2: every evaluation"],
                   "fig-pareto": ["Pareto front", "every stable evaluation", "chosen"]},
-                 select=("fig-evaluations", "tracking"), click=("fig-pareto", "det-eval"))
-
-
-def test_tune_report_click_on_the_convergence(browser, outputs):
-    out = _folder(outputs, "tune")
-    check_report(browser, out / "report.html", {"fig-convergence": ["every evaluation"]}, click=("fig-convergence", "det-eval"))
+                 select=("fig-evaluations", "tracking"), click=[("fig-pareto", "det-eval"), ("fig-convergence", "det-eval")])
 
 
 def test_benchmark_report(browser, outputs):

@@ -72,7 +72,7 @@ def test_a_mount_point_out_through_the_cli(tmp_path, monkeypatch, capsys):
     out.mkdir()
     fake_mount(monkeypatch, out)
     assert main(["simulate", str(PAPER_BC), "--out", str(out), "--quiet"]) == 0, capsys.readouterr().err
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "result.csv", "scenario.toml"]
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "report.html", "result.csv", "scenario.toml"]
 
 
 def test_exdev_on_the_folder_rename_falls_back_to_moving_the_files(tmp_path, monkeypatch):
@@ -334,7 +334,7 @@ def test_a_signal_during_the_commit_is_acted_on_after_it(tmp_path, monkeypatch, 
     assert main(["simulate", str(PAPER_BC), "--out", str(out), "--quiet"]) == 143
     cap = capsys.readouterr()
     assert cap.err == f"kneelab: stopped by SIGTERM after the outputs were written to {out}/\n"
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "result.csv", "scenario.toml"]
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "report.html", "result.csv", "scenario.toml"]
 
 
 def test_ctrl_c_during_an_import_inside_main(tmp_path, monkeypatch, capsys):

@@ -169,7 +169,7 @@ def test_simulate_csv_and_npz_read_back_bit_for_bit(src, tmp_path, capsys):
     mine = kneelab.load_experiment(sc).run()
     for fmt in ("csv", "npz"):
         assert main(["simulate", str(sc), "--out", str(tmp_path / fmt), "--quiet", "--format", fmt]) == 0
-        assert sorted(p.name for p in (tmp_path / fmt).iterdir()) == ["metrics.json", f"result.{fmt}", "scenario.toml"]
+        assert sorted(p.name for p in (tmp_path / fmt).iterdir()) == ["metrics.json", "report.html", f"result.{fmt}", "scenario.toml"]
     got = {fmt: Result.from_dir(tmp_path / fmt) for fmt in ("csv", "npz")}
     for fmt, r in got.items():
         for k in ARRAYS:
@@ -201,10 +201,10 @@ def test_the_other_formats_stale_file_is_removed(tmp_path, capsys):
     out = tmp_path / "o"
     assert main(["simulate", str(sc), "--out", str(out), "--quiet"]) == 0
     assert main(["simulate", str(sc), "--out", str(out), "--quiet", "--format", "npz"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "result.npz", "scenario.toml"]
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "report.html", "result.npz", "scenario.toml"]
     assert Result.from_dir(out).t[-1] == 0.5
     assert main(["simulate", str(sc), "--out", str(out), "--quiet", "--format", "csv"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "result.csv", "scenario.toml"]
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "report.html", "result.csv", "scenario.toml"]
 
 
 def test_from_dir_refuses_what_it_cannot_read(tmp_path, capsys):

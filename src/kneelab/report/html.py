@@ -213,11 +213,13 @@ class Page:
                            f'<select class="kl-select" id="{sid}" data-figs="{",".join(figures)}">{o}</select></p>')
 
     def details(self, did: str, columns: list[str], rows: list[list], bars: dict | None = None, start: int | None = 0,
-                prompt: str = "Click a point to show its details here.") -> None:
+                prompt: str = "Click a point to show its details here.", titles: list[str] | None = None) -> None:
         """The block a click fills: row ``customdata`` of ``rows`` as a table (``columns`` its names)
         and, with ``bars = {"column": k, "names": [...], "low": [...], "high": [...], "log": [...],
         "title": ...}``, row[k] (a vector) drawn as bars, each at its place between its bounds."""
-        payload = {"columns": columns, "rows": _clean(rows), "bars": _clean(bars), "start": start, "prompt": prompt}
+        if titles is not None and len(titles) != len(rows):
+            raise ConfigError(f"details {did!r}: {len(titles)} titles for {len(rows)} rows; give one title per row")
+        payload = {"columns": columns, "rows": _clean(rows), "bars": _clean(bars), "start": start, "prompt": prompt, "titles": titles}
         self.blocks.append(f'<div class="kl-details" id="{did}"><p class="kl-detail-title">{_html.escape(prompt)}</p>'
                            f'<div class="kl-detail-fig" id="{did}-fig"></div><div class="kl-detail-table"></div></div>'
                            f'<script type="application/json" id="{did}-data">{_script_json(payload)}</script>')
@@ -296,43 +298,96 @@ code{background:#f5f5f5;padding:0 .2em}"""
 # The page's script: draw every figure, check that none has an empty trace, wire the selectors and
 # the click-details. Errors go to the console, where the browser tests look.
 _JS = r"""
-(function(){
-function finite(a){if(a==null)return false;if(!Array.isArray(a))return typeof a==='number'&&isFinite(a);
-  for(var i=0;i<a.length;i++){var v=a[i];if(Array.isArray(v)){if(finite(v))return true;}else if(typeof v==='number'&&isFinite(v))return true;}return false;}
-function hasPoints(t){var keys=['y','x','z','values'];for(var k=0;k<keys.length;k++){if(t[keys[k]]!==undefined)return finite(t[keys[k]]);}return false;}
-function visibleFor(t,v){var g=t.meta&&t.meta.group;return v==='*'||g===undefined||g===null||g===v||(Array.isArray(g)&&g.indexOf(v)>=0);}
-function fmt(v){if(typeof v==='number'){return isFinite(v)?(Math.abs(v)>=1e5||(Math.abs(v)<1e-3&&v!==0)?v.toExponential(4):String(+v.toPrecision(6))):'';}return v==null?'':String(v);}
-function showDetail(did,i){var el=document.getElementById(did);var d=JSON.parse(document.getElementById(did+'-data').textContent);
-  var row=d.rows[i];if(row===undefined){console.error('kneelab: no details for point '+i+' in '+did);return;}
-  var cells=[];for(var c=0;c<d.columns.length;c++){if(d.bars&&c===d.bars.column)continue;cells.push('<tr><th>'+d.columns[c]+'</th><td>'+fmt(row[c])+'</td></tr>');}
-  el.querySelector('.kl-detail-table').innerHTML='<table class="kl-table">'+cells.join('')+'</table>';
-  el.querySelector('.kl-detail-title').textContent=(d.title_column!==undefined?row[d.title_column]:'')||('selected: '+(i+1)+' of '+d.rows.length);
-  el.dataset.shown=String(i);
-  if(d.bars){var b=d.bars,vals=row[b.column],pos=[],txt=[];
-    for(var k=0;k<b.names.length;k++){var lo=b.low[k],hi=b.high[k],v=vals[k],p;
-      if(b.log[k]){p=(Math.log(v)-Math.log(lo))/(Math.log(hi)-Math.log(lo));}else{p=(v-lo)/(hi-lo);}
-      pos.push(p);txt.push(b.names[k]+' = '+fmt(v)+' (bounds '+fmt(lo)+' to '+fmt(hi)+(b.log[k]?', log':'')+')');}
-    Plotly.react(el.querySelector('.kl-detail-fig'),[{type:'bar',x:b.names,y:pos,text:txt,hoverinfo:'text',marker:{color:'#1f77b4'},name:'gains'}],
-      {height:300,margin:{l:60,r:20,t:40,b:60},title:{text:b.title||'gains within their bounds'},yaxis:{range:[0,1],title:{text:'place within the bounds (0 = low, 1 = high)'}},template:'plotly_white'},{responsive:true});}
+(function () {
+function finite(a) {
+  if (a == null) return false;
+  if (!Array.isArray(a)) return typeof a === 'number' && isFinite(a);
+  for (var i = 0; i < a.length; i++) {
+    var v = a[i];
+    if (Array.isArray(v)) { if (finite(v)) return true; }
+    else if (typeof v === 'number' && isFinite(v)) return true;
+  }
+  return false;
 }
-var figs=document.querySelectorAll('.kl-fig');
-for(var f=0;f<figs.length;f++){(function(div){
-  var spec=JSON.parse(document.getElementById(div.id+'-spec').textContent);
-  if(!spec.data.length){console.error('kneelab: figure '+div.id+' has no trace');}
-  for(var t=0;t<spec.data.length;t++){if(!hasPoints(spec.data[t])){console.error('kneelab: empty trace '+(spec.data[t].name||t)+' in figure '+div.id);}}
-  Plotly.newPlot(div,spec.data,spec.layout,{responsive:true,displaylogo:false});
-  if(div.dataset.details){div.on('plotly_click',function(ev){var p=ev.points[0];var c=p.customdata;if(Array.isArray(c))c=c[0];
-    if(c===undefined||c===null)return;showDetail(div.dataset.details,c);});}
-})(figs[f]);}
-var dets=document.querySelectorAll('.kl-details');
-for(var d=0;d<dets.length;d++){var data=JSON.parse(document.getElementById(dets[d].id+'-data').textContent);
-  if(data.start!==null&&data.rows.length)showDetail(dets[d].id,data.start);}
-var sels=document.querySelectorAll('.kl-select');
-function apply(sel){var v=sel.value;var ids=sel.dataset.figs.split(',');for(var k=0;k<ids.length;k++){var gd=document.getElementById(ids[k]);
-  if(!gd){console.error('kneelab: selector names no figure '+ids[k]);continue;}
-  Plotly.restyle(gd,{visible:gd.data.map(function(t){return visibleFor(t,v);})});}}
-for(var s=0;s<sels.length;s++){(function(sel){sel.addEventListener('change',function(){apply(sel);});apply(sel);})(sels[s]);}
-document.body.dataset.ready='1';
+function hasPoints(t) {
+  var keys = ['y', 'x', 'z', 'values'];
+  for (var k = 0; k < keys.length; k++) { if (t[keys[k]] !== undefined) return finite(t[keys[k]]); }
+  return false;
+}
+function visibleFor(t, v) {
+  var g = t.meta && t.meta.group;
+  return v === '*' || g === undefined || g === null || g === v || (Array.isArray(g) && g.indexOf(v) >= 0);
+}
+function fmt(v) {
+  if (typeof v === 'number' && Number.isInteger(v)) return String(v);
+  if (typeof v === 'number') {
+    if (!isFinite(v)) return '';
+    return (Math.abs(v) >= 1e5 || (Math.abs(v) < 1e-3 && v !== 0)) ? v.toExponential(4) : String(+v.toPrecision(6));
+  }
+  return v == null ? '' : String(v);
+}
+function esc(v) { var d = document.createElement('span'); d.textContent = fmt(v); return d.innerHTML; }
+function showDetail(did, i) {
+  var el = document.getElementById(did);
+  var d = JSON.parse(document.getElementById(did + '-data').textContent);
+  var row = d.rows[i];
+  if (row === undefined) { console.error('kneelab: no details for point ' + i + ' in ' + did); return; }
+  var cells = [];
+  for (var c = 0; c < d.columns.length; c++) {
+    if (d.bars && c === d.bars.column) continue;
+    cells.push('<tr><th>' + esc(d.columns[c]) + '</th><td>' + esc(row[c]) + '</td></tr>');
+  }
+  el.querySelector('.kl-detail-table').innerHTML = '<table class="kl-table">' + cells.join('') + '</table>';
+  el.querySelector('.kl-detail-title').textContent = (d.titles ? d.titles[i] + ' ' : '') + '(' + (i + 1) + ' of ' + d.rows.length + ')';
+  el.dataset.shown = String(i);
+  if (!d.bars) return;
+  var b = d.bars, vals = row[b.column], pos = [], txt = [];
+  for (var k = 0; k < b.names.length; k++) {
+    var lo = b.low[k], hi = b.high[k], v = vals[k];
+    pos.push(b.log[k] ? (Math.log(v) - Math.log(lo)) / (Math.log(hi) - Math.log(lo)) : (v - lo) / (hi - lo));
+    txt.push(b.names[k] + ' = ' + fmt(v) + ' (bounds ' + fmt(lo) + ' to ' + fmt(hi) + (b.log[k] ? ', log' : '') + ')');
+  }
+  Plotly.react(el.querySelector('.kl-detail-fig'),
+    [{type: 'bar', x: b.names, y: pos, text: txt, hoverinfo: 'text', marker: {color: '#1f77b4'}, name: 'gains'}],
+    {height: 300, margin: {l: 60, r: 20, t: 40, b: 60}, title: {text: b.title || 'gains within their bounds'},
+     yaxis: {range: [0, 1], title: {text: 'place within the bounds (0 = low, 1 = high)'}}},
+    {responsive: true, displaylogo: false});
+}
+var figs = document.querySelectorAll('.kl-fig');
+for (var f = 0; f < figs.length; f++) { (function (div) {
+  var spec = JSON.parse(document.getElementById(div.id + '-spec').textContent);
+  if (!spec.data.length) console.error('kneelab: figure ' + div.id + ' has no trace');
+  for (var t = 0; t < spec.data.length; t++) {
+    if (!hasPoints(spec.data[t])) console.error('kneelab: empty trace ' + (spec.data[t].name || t) + ' in figure ' + div.id);
+  }
+  Plotly.newPlot(div, spec.data, spec.layout, {responsive: true, displaylogo: false});
+  if (div.dataset.details) {
+    div.on('plotly_click', function (ev) {
+      var c = ev.points[0].customdata;
+      if (Array.isArray(c)) c = c[0];
+      if (c !== undefined && c !== null) showDetail(div.dataset.details, c);
+    });
+  }
+})(figs[f]); }
+var dets = document.querySelectorAll('.kl-details');
+for (var d = 0; d < dets.length; d++) {
+  var data = JSON.parse(document.getElementById(dets[d].id + '-data').textContent);
+  if (data.start !== null && data.rows.length) showDetail(dets[d].id, data.start);
+}
+function apply(sel) {
+  var v = sel.value, ids = sel.dataset.figs.split(',');
+  for (var k = 0; k < ids.length; k++) {
+    var gd = document.getElementById(ids[k]);
+    if (!gd) { console.error('kneelab: a selector names no figure ' + ids[k]); continue; }
+    Plotly.restyle(gd, {visible: gd.data.map(function (t) { return visibleFor(t, v); })});
+  }
+}
+var sels = document.querySelectorAll('.kl-select');
+for (var s = 0; s < sels.length; s++) { (function (sel) {
+  sel.addEventListener('change', function () { apply(sel); });
+  apply(sel);
+})(sels[s]); }
+document.body.dataset.ready = '1';
 })();
 """
 
@@ -348,7 +403,6 @@ def line(x, y, name, group=None, color=None, dash=None, hover=None, **kw) -> dic
         t["line"]["dash"] = dash
     if group is not None:
         t["meta"] = {"group": group}
-        t["legendgroup"] = group
     if hover:
         t["hovertemplate"] = hover
     t.update(kw)
@@ -361,10 +415,10 @@ def band(x, lo, hi, name, group=None, color="rgba(120,120,120,0.25)") -> list[di
     base = {"type": "scatter", "mode": "lines", "line": {"width": 0}, "hoverinfo": "skip", "showlegend": False}
     a = {**base, "x": x, "y": np.asarray(lo, dtype=float), "name": name + " (low)"}
     b = {**base, "x": x, "y": np.asarray(hi, dtype=float), "name": name, "fill": "tonexty", "fillcolor": color, "showlegend": True}
-    if group is not None:
-        for t in (a, b):
+    for t in (a, b):
+        t["legendgroup"] = f"band: {name}"  # the two edges shown and hidden together
+        if group is not None:
             t["meta"] = {"group": group}
-            t["legendgroup"] = group
     return [a, b]
 
 
@@ -442,7 +496,8 @@ def _event_trace(events, y_of) -> dict | None:
         return None
     return {"type": "scatter", "mode": "markers", "name": "supervisor events", "x": [e.t for e in ev], "y": [y_of(e) for e in ev],
             "marker": {"symbol": "x", "size": 9, "color": "#b30000"},
-            "text": [f"{e.kind}, joint {e.joint}, value {e.value:.4g}, {e.action}" for e in ev], "hovertemplate": "t %{x:.4g} s: %{text}<extra></extra>"}
+            "text": [f"{e.kind}, joint {e.joint}, value {e.value:.4g}, {e.action}" for e in ev],
+            "hovertemplate": "t %{x:.4g} s: %{text}<extra></extra>"}
 
 
 # ----------------------------------------------------------------------------------------------- one run
@@ -611,16 +666,17 @@ def compare_page(name: str, report_md: str, runs: list[dict], tracked: dict, par
                 nm = f"{c} (n = {len(ok)}" + (f", {n_div} diverged)" if n_div else ")")
                 if not ok:  # every run diverged: a marker at zero says so instead of an empty box
                     data.append({"type": "scatter", "mode": "markers+text", "x": [c], "y": [0.0], "text": ["all runs diverged"],
-                                 "name": nm, "marker": {"symbol": "x", "color": colors[c]}, "meta": {"group": s}, "legendgroup": s})
+                                 "name": nm, "marker": {"symbol": "x", "color": colors[c]}, "meta": {"group": s}})
                     continue
                 data.append({"type": "box", "x": [c] * len(ok), "y": [runs[i][metric] for i in ok], "name": nm, "customdata": ok,
                              "boxpoints": "all", "hoveron": "points", "jitter": 0.4, "pointpos": 0, "marker": {"color": colors[c], "size": 5},
                              "text": [f"run {runs[i]['run']}, seed {runs[i]['seed']}" for i in ok],
                              "hovertemplate": "%{text}: %{y:.4g}<extra>" + _html.escape(c) + "</extra>",
-                             "meta": {"group": s}, "legendgroup": s})
+                             "meta": {"group": s}})
         p.figure(f"fig-box-{metric}", data, {"title": {"text": label}, "yaxis": {"title": {"text": label}}, "showlegend": True},
                  details="det-run", height=380)
-    p.details("det-run", cols, rows, start=0 if rows else None, prompt="Click a run's point to show it here.")
+    p.details("det-run", cols, rows, start=0 if rows else None, prompt="Click a run's point to show it here.",
+              titles=[f"{r['controller']} on {r['scenario']}, run {r['run']} (seed {r['seed']}, {r['status']})" for r in runs])
     for part in parts:
         part(p)
     p.heading("The report")
@@ -664,7 +720,7 @@ def tune_sections(p: Page, summary: dict, evals, curves: dict, pareto: dict | No
                      "x": [rows[i][2] + 1 for i in pts], "y": [rows[i][4] for i in pts], "customdata": pts,
                      "marker": {"size": 4, "color": _color(k), "opacity": 0.35},
                      "text": [f"seed {rows[i][1]}, evaluation {rows[i][2]}" for i in pts],
-                     "hovertemplate": "%{text}: cost %{y:.5g}<extra>" + _html.escape(n) + "</extra>", "meta": {"group": n}, "legendgroup": n})
+                     "hovertemplate": "%{text}: cost %{y:.5g}<extra>" + _html.escape(n) + "</extra>", "meta": {"group": n}})
     start = summary["start"]["cost"]
     positive = all(r[4] > 0 for r in rows if math.isfinite(r[4])) and start > 0
     x_end = max((np.asarray(c).shape[1] for c in curves.values()), default=1)
@@ -717,7 +773,8 @@ def tune_sections(p: Page, summary: dict, evals, curves: dict, pareto: dict | No
                                                    "xaxis": {"title": {"text": objs[0]}}, "yaxis": {"title": {"text": objs[1]}}},
                      details=did, height=440)
     p.details(did, cols, rows, bars=_bars(bounds, len(cols) - 1, "the evaluation's gains within their bounds"), start=best_i if rows else None,
-              prompt="Click an evaluation to show its gains here.")
+              prompt="Click an evaluation to show its gains here.",
+              titles=[f"{r[0]} seed {r[1]}, evaluation {r[2]}: cost {r[4]:.5g}" + (" (diverged)" if r[-2] else "") for r in rows])
 
 
 def tune_page(summary: dict, evals, curves: dict, pareto: dict | None, report_md: str, part_names=(), provenance: dict | None = None) -> str:
@@ -743,7 +800,7 @@ def benchmark_part(bench, summaries: dict, dirs: dict):
         p.heading("How the controllers were tuned")
         labels = [lb for lb, _ in bench.problems]
         data = []
-        for k, (label, problem) in enumerate(bench.problems):
+        for k, (label, _problem) in enumerate(bench.problems):
             s = summaries[label]
             for which, dash in (("start", "given"), ("best", "tuned")):
                 pos = []
@@ -752,7 +809,7 @@ def benchmark_part(bench, summaries: dict, dirs: dict):
                     pos.append(math.log(v / lo) / math.log(hi / lo) if b["scale"] == "log" else (v - lo) / (hi - lo))
                 data.append({"type": "bar", "name": f"{label} {dash}", "x": [b["name"] for b in s["bounds"]], "y": pos,
                              "text": [f"{b['name']} = {s[which]['gains'][b['name']]:.4g}" for b in s["bounds"]],
-                             "marker": {"color": _color(2 * k + (which == "best"))}, "meta": {"group": label}, "legendgroup": label})
+                             "marker": {"color": _color(2 * k + (which == "best"))}, "meta": {"group": label}})
         p.selector("controller", ["fig-gains"], labels, value=labels[0])
         p.figure("fig-gains", data, {"title": {"text": "given and tuned gains, each at its place within its bounds"}, "barmode": "group",
                                      "yaxis": {"title": {"text": "0 = low bound, 1 = high bound"}, "range": [0, 1]}}, height=380)
@@ -800,7 +857,7 @@ def stability_page(name: str, rows, gamma=None, provenance: dict | None = None) 
     opts = ["factor on the scenario's γ"]
     data = [{"type": "scatter", "mode": "lines+markers", "name": opts[0], "x": rates, "y": fac, "meta": {"group": opts[0]},
              "hovertemplate": "%{x:g} Hz: factor %{y:.4g}<extra></extra>"}]
-    head, table = ["control rate [Hz]", "largest stable factor on γ"], [[r, g] for r, g in zip(rates, fac)]
+    head, table = ["control rate [Hz]", "largest stable factor on γ"], [[r, g] for r, g in zip(rates, fac, strict=True)]
     if gamma is not None:
         gamma = np.atleast_1d(np.asarray(gamma, dtype=float))
         for j, g0 in enumerate(gamma):
@@ -809,7 +866,7 @@ def stability_page(name: str, rows, gamma=None, provenance: dict | None = None) 
             data.append({"type": "scatter", "mode": "lines+markers", "name": nm, "x": rates, "y": [f * g0 for f in fac],
                          "meta": {"group": nm}, "marker": {"color": _color(j + 1)}, "hovertemplate": "%{x:g} Hz: γ %{y:.4g}<extra></extra>"})
             head.append(f"largest stable γ{j + 1}")
-        table = [[r, f, *(f * g for g in gamma)] for r, f in zip(rates, fac)]
+        table = [[r, f, *(f * g for g in gamma)] for r, f in zip(rates, fac, strict=True)]
     p.heading("The sampled adaptation loop")
     p.selector("show", ["fig-stability"], opts, value=opts[0])
     p.figure("fig-stability", data, {"title": {"text": f"{name}: largest stable adaptation gain against the control rate"},
