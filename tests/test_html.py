@@ -69,6 +69,7 @@ def test_markdown_tables_headings_lists_and_inline():
     assert "<ul><li>one</li><li>two &lt;b&gt; more</li></ul>" in out
     assert cells(out) == [["a", "b"], ["1", "x < y"], ["2", "z"]]
     assert "<strong>z</strong>" in out and "fig.png" not in out  # images left to the interactive figures
+    assert H.markdown_html("# a\n\n### b", shift=1) == "<h2>a</h2>\n<h4>b</h4>"  # the page's title is its <h1>
 
 
 text = st.text(st.characters(blacklist_categories=("Cs", "Cc"), blacklist_characters="|*`\\"), min_size=1, max_size=12).map(str.strip).filter(bool)
@@ -184,7 +185,16 @@ def test_simulate_report_draws_the_runs_own_samples(tmp_path, capsys):
 
 
 def test_stability_map_report_gives_the_absolute_gamma(tmp_path):
-    page = H.stability_page("s", [(200.0, 0.5), (1000.0, 2.0)], gamma=[10.0, 30.0])
+    page = H.stability_page("s", [(200.0, 0.5), (1000.0, 2.0)], gamma=[10.0, 30.0]).render()
     f = specs(page)["fig-stability"]
     assert [t["y"] for t in f["data"]] == [[0.5, 2.0], [5.0, 20.0], [15.0, 60.0]]
     assert cells(page)[1:] == [["200", "0.5", "5", "15"], ["1000", "2", "20", "60"]]
+
+
+def test_write_streams_the_same_bytes_as_render():
+    import io
+
+    p = _page(provenance={"kneelab": "0.2.0"})
+    buf = io.BytesIO()
+    p.write(buf)
+    assert buf.getvalue() == p.render().encode("utf-8")

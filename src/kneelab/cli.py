@@ -112,7 +112,7 @@ def _cmd_simulate(args) -> int:
             st.write(name, text)
         from .report.html import run_page
 
-        st.write("report.html", run_page(result, scenario.name, summary, experiment.faults, run.events if experiment.supervised else ()))
+        st.write("report.html", run_page(result, scenario.name, summary, experiment.faults, run.events if experiment.supervised else ()).write)
         rms = ", ".join("non-finite" if v is None else f"{v:.4g}" for v in summary["rms_error"])
         _say(f"{_line(scenario.name)}: {_line(result.message)}; RMS error [{rms}] rad")  # stdout works
         st.commit()
@@ -233,7 +233,7 @@ def _cmd_run(args) -> int:
         st.write("timing.csv", run.timing_csv())
         from .report.html import run_page
 
-        st.write("report.html", run_page(run.result, sc.name, summary, sc.faults, run.events, timing, run.log, kind="run"))
+        st.write("report.html", run_page(run.result, sc.name, summary, sc.faults, run.events, timing, run.log, kind="run").write)
         _say(f"{_line(sc.name)}: {timing['ticks']} ticks at {1 / timing['period_s']:g} Hz "
              f"({'real time' if args.realtime else 'simulated clock'}); jitter p50 {timing['jitter_p50_s'] * 1e6:.0f} us, "
              f"p99 {timing['jitter_p99_s'] * 1e6:.0f} us, max {timing['jitter_max_s'] * 1e6:.0f} us; missed deadlines "
@@ -280,7 +280,7 @@ def _cmd_stability_map(args) -> int:
         _say(f"{r:>8g} Hz  largest stable factor on gamma {g:.4g}")
     from .report.html import stability_page
 
-    page = stability_page(sc.name, rows, getattr(sc.controller, "gamma", None))
+    page = stability_page(sc.name, rows, getattr(sc.controller, "gamma", None)).write
     write_all(args.out, {"stability.csv": text, "stability.png": png, "report.html": page})
     _say(f"wrote stability.csv and stability.png to {args.out}/")
     return 0

@@ -554,7 +554,7 @@ def run_suite(out_dir, name, scenarios, seeds, controllers, unc, backend="local"
     files.update(_figures(results, meta, rows, tracked))
     from .report.html import compare_page
 
-    files["report.html"] = compare_page(name, files["report.md"], runs, tracked, html_parts)
+    files["report.html"] = compare_page(name, files["report.md"], runs, tracked, html_parts).write
     files.update(extra_files or {})
     with Staged(out_dir) as st:
         for k, v in files.items():

@@ -155,7 +155,7 @@ def render(data: dict) -> dict:
     for name, fig in figs.items():
         files[name] = figures.to_png(fig)
     files["report.md"] = _report_md(data)
-    files["report.html"] = html.reproduce_page(data, files["report.md"])
+    files["report.html"] = html.reproduce_page(data, files["report.md"]).write
     return files
 
 

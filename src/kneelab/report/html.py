@@ -17,6 +17,7 @@ import html as _html
 import json
 import math
 import re
+import shutil
 
 import numpy as np
 
@@ -98,10 +99,11 @@ def _cells(line: str) -> list[str]:
     return [c.strip() for c in s.split("|")]
 
 
-def markdown_html(md: str) -> str:
+def markdown_html(md: str, shift: int = 0) -> str:
     """The Markdown that kneelab's reports use, as HTML: headings, paragraphs, ``-`` lists, pipe
     tables (their first row the header), ``**bold**``, ``*em*`` and ``code``. Images (``![..](..)``)
-    are left out: the page's interactive figures stand for them."""
+    are left out: the page's interactive figures stand for them. ``shift``: levels added to every
+    heading (``# x`` with ``shift=1`` is an ``<h2>``)."""
     out, para, items = [], [], []
     lines = md.splitlines()
 
@@ -121,8 +123,9 @@ def markdown_html(md: str) -> str:
             flush()
         elif s.startswith("#"):
             flush()
-            level = min(len(s) - len(s.lstrip("#")), 6)
-            out.append(f"<h{level}>{_inline(s[level:].strip())}</h{level}>")
+            hashes = len(s) - len(s.lstrip("#"))
+            level = min(hashes + shift, 6)
+            out.append(f"<h{level}>{_inline(s[hashes:].strip())}</h{level}>")
         elif s.startswith("|") and i + 1 < len(lines) and re.fullmatch(r"\|?\s*:?-{3,}:?\s*(\|\s*:?-{3,}:?\s*)*\|?", lines[i + 1].strip()):
             flush()
             head = _cells(s)
@@ -173,7 +176,7 @@ class Page:
         self.blocks.append(f"<h{level}>{_html.escape(text)}</h{level}>")
 
     def markdown(self, md: str) -> None:
-        self.blocks.append(f'<div class="kl-md">{markdown_html(md)}</div>')
+        self.blocks.append(f'<div class="kl-md">{markdown_html(md, shift=1)}</div>')
 
     def note(self, text: str) -> None:
         self.blocks.append(f'<p class="kl-note">{_html.escape(text)}</p>')
@@ -224,18 +227,43 @@ class Page:
                            f'<div class="kl-detail-fig" id="{did}-fig"></div><div class="kl-detail-table"></div></div>'
                            f'<script type="application/json" id="{did}-data">{_script_json(payload)}</script>')
 
-    def render(self) -> str:
-        from plotly.offline import get_plotlyjs
-
+    def _parts(self):
+        """The page's text, piece by piece (plotly.js: None, written from its file)."""
         foot = ""
         if self.provenance:
             foot = ('<footer class="kl-provenance">' + "; ".join(f"{_html.escape(str(k))}: {_html.escape(_fmt(v))}"
                                                                  for k, v in self.provenance.items()) + "</footer>")
-        return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>{_html.escape(self.title)}</title>'
-                f'<meta name="generator" content="kneelab report/{self.kind}"><style>{_CSS}</style>'
-                f'<script>{get_plotlyjs()}</script></head>\n<body data-kind="{self.kind}"><main>'
-                f"<h1>{_html.escape(self.title)}</h1>\n" + "\n".join(self.blocks)
-                + f"</main>{foot}<script>{_JS}</script></body></html>\n")
+        yield (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>{_html.escape(self.title)}</title>'
+               f'<meta name="generator" content="kneelab report/{self.kind}"><style>{_CSS}</style><script>')
+        yield None
+        yield f'</script></head>\n<body data-kind="{self.kind}"><main><h1>{_html.escape(self.title)}</h1>\n'
+        for b in self.blocks:
+            yield b + "\n"
+        yield f"</main>{foot}<script>{_JS}</script></body></html>\n"
+
+    def render(self) -> str:
+        """The page as one string."""
+        from plotly.offline import get_plotlyjs
+
+        return "".join(get_plotlyjs() if p is None else p for p in self._parts())
+
+    def write(self, fh) -> None:
+        """Write the page (UTF-8) into the binary file ``fh``, plotly.js copied from its file in
+        pieces: what a command with a memory budget (``kneelab simulate``, ``kneelab run``) gives
+        to its output folder's writer, so that the page never sits whole in memory."""
+        for p in self._parts():
+            if p is not None:
+                fh.write(p.encode("utf-8"))
+                continue
+            with _plotly_js() as src:
+                shutil.copyfileobj(src, fh, 1 << 20)
+
+
+def _plotly_js():
+    """plotly.js as plotly ships it (the file plotly.offline.get_plotlyjs reads), opened binary."""
+    from importlib.resources import files
+
+    return (files("plotly") / "package_data" / "plotly.min.js").open("rb")
 
 
 _TEMPLATE = []
@@ -502,8 +530,9 @@ def _event_trace(events, y_of) -> dict | None:
 
 # ----------------------------------------------------------------------------------------------- one run
 def run_page(result, title: str, metrics_summary: dict | None = None, faults=(), events=(), timing: dict | None = None,
-             log=None, kind: str = "simulate", provenance: dict | None = None) -> str:
-    """``report.html`` of ``kneelab simulate`` and ``kneelab run``: the joints against the reference
+             log=None, kind: str = "simulate", provenance: dict | None = None) -> Page:
+    """The :class:`Page` of ``report.html`` of ``kneelab simulate`` and ``kneelab run`` (each ``*_page``
+    returns one: ``.write`` for an output folder's writer, ``.render()`` for a string): the joints against the reference
     (a selector for the joint), the knee over the gait cycle with the data's ±1 SD band, the torques,
     the faults' windows and the supervisor's events over every time trace, the metrics and the events
     as tables, and for ``run`` the loop's timing (``log``: its LoopLog, each tick's lateness)."""
@@ -559,7 +588,7 @@ def run_page(result, title: str, metrics_summary: dict | None = None, faults=(),
     if ev:
         p.table(["t [s]", "kind", "joint", "value", "action"], [[e.t, e.kind, e.joint, e.value, e.action] for e in ev[:MAX_EVENTS]],
                 f"supervisor events ({len(ev)}" + (f", the first {MAX_EVENTS} listed)" if len(ev) > MAX_EVENTS else ")"))
-    return p.render()
+    return p
 
 
 def _flat(v) -> str:
@@ -571,7 +600,7 @@ def _flat(v) -> str:
 
 
 # ----------------------------------------------------------------------------------------------- reproduce
-def reproduce_page(data: dict, report_md: str, provenance: dict | None = None) -> str:
+def reproduce_page(data: dict, report_md: str, provenance: dict | None = None) -> Page:
     """``report.html`` of ``kneelab reproduce``: Table III's runs (a selector for the controller and
     the controllers' form), the ABC's disturbance estimate, the open loop, and ``report.md``'s text
     and tables."""
@@ -620,9 +649,8 @@ def reproduce_page(data: dict, report_md: str, provenance: dict | None = None) -
         ol.append(line(down.t, down.q[:, j] * DEG, f'θ{j + 1}, gravity="down" (hanging)', None, _color(j), "dot"))
     p.figure("fig-open-loop", ol, {"title": {"text": "open loop from 10 deg (τ = 0)"}, "xaxis": {"title": {"text": "t [s]"}},
                                    "yaxis": {"title": {"text": "θ [deg]"}}}, height=360)
-    p.heading("The report")
     p.markdown(report_md)
-    return p.render()
+    return p
 
 
 # ----------------------------------------------------------------------------------------------- compare
@@ -630,7 +658,7 @@ BOX_METRICS = (("rms_knee_deg", "knee RMS error [deg]"), ("rms_torque_Nm", "RMS 
                ("rms_torque_rate_Nm_s", "RMS torque rate [N m/s]"))
 
 
-def compare_page(name: str, report_md: str, runs: list[dict], tracked: dict, parts=(), provenance: dict | None = None) -> str:
+def compare_page(name: str, report_md: str, runs: list[dict], tracked: dict, parts=(), provenance: dict | None = None) -> Page:
     """``report.html`` of ``kneelab compare`` (and of ``kneelab benchmark``'s held-out runs): the
     knee over the gait cycle of each controller on each scenario's nominal plant with the data's
     ±1 SD band (``tracked`` = {scenario: {controller: Result}}, the runs compare draws), every
@@ -679,9 +707,8 @@ def compare_page(name: str, report_md: str, runs: list[dict], tracked: dict, par
               titles=[f"{r['controller']} on {r['scenario']}, run {r['run']} (seed {r['seed']}, {r['status']})" for r in runs])
     for part in parts:
         part(p)
-    p.heading("The report")
     p.markdown(report_md)
-    return p.render()
+    return p
 
 
 # ----------------------------------------------------------------------------------------------- tune
@@ -777,7 +804,7 @@ def tune_sections(p: Page, summary: dict, evals, curves: dict, pareto: dict | No
               titles=[f"{r[0]} seed {r[1]}, evaluation {r[2]}: cost {r[4]:.5g}" + (" (diverged)" if r[-2] else "") for r in rows])
 
 
-def tune_page(summary: dict, evals, curves: dict, pareto: dict | None, report_md: str, part_names=(), provenance: dict | None = None) -> str:
+def tune_page(summary: dict, evals, curves: dict, pareto: dict | None, report_md: str, part_names=(), provenance: dict | None = None) -> Page:
     """``report.html`` of ``kneelab tune``: :func:`tune_sections`, the start and best gains, and report.md."""
     p = Page(f"kneelab tune: {summary['controller']}", "tune", provenance)
     p.heading("Convergence")
@@ -785,9 +812,8 @@ def tune_page(summary: dict, evals, curves: dict, pareto: dict | None, report_md
     p.table(["gain", "start", "best", "low", "high", "scale"],
             [[b["name"], summary["start"]["gains"][b["name"]], summary["best"]["gains"][b["name"]], b["low"], b["high"], b["scale"]]
              for b in summary["bounds"]], "gains")
-    p.heading("The report")
     p.markdown(report_md)
-    return p.render()
+    return p
 
 
 def benchmark_part(bench, summaries: dict, dirs: dict):
@@ -847,7 +873,7 @@ def benchmark_part(bench, summaries: dict, dirs: dict):
 
 
 # ----------------------------------------------------------------------------------------------- stability map
-def stability_page(name: str, rows, gamma=None, provenance: dict | None = None) -> str:
+def stability_page(name: str, rows, gamma=None, provenance: dict | None = None) -> Page:
     """``report.html`` of ``kneelab stability-map``: the largest stable factor on γ against the
     control rate and, when the controller has an adaptation gain ``gamma`` (per joint), the absolute
     γ it gives (a selector between them), and the table."""
@@ -873,4 +899,4 @@ def stability_page(name: str, rows, gamma=None, provenance: dict | None = None) 
                                      "xaxis": {"title": {"text": "control rate [Hz]"}, "type": "log"},
                                      "yaxis": {"title": {"text": "largest stable value"}}})
     p.table(head, table)
-    return p.render()
+    return p

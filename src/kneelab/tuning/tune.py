@@ -411,7 +411,7 @@ def finish(problem: Problem, names, budget, seeds, evals, backend):
     files["convergence.png"] = convergence_figure(curves)
     from ..report.html import tune_page
 
-    files["report.html"] = tune_page(summary, evals, curves, pareto, files["report.md"], COST_PARTS)
+    files["report.html"] = tune_page(summary, evals, curves, pareto, files["report.md"], COST_PARTS).write
     files["summary.json"] = json.dumps(_clean(summary), indent=2, allow_nan=False) + "\n"
     return summary, files
 
