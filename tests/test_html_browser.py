@@ -62,6 +62,7 @@ BENCH = COMPARE.replace('scenarios = ["walk.toml", "fast.toml"]', 'scenarios = [
 popsize = 8
 holdout = ["fast.toml"]
 holdout_draws = 3
+objectives = ["tracking", "torque"]
 [tuning.bounds.BC]
 c3 = [1.0, 60.0]
 c4 = [1.0, 60.0]
@@ -274,11 +275,11 @@ def test_tune_report_a_click_on_the_front_or_the_convergence_shows_the_evaluatio
                  select=("fig-evaluations", "tracking"), click=[("fig-pareto", "det-eval"), ("fig-convergence", "det-eval")])
 
 
-def test_benchmark_report(browser, outputs):
+def test_benchmark_report_with_its_pareto_fronts(browser, outputs):
     out = _folder(outputs, "benchmark")
     check_report(browser, out / "report.html",
-                 {"fig-cycle": ["PID given", "BC tuned"], "fig-gains": ["BC given", "BC tuned"]},
-                 select=("fig-gains", "BC"), click=("fig-box-rms_knee_deg", "det-run"))
+                 {"fig-cycle": ["PID given", "BC tuned"], "fig-gains": ["BC given", "BC tuned"], "fig-fronts": ["PID", "BC"]},
+                 select=("fig-gains", "BC"), click=[("fig-box-rms_knee_deg", "det-run"), ("fig-fronts", "det-front")])
     assert (out / "tune" / "BC" / "report.html").is_file()  # and each tuning's own
 
 
@@ -314,3 +315,11 @@ def test_a_selector_that_changes_nothing_fails_the_check(browser, outputs, tmp_p
     bad.write_text(re.sub(r'"meta":\{"group":"[^"]*"\}', '"meta":{}', html))
     with pytest.raises(AssertionError, match="changed nothing"):
         check_report(browser, bad, {"fig-stability": ["factor"]}, select=("fig-stability", "factor on the scenario's γ"))
+
+
+def test_a_click_that_shows_nothing_fails_the_check(browser, outputs, tmp_path):
+    out = _folder(outputs, "compare")
+    bad = tmp_path / "report.html"  # the points' indices dropped: a click has nothing to show
+    bad.write_text(re.sub(r',"customdata":\[[0-9,]*\]', "", (out / "report.html").read_text()))
+    with pytest.raises(AssertionError, match="no click on a point"):
+        check_report(browser, bad, {"fig-box-rms_knee_deg": ["PID"]}, click=("fig-box-rms_knee_deg", "det-run"))

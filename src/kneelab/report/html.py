@@ -18,6 +18,7 @@ import json
 import math
 import re
 import shutil
+import warnings
 
 import numpy as np
 
@@ -737,10 +738,12 @@ def tune_sections(p: Page, summary: dict, evals, curves: dict, pareto: dict | No
         c = np.asarray(curves[n], dtype=float)
         c = np.where(np.isfinite(c), c, np.nan)
         ev = np.arange(1, c.shape[1] + 1)
+        with warnings.catch_warnings():  # a column where every seed diverged so far: NaN, drawn as a gap
+            warnings.simplefilter("ignore", RuntimeWarning)
+            lo, mid, hi = np.nanmin(c, axis=0), np.nanmedian(c, axis=0), np.nanmax(c, axis=0)
         if c.shape[0] > 1:
-            conv += band(ev, np.nanmin(c, axis=0), np.nanmax(c, axis=0), f"{n}: min-max over {c.shape[0]} seeds", n,
-                         f"rgba({60 + 40 * k},{100 + 20 * k},200,0.18)")
-        conv.append(line(ev, np.nanmedian(c, axis=0), f"{n}: median best so far", n, _color(k),
+            conv += band(ev, lo, hi, f"{n}: min-max over {c.shape[0]} seeds", n, f"rgba({60 + 40 * k},{100 + 20 * k},200,0.18)")
+        conv.append(line(ev, mid, f"{n}: median best so far", n, _color(k),
                          hover=f"{n}: %{{y:.5g}} after %{{x}} evaluations<extra></extra>"))
         pts = [i for i, r in enumerate(rows) if r[0] == n and math.isfinite(r[4])]
         conv.append({"type": "scattergl" if len(pts) > 3000 else "scatter", "mode": "markers", "name": f"{n}: every evaluation",
