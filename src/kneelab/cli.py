@@ -114,6 +114,9 @@ def _cmd_simulate(args) -> int:
             st.write("plot.png", lambda fh: result.plot().savefig(fh, format="png", dpi=110))
         else:  # an earlier run's figure would be stale
             st.remove("plot.png")
+        from .report.html import run_page
+
+        st.write("report.html", run_page(result, scenario.name, summary, experiment.faults, run.events if experiment.supervised else ()).write)
         rms = ", ".join("non-finite" if v is None else f"{v:.4g}" for v in summary["rms_error"])
         _say(f"{_line(scenario.name)}: {_line(result.message)}; RMS error [{rms}] rad")  # stdout works
         st.commit()
@@ -233,6 +236,9 @@ def _cmd_run(args) -> int:
         st.write("scenario.toml", scenario_to_toml(sc))
         st.write("events.csv", run.events_csv())
         st.write("timing.csv", run.timing_csv())
+        from .report.html import run_page
+
+        st.write("report.html", run_page(run.result, sc.name, summary, sc.faults, run.events, timing, run.log, kind="run").write)
         _say(f"{_line(sc.name)}: {timing['ticks']} ticks at {1 / timing['period_s']:g} Hz "
              f"({'real time' if args.realtime else 'simulated clock'}); jitter p50 {timing['jitter_p50_s'] * 1e6:.0f} us, "
              f"p99 {timing['jitter_p99_s'] * 1e6:.0f} us, max {timing['jitter_max_s'] * 1e6:.0f} us; missed deadlines "
@@ -280,8 +286,11 @@ def _cmd_stability_map(args) -> int:
     for r, g in rows:
         _say(f"{r:>8g} Hz  largest stable factor on gamma = {stability.gamma_text(gamma0)}: {g:.4g} "
              f"(gamma {stability.gamma_text(stability.absolute_gamma(g, gamma0))})")
-    write_all(args.out, {"stability.csv": text, fig_name: data})
-    _say(f"wrote stability.csv and {fig_name} to {args.out}/")
+    from .report.html import stability_page
+
+    page = stability_page(sc.name, rows, getattr(sc.controller, "gamma", None)).write
+    write_all(args.out, {"stability.csv": text, fig_name: data, "report.html": page})
+    _say(f"wrote stability.csv, {fig_name} and report.html to {args.out}/")
     return 0
 
 

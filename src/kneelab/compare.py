@@ -531,7 +531,7 @@ def plant_note(sc) -> str:
     return f"the scenario's own plant, {which}, no Monte Carlo draw"
 
 
-def _figures(results, meta, rows, fmt="png") -> dict:
+def _figures(results, meta, rows, fmt="png", tracked=None) -> dict:
     from .report import figures
 
     files = {}
@@ -549,6 +549,8 @@ def _figures(results, meta, rows, fmt="png") -> dict:
             from .engine import simulate
 
             runs[clabel] = simulate(figure_scenario(sc), throw=False)
+        if tracked is not None:  # report.html draws the same runs
+            tracked[slabel] = runs
         title = f"{slabel}: knee tracking on {plant_note(v[0][2])}"
         files[f"tracking_{file_label(slabel)}.{fmt}"] = figures.save(figures.cycle_overlay(runs, title), fmt)
     return files
@@ -568,7 +570,7 @@ def compare(suite_path, out_dir, backend="local", scheduler=None, progress=False
 
 
 def run_suite(out_dir, name, scenarios, seeds, controllers, unc, backend="local", scheduler=None, progress=False,
-              extra_files=None, appendix="", fmt="png") -> dict:
+              extra_files=None, appendix="", fmt="png", html_parts=()) -> dict:
     """:func:`compare` on a suite already read (``kneelab benchmark`` runs its tuned and given
     controllers through it): ``extra_files`` ({name: data}) are written with compare's, and
     ``appendix`` (Markdown) ends report.md."""
@@ -601,7 +603,11 @@ def run_suite(out_dir, name, scenarios, seeds, controllers, unc, backend="local"
     report = report_md(name, rows, seeds, unc_desc, pairs, fmt)
     files["summary.md"] = report.split("## Files")[0]
     files["report.md"] = report + appendix
-    files.update(_figures(results, meta, rows, fmt))
+    tracked = {}
+    files.update(_figures(results, meta, rows, fmt, tracked))
+    from .report.html import compare_page
+
+    files["report.html"] = compare_page(name, files["report.md"], runs, tracked, html_parts).write
     files.update(extra_files or {})
     with Staged(out_dir) as st:
         for k, v in files.items():

@@ -414,6 +414,9 @@ def finish(problem: Problem, names, budget, seeds, evals, backend, fmt="png"):
         files["report.md"] += pareto_md(summary["pareto"])
     title = f"{problem.controller.type_name}: best cost against evaluations ({seeds} seed(s), budget {budget})"
     files[f"convergence.{fmt}"] = convergence_figure(curves, float(train["cost"][1]), title, fmt)
+    from ..report.html import tune_page
+
+    files["report.html"] = tune_page(summary, evals, curves, pareto, files["report.md"], COST_PARTS).write
     files["summary.json"] = json.dumps(_clean(summary), indent=2, allow_nan=False) + "\n"
     return summary, files
 
