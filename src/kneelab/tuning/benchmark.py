@@ -39,8 +39,8 @@ from .store import csv_text
 
 DEFAULT_BOX = 10.0  #: a default bound is [v / 10, 10 v] around the controller's given value v
 #: units of elements no default bound searches: angles, times, rates of thresholds and boundary
-#: layers, and filter cut-offs (settings of a state machine or a filter, not gains)
-NOT_GAIN_UNITS = ("rad", "s", "rad/s", "Hz")
+#: layers, filter cut-offs and phases of the gait cycle (settings of a state machine or a filter, not gains)
+NOT_GAIN_UNITS = ("rad", "s", "rad/s", "Hz", "cycle")
 DEFAULT_HOLDOUT_DRAWS = 10
 TUNE_DIR = "tune"
 
