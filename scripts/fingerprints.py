@@ -1,7 +1,8 @@
 """Fingerprints of what ``kneelab simulate`` writes for every built-in and example scenario.
 
 ``python scripts/fingerprints.py`` prints the sha256 of each run's ``result.csv`` and
-``metrics.json``; ``--write`` stores them in ``tests/data/fingerprints.json``, which
+``metrics.json`` (without its ``provenance`` block, which differs from run to run:
+:func:`kneelab.provenance.without`); ``--write`` stores them in ``tests/data/fingerprints.json``, which
 ``tests/test_fingerprints.py`` checks: a refactor that changes one bit of any output fails it.
 Regenerate only for a change that is meant to change the numbers, and say so in the commit.
 """
@@ -37,6 +38,7 @@ def cases() -> dict[str, Path | str]:
 
 def fingerprint(case: Path | str, workdir: Path) -> dict[str, str]:
     """Run ``kneelab simulate`` on ``case`` in this process; the sha256 of each output file."""
+    from kneelab import provenance
     from kneelab.cli import main
     from kneelab.config import scenario_to_toml
 
@@ -52,7 +54,10 @@ def fingerprint(case: Path | str, workdir: Path) -> dict[str, str]:
         code = main(["simulate", str(path), "--out", str(out), "--quiet"])
     digests = {"exit": str(code)}
     for name in FILES:
-        digests[name] = hashlib.sha256((out / name).read_bytes()).hexdigest()
+        data = (out / name).read_bytes()
+        if name.endswith(".json"):  # the same run on another day, machine or command line: provenance only differs
+            data = provenance.without(data).encode("utf-8")
+        digests[name] = hashlib.sha256(data).hexdigest()
     return digests
 
 

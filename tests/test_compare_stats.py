@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 from kneelab.compare import (PAIRS_COLUMNS, SUMMARY_BASE_COLUMNS, SUMMARY_CI_COLUMNS, SUMMARY_COLUMNS, compare,
                              verdict)
+from kneelab.provenance import content
 from kneelab.report import stats
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -162,8 +163,8 @@ def test_the_same_seed_gives_the_same_bytes_and_another_seed_other_intervals(tmp
     suite = _suite(tmp_path, seeds=6)
     compare(suite, tmp_path / "one")
     compare(suite, tmp_path / "two")
-    for f in ("summary.csv", "pairs.csv", "report.md"):
-        assert (tmp_path / "one" / f).read_bytes() == (tmp_path / "two" / f).read_bytes()
+    for f in ("summary.csv", "pairs.csv", "report.md"):  # report.md: but for its provenance line
+        assert content(tmp_path / "one" / f) == content(tmp_path / "two" / f)
     other = tmp_path / "b"
     other.mkdir()
     compare(_suite(other, seeds=6, seed_line="seed = 11\n"), tmp_path / "three")  # the scenario's seed: the bootstrap's

@@ -16,6 +16,7 @@ import kneelab
 from kneelab import ConfigError, LegParams, Scenario, TwoLinkLeg, load_scenario, scenario_from_dict, scenario_to_toml
 from kneelab.cli import main
 from kneelab.disturbances import Constant
+from kneelab.engine.notice import strip_notice
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_BC = ROOT / "examples" / "scenarios" / "paper-bc.toml"
@@ -52,7 +53,7 @@ def test_a_file_size_limit_fails_cleanly_naming_the_file(tmp_path):
     proc = subprocess.run([sys.executable, "-c", code, "simulate", str(PAPER_BC), "--out", str(out)],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 1, proc.stderr
-    assert "result.csv" in proc.stderr and "File too large" in proc.stderr and proc.stderr.count("\n") == 1
+    assert "result.csv" in proc.stderr and "File too large" in proc.stderr and strip_notice(proc.stderr).count("\n") == 1
     assert not out.exists()
     assert not [q for q in tmp_path.iterdir() if q.name.startswith(".kneelab-tmp-")]
 

@@ -20,6 +20,7 @@ import kneelab.stability
 from kneelab import _io
 from kneelab._io import Staged, write_all
 from kneelab.cli import main
+from kneelab.engine.notice import strip_notice
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_BC = ROOT / "examples" / "scenarios" / "paper-bc.toml"
@@ -365,7 +366,7 @@ def test_sigterm_to_a_running_process(tmp_path):
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 143, err
-    assert err == "kneelab: stopped by SIGTERM; nothing was written\n"
+    assert strip_notice(err) == "kneelab: stopped by SIGTERM; nothing was written\n"  # compiling, on a cold cache
     assert not out.exists() and not staging_left(tmp_path)
 
 

@@ -20,7 +20,7 @@ KNOWN: dict = {}  #: none left: the last two were removed by kneelab.keydocs and
 #: above it (a package's modules are placed by prefix; the longest prefix wins)
 LAYERS = [
     ("kneelab.errors", "kneelab.layout", "kneelab.cliutil", "kneelab.seeds", "kneelab.csvtext", "kneelab.text", "kneelab.model._kernels",
-     "kneelab.engine.rng", "kneelab._io", "kneelab.report.figures"),
+     "kneelab.engine.rng", "kneelab._io", "kneelab.report.figures", "kneelab.provenance"),
     ("kneelab.schema", "kneelab._validate", "kneelab.contract", "kneelab.model", "kneelab.kernels"),
     ("kneelab.controllers", "kneelab.references", "kneelab.disturbances", "kneelab.sensors", "kneelab.phase"),
     ("kneelab.scenario", "kneelab.result", "kneelab.metrics"),
@@ -30,7 +30,7 @@ LAYERS = [
      "kneelab.runtime.faults", "kneelab.uncertainty", "kneelab.backends", "kneelab.paper"),
     ("kneelab.experiment", "kneelab.config"),
     ("kneelab.runtime", "kneelab.compare", "kneelab.tuning", "kneelab.stability", "kneelab.report", "kneelab.hardware",
-     "kneelab.check"),
+     "kneelab.check", "kneelab.warmup"),
     ("kneelab.cli", "kneelab.__main__", "kneelab"),
 ]
 

@@ -8,6 +8,7 @@ from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 
 import kneelab
 from kneelab.errors import ConfigError
+from kneelab.provenance import content
 from kneelab.tuning.optimizers import (MULTI_OBJECTIVE, StateError, make_optimizer, optimizer_from_state, state_from_json,
                                        state_to_json)
 
@@ -195,7 +196,7 @@ def test_an_interrupted_multi_objective_tuning_resumes_to_the_same_bits(tmp_path
     assert not (tmp_path / "o" / "pareto.csv").exists()
     tune(f, tmp_path / "o", optimizers="nsga2", budget=48, seeds=2, resume=True)
     for name in ("evaluations.csv", "pareto.csv", "summary.json", "best.toml"):
-        assert (tmp_path / "o" / name).read_bytes() == (tmp_path / "ref" / name).read_bytes(), name
+        assert content(tmp_path / "o" / name) == content(tmp_path / "ref" / name), name
 
 
 @pytest.mark.parametrize("extra, opt, match", [

@@ -21,6 +21,7 @@ import kneelab
 from kneelab import ConfigError, Result, csvtext
 from kneelab._io import OutputError, Staged
 from kneelab.cli import main
+from kneelab.engine.notice import strip_notice
 from kneelab.result import stream_bytes
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -301,7 +302,7 @@ def test_a_write_failing_midway_leaves_the_old_outputs_whole(fmt, tmp_path, monk
     assert main(["simulate", str(sc), "--out", str(out), "--quiet", "--format", fmt]) == 1
     monkeypatch.undo()
     err = capsys.readouterr().err
-    assert f"result.{fmt}" in err and "No space left" in err and err.count("\n") == 1
+    assert f"result.{fmt}" in err and "No space left" in err and strip_notice(err).count("\n") == 1
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".kneelab-tmp-")]
 
@@ -313,7 +314,7 @@ def test_a_file_size_limit_fails_the_npz_cleanly(tmp_path):
     proc = subprocess.run([sys.executable, "-c", code, "simulate", str(PAPER_ABC), "--out", str(out), "--format",
                            "npz", "--quiet"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 1, proc.stderr
-    assert "result.npz" in proc.stderr and "File too large" in proc.stderr and proc.stderr.count("\n") == 1
+    assert "result.npz" in proc.stderr and "File too large" in proc.stderr and strip_notice(proc.stderr).count("\n") == 1
     assert not out.exists() and not [q for q in tmp_path.iterdir() if q.name.startswith(".kneelab-tmp-")]
 
 

@@ -17,7 +17,9 @@ import numpy as np
 import pytest
 
 import kneelab
+from kneelab.engine.notice import strip_notice
 from kneelab.errors import ConfigError
+from kneelab.provenance import content
 from kneelab.tuning.problem import load_problem
 from kneelab.tuning.space import SearchSpace
 from kneelab.tuning.tune import tune
@@ -267,7 +269,7 @@ def test_sigkill_midway_then_resume_gives_the_same_bits(tmp_path, opt):
     r = subprocess.run([sys.executable, str(script), str(f), str(out), opt, str(budget), "1"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert (out / "evaluations.csv").read_bytes() == (ref / "evaluations.csv").read_bytes()
-    assert (out / "summary.json").read_bytes() == (ref / "summary.json").read_bytes()
+    assert content(out / "summary.json") == content(ref / "summary.json")  # the same but for its provenance
     assert (out / "best.toml").read_bytes() == (ref / "best.toml").read_bytes()
 
 
@@ -346,7 +348,7 @@ def test_cli_bad_input_exit_2_and_nothing_written(tmp_path, edit, args, match):
     r = _cli("tune", f, "--out", out, "--quiet", *args)
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert re.search(match, r.stderr), r.stderr
-    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in r.stderr and len(strip_notice(r.stderr).strip().splitlines()) == 1
     assert not out.exists()
 
 
@@ -600,7 +602,7 @@ def test_an_interrupted_run_resumes_to_the_same_bits(tmp_path, opt, monkeypatch)
     assert _evals_in(tmp_path / "o" / "tuning.sqlite") == 2 * 2 * 10
     tune(f, tmp_path / "o", optimizers=opt, budget=45, seeds=2, resume=True)
     for name in ("evaluations.csv", "summary.json", "best.toml"):
-        assert (tmp_path / "o" / name).read_bytes() == (tmp_path / "ref" / name).read_bytes(), name
+        assert content(tmp_path / "o" / name) == content(tmp_path / "ref" / name), name
 
 
 def test_a_foreign_sqlite_file_is_refused_and_left_as_it_was(tmp_path):
@@ -615,7 +617,7 @@ def test_a_foreign_sqlite_file_is_refused_and_left_as_it_was(tmp_path):
     before = db.read_bytes()
     r = _cli("tune", f, "--optimizer", "random", "--budget", "10", "--seeds", "1", "--out", out, "--quiet", "--resume")
     assert r.returncode == 2 and "is not a readable kneelab tuning log" in r.stderr, r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1
+    assert len(strip_notice(r.stderr).strip().splitlines()) == 1
     assert db.read_bytes() == before and _log_files(out) == ["tuning.sqlite"]
     assert before[18:20] == b"\x01\x01"  # still a rollback-journal database, not switched to WAL
 
@@ -642,7 +644,7 @@ def test_a_second_tune_into_a_locked_folder_is_refused(tmp_path):
         fcntl.flock(fd, fcntl.LOCK_EX)  # as a running tune holds it
         r = _cli("tune", f, "--optimizer", "random", "--budget", "10", "--seeds", "1", "--out", out, "--quiet")
         assert r.returncode == 2, r.stderr
-        assert "another kneelab tune is writing to" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+        assert "another kneelab tune is writing to" in r.stderr and len(strip_notice(r.stderr).strip().splitlines()) == 1
         assert sorted(p.name for p in out.iterdir()) == ["tuning.lock"]
         with pytest.raises(ConfigError, match="another kneelab tune is writing"):
             tune(f, out, optimizers="random", budget=10, seeds=1)
@@ -668,7 +670,7 @@ def test_two_concurrent_resumes_one_is_refused(tmp_path):
     a.send_signal(signal.SIGKILL)
     a.wait()
     assert b.returncode == 2 and "another kneelab tune is writing to" in b.stderr, b.stderr
-    assert "IntegrityError" not in b.stderr and len(b.stderr.strip().splitlines()) == 1
+    assert "IntegrityError" not in b.stderr and len(strip_notice(b.stderr).strip().splitlines()) == 1
 
 
 # ----------------------------------------------------------------------------- exact fingerprints
@@ -754,7 +756,7 @@ def test_tune_takes_numpy_integers_as_documented(tmp_path):
     b = tune(f, tmp_path / "b", optimizers="de", budget=20, seeds=2)
     assert type(a["budget"]) is int and type(a["seeds"]) is int
     for name in ("evaluations.csv", "summary.json"):
-        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
+        assert content(tmp_path / "a" / name) == content(tmp_path / "b" / name)
 
 
 def test_a_run_that_fails_before_its_first_generation_leaves_no_log(tmp_path, monkeypatch):

@@ -18,6 +18,7 @@ import signal
 import sys
 from pathlib import Path
 
+from . import provenance
 from .cliutil import number_flag
 from .errors import ConfigError, KneelabError
 
@@ -106,7 +107,7 @@ def _cmd_simulate(args) -> int:
         for name in RESULT_FILES.values():  # the other format's file, from an earlier run, would be stale
             if name != RESULT_FILES[args.format]:
                 st.remove(name)
-        st.write("metrics.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        st.write("metrics.json", json.dumps(provenance.stamped(summary), indent=2, allow_nan=False) + "\n")
         st.write("scenario.toml", resolved)
         for name, text in extra.items():
             st.write(name, text)
@@ -224,7 +225,7 @@ def _cmd_run(args) -> int:
     summary["timing"] = timing
     with Staged(args.out) as st:
         st.write("result.csv", run.result.write_csv)
-        st.write("metrics.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        st.write("metrics.json", json.dumps(provenance.stamped(summary), indent=2, allow_nan=False) + "\n")
         st.write("scenario.toml", scenario_to_toml(sc))
         st.write("events.csv", run.events_csv())
         st.write("timing.csv", run.timing_csv())
@@ -272,8 +273,8 @@ def _cmd_stability_map(args) -> int:
     png = figures.to_png(stability.plot(rows, f"{sc.name}: sampled adaptation loop"))
     for r, g in rows:
         _say(f"{r:>8g} Hz  largest stable factor on gamma {g:.4g}")
-    write_all(args.out, {"stability.csv": text, "stability.png": png})
-    _say(f"wrote stability.csv and stability.png to {args.out}/")
+    write_all(args.out, {"stability.csv": text, "stability.png": png, "provenance.json": provenance.json_text()})
+    _say(f"wrote stability.csv, stability.png and provenance.json to {args.out}/")
     return 0
 
 
@@ -289,6 +290,14 @@ def _cmd_animate(args) -> int:
         raise ConfigError(f"--out {args.out!r}: the folder {str(out.parent)!r} does not exist")
     n = animate(args.result_dir, out)
     _say(f"wrote {out} ({n} frames)")
+    return 0
+
+
+def _cmd_warmup(args) -> int:
+    from .warmup import summary_line, warmup
+
+    rows = warmup(args.files, say=_say)
+    _say(summary_line(rows))
     return 0
 
 
@@ -358,6 +367,10 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument("result_dir", help="a folder written by 'kneelab simulate'")
     an.add_argument("--out", required=True, help="the .gif file to write")
     an.set_defaults(func=_cmd_animate)
+    w = sub.add_parser("warmup", help="compile ahead of time the engines that the given scenario, suite or tuning files need "
+                       "(default: the built-in and example scenarios); prints what it compiled and how long")
+    w.add_argument("files", nargs="*", help="scenario, suite or tuning .toml files (docs: kneelab.warmup)")
+    w.set_defaults(func=_cmd_warmup)
     c = sub.add_parser("scenario", help="print a built-in scenario as TOML")
     from .scenarios import REGISTRY
 
@@ -457,10 +470,29 @@ def _interrupted(committed: list) -> int:
     return 128 + int(signum)
 
 
+def _begin(argv):
+    """This command's line for the outputs' provenance, and its compile notice on stderr
+    (kneelab.engine.notice)."""
+    from .engine import codegen, notice
+    from .provenance import set_command
+
+    return set_command(sys.argv[1:] if argv is None else argv), notice.cli_start(codegen.cache_dir)
+
+
+def _end(session) -> None:
+    if session is not None:
+        from .engine import notice
+        from .provenance import reset_command
+
+        reset_command(session[0])
+        notice.cli_end(session[1])
+
+
 def main(argv=None) -> int:
     _stopped_by.clear()
     old = {}
     committed_before = None
+    session = None
     try:
         try:
             old = _install_handlers()
@@ -469,9 +501,11 @@ def main(argv=None) -> int:
             committed_before = len(_io.COMMITTED)
             parser = build_parser()
             args = parser.parse_args(argv)
+            session = _begin(argv)
             return args.func(args)
         finally:
             _restore_handlers(old)
+            _end(session)
     except KeyboardInterrupt:
         committed = []
         if committed_before is not None:

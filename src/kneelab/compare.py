@@ -519,6 +519,7 @@ def run_suite(out_dir, name, scenarios, seeds, controllers, unc, backend="local"
     """:func:`compare` on a suite already read (``kneelab benchmark`` runs its tuned and given
     controllers through it): ``extra_files`` ({name: data}) are written with compare's, and
     ``appendix`` (Markdown) ends report.md."""
+    from . import provenance
     from ._io import Staged
 
     jobs, meta = plan(scenarios, seeds, controllers, unc)
@@ -547,7 +548,7 @@ def run_suite(out_dir, name, scenarios, seeds, controllers, unc, backend="local"
     files = {"summary.csv": _csv(rows, SUMMARY_COLUMNS), "runs.csv": _csv(runs, run_cols), "pairs.csv": _csv(pairs, PAIRS_COLUMNS)}
     report = report_md(name, rows, seeds, unc_desc, pairs)
     files["summary.md"] = report.split("## Files")[0]
-    files["report.md"] = report + appendix
+    files["report.md"] = provenance.with_line(report + appendix)
     files.update(_figures(results, meta, rows))
     files.update(extra_files or {})
     with Staged(out_dir) as st:

@@ -555,9 +555,13 @@ def compile_lock(name: str):
 
 def compile_under_lock(dispatcher, module_name: str, sig) -> None:
     """``dispatcher.compile(sig)`` (loaded from numba's cache if it is there) under
-    :func:`compile_lock`; nothing is locked when this process already has that overload."""
+    :func:`compile_lock`; nothing is locked when this process already has that overload. A real
+    compilation (not a load from the cache) is announced by :mod:`kneelab.engine.notice`."""
     if tuple(sig) in dispatcher.overloads:
         return
+    from . import notice
+
+    notice.install(cache_dir)
     with compile_lock(module_name):
         dispatcher.compile(sig)
 

@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 
-from .. import scenarios
+from .. import provenance, scenarios
 from .._io import write_all
 from ..engine import simulate
 from ..model import TwoLinkLeg
@@ -139,7 +139,8 @@ def render(data: dict) -> dict:
     sine["disturbance"] = "F = amplitude_Nm * sin(2 pi frequency_Hz t)"
     payload["sine_load"] = sine
     payload["units"] = {"bc_rms": "rad", "abc_rms": "rad", "enhancement_pct": "%"}
-    files["table3.json"] = json.dumps(payload, indent=2) + "\n"
+    block = provenance.provenance()
+    files["table3.json"] = json.dumps(provenance.stamped(payload, block), indent=2) + "\n"
 
     res = {"BC (9/9/9/9)": t["results"]["bc"], "ABC (11/12/15/20)": t["results"]["abc"]}
     figs = {
@@ -154,7 +155,7 @@ def render(data: dict) -> dict:
     }
     for name, fig in figs.items():
         files[name] = figures.to_png(fig)
-    files["report.md"] = _report_md(data)
+    files["report.md"] = provenance.with_line(_report_md(data), block)
     return files
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import provenance
 from ..errors import ConfigError
 from ..text import brief as _shown
 from .problem import COST_PARTS, Problem, fingerprint_diff, load_problem
@@ -409,7 +410,9 @@ def finish(problem: Problem, names, budget, seeds, evals, backend):
 
         files["report.md"] += pareto_md(summary["pareto"])
     files["convergence.png"] = convergence_figure(curves)
-    files["summary.json"] = json.dumps(_clean(summary), indent=2, allow_nan=False) + "\n"
+    block = provenance.provenance()  # in the files only: the returned summary is the same run to run
+    files["report.md"] = provenance.with_line(files["report.md"], block)
+    files["summary.json"] = json.dumps(provenance.stamped(_clean(summary), block), indent=2, allow_nan=False) + "\n"
     return summary, files
 
 
