@@ -26,6 +26,7 @@ A bad file is a :class:`~kneelab.errors.ConfigError` before anything is compiled
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -157,12 +158,12 @@ def _timed(fn):
 
 def warmup(files=(), say=None) -> list[Row]:
     """Compile (or load) every engine ``files`` need (module doc); ``say(text)`` hears one line per
-    run made. Returns the rows."""
+    run made (default: the ``kneelab`` logger at INFO). Returns the rows."""
     from .engine import codegen, notice, simulate, simulate_batch
 
     notice.install(codegen.cache_dir)
     items = plan(files)
-    say = say or (lambda s: None)
+    say = say or logging.getLogger("kneelab").info
     rows = []
     for it in items:
         exp = _short(it.experiment)

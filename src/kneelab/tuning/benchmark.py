@@ -27,6 +27,7 @@ from __future__ import annotations
 import copy
 import csv
 import dataclasses
+import logging
 import math
 import time
 from pathlib import Path
@@ -200,13 +201,14 @@ def benchmark(path, out_dir, optimizer=None, budget: int = 300, seeds: int = 3, 
               resume: bool = False, progress: bool = False, say=None) -> dict:
     """Run the benchmark of the suite ``path`` into ``out_dir`` (see the module docstring).
     ``optimizer``: default ``"nsga2"`` when ``[tuning] objectives`` is given, else ``"cmaes"``.
+    ``say(text)`` hears the progress (default: the ``kneelab`` logger at INFO).
     Returns ``{"rows", "pairs", "tuned": {label: tune's summary}, "seconds"}``."""
     from .._io import check_out_dir
     from ..compare import file_label, run_suite
     from .tune import prepare, tune
 
     t0 = time.monotonic()
-    say = say or (lambda s: None)
+    say = say or logging.getLogger("kneelab").info  # the CLI passes its stdout; a library call logs its progress
     out = check_out_dir(out_dir)
     bench = load_benchmark(path)
     mo = bool(bench.problems[0][1].objectives)
