@@ -100,7 +100,7 @@ def test_ctrl_c_exits_130_on_one_line_and_writes_nothing(tmp_path):
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
-    assert err == "kneelab: interrupted; nothing was written\n"
+    assert strip_notice(err) == "kneelab: interrupted; nothing was written\n"  # it may be compiling: said on a cold cache
     assert not out.exists()
 
 

@@ -177,14 +177,16 @@ class Spinner:
 
 class _StderrHandler(logging.Handler):
     """``kneelab: <message>`` on the current ``sys.stderr`` (looked up at each record, so that a
-    redirected stderr is followed)."""
+    redirected stderr is followed); on a terminal the line is cleared first (a progress bar may be
+    drawn on it)."""
 
     def emit(self, record):
         try:
             s = sys.stderr
             if s is None:
                 return
-            s.write(f"kneelab: {record.getMessage()}\n")
+            clear = "\r\033[K" if s.isatty() else ""  # on a terminal, not after a progress bar's text
+            s.write(f"{clear}kneelab: {record.getMessage()}\n")
             s.flush()
         except Exception:  # noqa: BLE001 - a closed terminal must not stop the command
             pass
