@@ -156,10 +156,31 @@ def _timed(fn):
     return took, [f"{m}.{f}" for m, f, _s in notice.COMPILED[n0:]]
 
 
+def _supervised(exp):
+    """The supervised run and the files ``kneelab run`` writes of it (their writers compile too)."""
+    from . import metrics
+
+    run = exp.run(throw=False)
+    metrics.summary(run.result)
+    run.result.to_csv()
+    run.events_csv()
+    run.timing_csv()
+
+
+def _simulated(sc):
+    """The run and what ``kneelab simulate`` writes of it."""
+    from . import metrics
+    from .engine import simulate
+
+    result = simulate(sc, throw=False)
+    metrics.summary(result)
+    result.to_csv()
+
+
 def warmup(files=(), say=None) -> list[Row]:
     """Compile (or load) every engine ``files`` need (module doc); ``say(text)`` hears one line per
     run made (default: the ``kneelab`` logger at INFO). Returns the rows."""
-    from .engine import codegen, notice, simulate, simulate_batch
+    from .engine import codegen, notice, simulate_batch
 
     notice.install(codegen.cache_dir)
     items = plan(files)
@@ -168,10 +189,10 @@ def warmup(files=(), say=None) -> list[Row]:
     for it in items:
         exp = _short(it.experiment)
         if exp.supervised:
-            forms = [("supervised", lambda e=exp: e.run(throw=False))]
+            forms = [("supervised", lambda e=exp: _supervised(e))]
         else:
             sc = exp.scenario
-            forms = [("simulate", lambda s=sc: simulate(s, throw=False).to_csv())]  # the CSV writer's kernels too
+            forms = [("simulate", lambda s=sc: _simulated(s))]
             if it.batch:
                 forms.append(("batch", lambda s=sc: simulate_batch(s, seeds=[0, 1])))
         for form, fn in forms:
