@@ -125,6 +125,7 @@ def install(folder=None) -> None:
         from numba.core import event
     except ImportError:  # no numba: nothing compiles
         return
+
     class Listener(event.Listener):
         def on_start(self, ev):
             _CALLBACKS.on_start(ev)
