@@ -175,3 +175,15 @@ def test_strip_notice_removes_only_the_notice():
     other = "kneelab: error: compiling the engine for this scenario failed\n"
     assert notice.strip_notice(line + other) == other
     assert notice.strip_notice("kneelab: warning: x\n") == "kneelab: warning: x\n"
+
+
+@pytest.mark.slow
+def test_bench_cold_prints_cold_and_warm_seconds_and_that_only_the_cold_run_said_it_compiles():
+    p = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_cold.py"), "--cases", "simulate", "--warmup"],
+                       capture_output=True, text=True, timeout=1800)
+    assert p.returncode == 0, p.stderr
+    row = next(ln for ln in p.stdout.splitlines() if "kneelab simulate examples/scenarios/paper-bc.toml" in ln)
+    cold, warm = (float(x) for x in row.split()[3:5])
+    assert cold > 0 and warm > 0 and row.rstrip().endswith("yes, no"), p.stdout
+    after = next(ln for ln in p.stdout.splitlines() if "after kneelab warmup" in ln)
+    assert after.rstrip().endswith("no"), p.stdout
