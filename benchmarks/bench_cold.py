@@ -13,9 +13,9 @@ install; ``shared`` leaves that one as it is (warm after any run on this install
 ``bench_engine.py``'s cold start). Warm: the same command again, with the caches the cold run
 filled. ``--warmup``: a third measurement, in fresh caches again: ``kneelab warmup FILE`` first
 (timed apart), then the command, which must then not compile. For each run it prints the seconds
-of the whole process and whether the command said it compiled (the ``kneelab: compiling the
-engine ...`` line, kneelab.engine.notice). Seconds are wall-clock on whatever else the machine
-is doing: read them with its load in mind.
+of the whole process and whether the command said it compiled (a ``kneelab: compiling the engine
+...`` or ``kneelab: compiling kneelab's numba helpers ...`` line, kneelab.engine.notice). Seconds
+are wall-clock on whatever else the machine is doing: read them with its load in mind.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ FAULT = ROOT / "examples" / "faults" / "stuck.toml"
 #: a library call: the notice comes through the "kneelab" logger, shown here as a user would show it
 CHECK = ("import logging; logging.basicConfig(level=logging.INFO, format='kneelab: %(message)s'); "
          "import kneelab; kneelab.check_controller(kneelab.controllers.CONTROLLERS['pid'])")
-NOTICE = "kneelab: compiling the engine for this scenario"
+NOTICE = "kneelab: compiling "  #: the engine's notice or the helpers' (kneelab.engine.notice)
 
 
 def _cases(out: Path) -> dict:

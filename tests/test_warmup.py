@@ -47,7 +47,9 @@ def test_a_cold_cache_says_it_compiles_once_and_a_warm_one_says_nothing(tmp_path
     cold = kneelab_cli(cache, "simulate", f, "--out", tmp_path / "a", "--quiet")
     assert cold.returncode == 0, cold.stderr
     said = compile_lines(cold.stderr)
-    assert said == [f"kneelab: compiling the engine for this scenario (once; cached in {cache / 'engines'})"], cold.stderr
+    engine = [ln for ln in said if not ln.startswith("kneelab: " + notice.HELPERS_START)]
+    assert engine == [f"kneelab: compiling the engine for this scenario (once; cached in {cache / 'engines'})"], cold.stderr
+    assert len(said) - len(engine) <= 1  # and the helpers' line, where numba's own cache of them was empty too
     assert notice.strip_notice(cold.stderr) == ""  # nothing else, and no spinner off a terminal
     warm = kneelab_cli(cache, "simulate", f, "--out", tmp_path / "b", "--quiet")
     assert warm.returncode == 0 and warm.stderr == "", warm.stderr
@@ -146,19 +148,28 @@ def test_the_notice_speaks_once_for_the_outermost_engine_compile_only(caplog, mo
     monkeypatch.setitem(notice._state, "folder", lambda: "/some/cache")
     n = len(notice.COMPILED)
     cb = notice._CALLBACKS
+    monkeypatch.setitem(notice._state, "announced_helpers", False)
     with caplog.at_level(logging.DEBUG, logger="kneelab"):
-        cb.on_start(_event(EventStatus.START, "kneelab.controllers.pid"))  # a kernel: not announced
-        cb.on_end(_event(EventStatus.END, "kneelab.controllers.pid"))
+        cb.on_start(_event(EventStatus.START, "mypackage.kernels"))  # not kneelab's: not announced
+        cb.on_end(_event(EventStatus.END, "mypackage.kernels"))
         assert caplog.records == [] and len(notice.COMPILED) == n
         cb.on_start(_event(EventStatus.START, "kneelab_engine_abc", "batch"))
         cb.on_start(_event(EventStatus.START, "kneelab_engine_abc", "run"))  # nested: the same compilation
+        cb.on_start(_event(EventStatus.START, "kneelab.controllers.pid", "pid_kernel"))  # its kernel, nested too
+        cb.on_end(_event(EventStatus.END, "kneelab.controllers.pid", "pid_kernel"))
         cb.on_end(_event(EventStatus.END, "kneelab_engine_abc", "run"))
         cb.on_end(_event(EventStatus.END, "kneelab_engine_abc", "batch"))
         cb.on_start(_event(EventStatus.START, "kneelab_tick_def", "tick"))  # a second one: not announced again
         cb.on_end(_event(EventStatus.END, "kneelab_tick_def", "tick"))
+        cb.on_start(_event(EventStatus.START, "kneelab.csvtext", "write_rows"))  # a helper on its own: said apart
+        cb.on_end(_event(EventStatus.END, "kneelab.csvtext", "write_rows"))
+        cb.on_start(_event(EventStatus.START, "kneelab.csvtext", "other"))
+        cb.on_end(_event(EventStatus.END, "kneelab.csvtext", "other"))
     info = [r.getMessage() for r in caplog.records if r.levelno == logging.INFO]
-    assert info == ["compiling the engine for this scenario (once; cached in /some/cache)"]
-    assert [(m, f) for m, f, _s in notice.COMPILED[n:]] == [("kneelab_engine_abc", "batch"), ("kneelab_tick_def", "tick")]
+    assert info[0] == "compiling the engine for this scenario (once; cached in /some/cache)"
+    assert len(info) == 2 and info[1].startswith("compiling kneelab's numba helpers (once per installation; cached in ")
+    assert [(m, f) for m, f, _s in notice.COMPILED[n:]] == [("kneelab_engine_abc", "batch"), ("kneelab_tick_def", "tick"),
+                                                           ("kneelab.csvtext", "write_rows"), ("kneelab.csvtext", "other")]
 
 
 def test_the_spinner_draws_on_its_line_and_erases_it():
@@ -172,8 +183,9 @@ def test_the_spinner_draws_on_its_line_and_erases_it():
 
 def test_strip_notice_removes_only_the_notice():
     line = "kneelab: compiling the engine for this scenario (once; cached in /c/engines)\n"
+    helpers = "kneelab: compiling kneelab's numba helpers (once per installation; cached in /n)\n"
     other = "kneelab: error: compiling the engine for this scenario failed\n"
-    assert notice.strip_notice(line + other) == other
+    assert notice.strip_notice(line + other + helpers) == other
     assert notice.strip_notice("kneelab: warning: x\n") == "kneelab: warning: x\n"
 
 

@@ -4,19 +4,24 @@ to minutes), later runs load it from numba's cache in the cache folder
 
 How it knows: numba announces every real compilation with its ``"numba:compile"`` event, after it
 has looked in its cache and found nothing (``Dispatcher.compile``: a cache hit returns before the
-event). :func:`install` registers one listener for that event; it speaks only for the functions
-of kneelab's generated modules (``kneelab_engine_<digest>``, the simulation loop, and
-``kneelab_tick_<digest>``, the supervised tick), and only for the outermost one while several nest
-(``batch`` compiling ``run``). That is numba's own notion of "not in the cache", so a load from
-the cache never speaks, however slow the disk; a timer that speaks after a second would have
-called a slow load a compilation and kept quiet about a short compile. (Numba's cache index
-files could be read too, but their key holds numba's internal types and the CPU's name.)
+event). :func:`install` registers one listener for that event; it speaks for the functions of
+kneelab's generated modules (``kneelab_engine_<digest>``, the simulation loop, and
+``kneelab_tick_<digest>``, the supervised tick) and, apart, for kneelab's own numba functions
+compiled outside an engine (the CSV writer, the supervised run's helpers: numba caches those
+itself, beside the package or in ``NUMBA_CACHE_DIR``, once for an installation), and only for the
+outermost compilation while several nest (``batch`` compiling ``run``, an engine compiling its
+kernels). That is numba's own notion of "not in the cache", so a load from the cache never speaks,
+however slow the disk; a timer that speaks after a second would have called a slow load a
+compilation and kept quiet about a short compile. (Numba's cache index files could be read too,
+but their key holds numba's internal types and the CPU's name.)
 
 What it says, through :mod:`logging` (logger ``"kneelab"``):
 
 - INFO, once per process (and once per command of the CLI): ``compiling the engine for this
-  scenario (once; cached in <folder>)``, when the first compilation starts;
-- DEBUG, for each compilation: which module started, and when it ended, how long it took.
+  scenario (once; cached in <folder>)``, when the first engine compilation starts; and
+  ``compiling kneelab's numba helpers (once per installation; cached in <numba's folder>)`` for
+  the first compilation of the helpers (a new installation, or a new ``NUMBA_CACHE_DIR``);
+- DEBUG, for each compilation: which function started, and when it ended, how long it took.
 
 A library user sees nothing unless logging shows the ``kneelab`` logger's INFO records
 (``logging.basicConfig(level=logging.INFO)``). The command line (:func:`cli_start`) shows them on
@@ -38,12 +43,16 @@ LOGGER = logging.getLogger("kneelab")
 #: the start of the INFO line (the CLI prints it after "kneelab: "); tests that count stderr lines
 #: leave out the lines that start with "kneelab: " + this
 MESSAGE_START = "compiling the engine for this scenario"
+#: the INFO line of the first compilation of kneelab's own numba functions outside an engine (the CSV
+#: writer, the supervised run's helpers: cached by numba itself, once for an installation)
+HELPERS_START = "compiling kneelab's numba helpers"
 PREFIXES = ("kneelab_engine_", "kneelab_tick_")  #: the generated modules whose compilation is announced
 
 COMPILED: list = []  #: (module name, function name, seconds) of every announced compilation of this process
 
 _lock = threading.Lock()
-_state = {"installed": False, "depth": 0, "announced": False, "t0": 0.0, "spinner": None, "folder": None}
+_state = {"installed": False, "depth": 0, "announced": False, "announced_helpers": False, "t0": 0.0, "spinner": None,
+          "folder": None}
 
 
 def _cache_folder() -> str:
@@ -54,14 +63,30 @@ def _cache_folder() -> str:
         return "the kneelab cache folder"
 
 
-def _ours(event) -> tuple[str, str] | None:
+def _ours(event) -> tuple[str, str, str, object] | None:
+    """(module, function, "engine" or "helper", dispatcher) for a compilation of kneelab's, else None."""
     data = event.data or {}
     disp = data.get("dispatcher")
     fn = getattr(disp, "py_func", None)
     mod = getattr(fn, "__module__", "") or ""
     if mod.startswith(PREFIXES):
-        return mod, getattr(fn, "__name__", "?")
+        return mod, getattr(fn, "__name__", "?"), "engine", disp
+    if mod == "kneelab" or mod.startswith("kneelab."):
+        return mod, getattr(fn, "__name__", "?"), "helper", disp
     return None
+
+
+def _numba_cache(disp) -> str:
+    """Where numba caches a helper: beside the package, or NUMBA_CACHE_DIR, or its user-wide folder."""
+    try:
+        from numba.core import config
+
+        if getattr(config, "CACHE_DIR", ""):  # NUMBA_CACHE_DIR: its root, not one module's folder in it
+            return str(config.CACHE_DIR)
+        path = getattr(getattr(disp, "_cache", None), "cache_path", None)
+        return str(path) if path else "numba's cache"
+    except Exception:  # noqa: BLE001 - the message must not fail a compilation
+        return "numba's cache"
 
 
 class _Callbacks:
@@ -80,16 +105,20 @@ class _Callbacks:
         who = _ours(event)
         if who is None:
             return
+        kind = who[2]
         with _lock:
             _state["depth"] += 1
             if _state["depth"] != 1:
                 return
             _state["t0"] = time.perf_counter()
-            first = not _state["announced"]
-            _state["announced"] = True
-        if first:
+            key = "announced" if kind == "engine" else "announced_helpers"
+            first = not _state[key]
+            _state[key] = True
+        if first and kind == "engine":
             LOGGER.info("%s (once; cached in %s)", MESSAGE_START, _cache_folder())
-        LOGGER.debug("compiling %s.%s", *who)
+        elif first:
+            LOGGER.info("%s (once per installation; cached in %s)", HELPERS_START, _numba_cache(who[3]))
+        LOGGER.debug("compiling %s.%s", who[0], who[1])
         sp = _state["spinner"]
         if sp is not None:
             sp.start()
@@ -206,23 +235,26 @@ def cli_start(folder=None):
     tty = False
     with contextlib.suppress(Exception):
         tty = bool(sys.stderr is not None and sys.stderr.isatty())
-    old_spinner, old_announced = _state["spinner"], _state["announced"]
+    old = {k: _state[k] for k in ("spinner", "announced", "announced_helpers")}
     _state["spinner"] = Spinner(lambda: sys.stderr) if tty else None
-    _state["announced"] = False
-    return handler, old_level, old_spinner, old_announced
+    _state["announced"] = _state["announced_helpers"] = False
+    return handler, old_level, old
 
 
 def cli_end(token) -> None:
-    handler, old_level, old_spinner, old_announced = token
+    handler, old_level, old = token
     LOGGER.removeHandler(handler)
     LOGGER.setLevel(old_level)
-    _state["spinner"] = old_spinner
-    _state["announced"] = old_announced or _state["announced"]
+    _state["spinner"] = old["spinner"]
+    for k in ("announced", "announced_helpers"):
+        _state[k] = old[k] or _state[k]
 
 
 def is_compile_line(line: str) -> bool:
-    """Whether a line of the CLI's stderr is the compile notice (for tests that count lines)."""
-    return line.startswith("kneelab: " + MESSAGE_START + " (once; cached in ")
+    """Whether a line of the CLI's stderr is a compile notice, the engine's or the helpers' (for
+    tests that count lines)."""
+    return (line.startswith("kneelab: " + MESSAGE_START + " (once; cached in ")
+            or line.startswith("kneelab: " + HELPERS_START + " (once per installation; cached in "))
 
 
 def strip_notice(text: str) -> str:
@@ -231,4 +263,5 @@ def strip_notice(text: str) -> str:
     return "".join(ln for ln in str(text).splitlines(keepends=True) if not is_compile_line(ln))
 
 
-__all__ = ["install", "cli_start", "cli_end", "is_compile_line", "strip_notice", "COMPILED", "MESSAGE_START", "LOGGER"]
+__all__ = ["install", "cli_start", "cli_end", "is_compile_line", "strip_notice", "COMPILED", "MESSAGE_START", "HELPERS_START",
+           "LOGGER"]
