@@ -369,7 +369,7 @@ def build_parser() -> argparse.ArgumentParser:
     an.set_defaults(func=_cmd_animate)
     w = sub.add_parser("warmup", help="compile ahead of time the engines that the given scenario, suite or tuning files need "
                        "(default: the built-in and example scenarios); prints what it compiled and how long")
-    w.add_argument("files", nargs="*", help="scenario, suite or tuning .toml files (docs: kneelab.warmup)")
+    w.add_argument("files", nargs="*", help="scenario, suite or tuning .toml files (default: the built-in and example scenarios)")
     w.set_defaults(func=_cmd_warmup)
     c = sub.add_parser("scenario", help="print a built-in scenario as TOML")
     from .scenarios import REGISTRY
