@@ -18,6 +18,7 @@ import signal
 import sys
 from pathlib import Path
 
+from . import provenance
 from .cliutil import add_figure_format, number_flag
 from .errors import ConfigError, KneelabError
 
@@ -106,7 +107,8 @@ def _cmd_simulate(args) -> int:
         for name in RESULT_FILES.values():  # the other format's file, from an earlier run, would be stale
             if name != RESULT_FILES[args.format]:
                 st.remove(name)
-        st.write("metrics.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        block = provenance.provenance()
+        st.write("metrics.json", json.dumps(provenance.stamped(summary, block), indent=2, allow_nan=False) + "\n")
         st.write("scenario.toml", resolved)
         for name, text in extra.items():
             st.write(name, text)
@@ -116,7 +118,8 @@ def _cmd_simulate(args) -> int:
             st.remove("plot.png")
         from .report.html import run_page
 
-        st.write("report.html", run_page(result, scenario.name, summary, experiment.faults, run.events if experiment.supervised else ()).write)
+        st.write("report.html", run_page(result, scenario.name, summary, experiment.faults, run.events if experiment.supervised else (),
+                                          provenance=block).write)
         rms = ", ".join("non-finite" if v is None else f"{v:.4g}" for v in summary["rms_error"])
         _say(f"{_line(scenario.name)}: {_line(result.message)}; RMS error [{rms}] rad")  # stdout works
         st.commit()
@@ -232,13 +235,15 @@ def _cmd_run(args) -> int:
     summary["timing"] = timing
     with Staged(args.out) as st:
         st.write("result.csv", run.result.write_csv)
-        st.write("metrics.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        block = provenance.provenance()
+        st.write("metrics.json", json.dumps(provenance.stamped(summary, block), indent=2, allow_nan=False) + "\n")
         st.write("scenario.toml", scenario_to_toml(sc))
         st.write("events.csv", run.events_csv())
         st.write("timing.csv", run.timing_csv())
         from .report.html import run_page
 
-        st.write("report.html", run_page(run.result, sc.name, summary, sc.faults, run.events, timing, run.log, kind="run").write)
+        st.write("report.html", run_page(run.result, sc.name, summary, sc.faults, run.events, timing, run.log, kind="run",
+                                          provenance=block).write)
         _say(f"{_line(sc.name)}: {timing['ticks']} ticks at {1 / timing['period_s']:g} Hz "
              f"({'real time' if args.realtime else 'simulated clock'}); jitter p50 {timing['jitter_p50_s'] * 1e6:.0f} us, "
              f"p99 {timing['jitter_p99_s'] * 1e6:.0f} us, max {timing['jitter_max_s'] * 1e6:.0f} us; missed deadlines "
@@ -288,9 +293,10 @@ def _cmd_stability_map(args) -> int:
              f"(gamma {stability.gamma_text(stability.absolute_gamma(g, gamma0))})")
     from .report.html import stability_page
 
-    page = stability_page(sc.name, rows, getattr(sc.controller, "gamma", None)).write
-    write_all(args.out, {"stability.csv": text, fig_name: data, "report.html": page})
-    _say(f"wrote stability.csv, {fig_name} and report.html to {args.out}/")
+    block = provenance.provenance()
+    page = stability_page(sc.name, rows, getattr(sc.controller, "gamma", None), provenance=block).write
+    write_all(args.out, {"stability.csv": text, fig_name: data, "provenance.json": provenance.json_text(block), "report.html": page})
+    _say(f"wrote stability.csv, {fig_name}, provenance.json and report.html to {args.out}/")
     return 0
 
 
@@ -307,6 +313,14 @@ def _cmd_animate(args) -> int:
         raise ConfigError(f"--out {args.out!r}: the folder {str(out.parent)!r} does not exist")
     n = animate(args.result_dir, out, fps=args.fps, fmt=args.format)
     _say(f"wrote {out} ({n} frames)")
+    return 0
+
+
+def _cmd_warmup(args) -> int:
+    from .warmup import summary_line, warmup
+
+    rows = warmup(args.files, say=_say)
+    _say(summary_line(rows))
     return 0
 
 
@@ -404,6 +418,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "and the motion plays at real time whatever the rate)")
     an.add_argument("--format", default="gif", choices=["gif", "mp4"], help="gif (default) or mp4 (needs ffmpeg on the PATH)")
     an.set_defaults(func=_cmd_animate)
+    w = sub.add_parser("warmup", help="compile ahead of time the engines that the given scenario, suite or tuning files need "
+                       "(default: the built-in and example scenarios); prints what it compiled and how long")
+    w.add_argument("files", nargs="*", help="scenario, suite or tuning .toml files (default: the built-in and example scenarios)")
+    w.set_defaults(func=_cmd_warmup)
     c = sub.add_parser("scenario", help="print a built-in scenario as TOML, or any shipped example (--list names them; "
                                         "--copy DIR copies the examples/ folder out)")
     c.add_argument("name", nargs="?", default=None,
@@ -507,10 +525,29 @@ def _interrupted(committed: list) -> int:
     return 128 + int(signum)
 
 
+def _begin(argv):
+    """This command's line for the outputs' provenance, and its compile notice on stderr
+    (kneelab.engine.notice)."""
+    from .engine import codegen, notice
+    from .provenance import set_command
+
+    return set_command(sys.argv[1:] if argv is None else argv), notice.cli_start(codegen.cache_dir)
+
+
+def _end(session) -> None:
+    if session is not None:
+        from .engine import notice
+        from .provenance import reset_command
+
+        reset_command(session[0])
+        notice.cli_end(session[1])
+
+
 def main(argv=None) -> int:
     _stopped_by.clear()
     old = {}
     committed_before = None
+    session = None
     try:
         try:
             old = _install_handlers()
@@ -519,9 +556,11 @@ def main(argv=None) -> int:
             committed_before = len(_io.COMMITTED)
             parser = build_parser()
             args = parser.parse_args(argv)
+            session = _begin(argv)
             return args.func(args)
         finally:
             _restore_handlers(old)
+            _end(session)
     except KeyboardInterrupt:
         committed = []
         if committed_before is not None:

@@ -574,6 +574,7 @@ def run_suite(out_dir, name, scenarios, seeds, controllers, unc, backend="local"
     """:func:`compare` on a suite already read (``kneelab benchmark`` runs its tuned and given
     controllers through it): ``extra_files`` ({name: data}) are written with compare's, and
     ``appendix`` (Markdown) ends report.md."""
+    from . import provenance
     from ._io import Staged
 
     jobs, meta = plan(scenarios, seeds, controllers, unc)
@@ -602,12 +603,13 @@ def run_suite(out_dir, name, scenarios, seeds, controllers, unc, backend="local"
     files = {"summary.csv": _csv(rows, SUMMARY_COLUMNS), "runs.csv": _csv(runs, run_cols), "pairs.csv": _csv(pairs, PAIRS_COLUMNS)}
     report = report_md(name, rows, seeds, unc_desc, pairs, fmt)
     files["summary.md"] = report.split("## Files")[0]
-    files["report.md"] = report + appendix
+    block = provenance.provenance()
+    files["report.md"] = provenance.with_line(report + appendix, block)
     tracked = {}
     files.update(_figures(results, meta, rows, fmt, tracked))
     from .report.html import compare_page
 
-    files["report.html"] = compare_page(name, files["report.md"], runs, tracked, html_parts).write
+    files["report.html"] = compare_page(name, files["report.md"], runs, tracked, html_parts, provenance=block).write
     files.update(extra_files or {})
     with Staged(out_dir) as st:
         for k, v in files.items():

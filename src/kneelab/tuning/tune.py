@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import provenance
 from ..errors import ConfigError
 from ..text import brief as _shown
 from .problem import COST_PARTS, Problem, fingerprint_diff, load_problem
@@ -414,10 +415,13 @@ def finish(problem: Problem, names, budget, seeds, evals, backend, fmt="png"):
         files["report.md"] += pareto_md(summary["pareto"])
     title = f"{problem.controller.type_name}: best cost against evaluations ({seeds} seed(s), budget {budget})"
     files[f"convergence.{fmt}"] = convergence_figure(curves, float(train["cost"][1]), title, fmt)
+    block = provenance.provenance()  # in the files only: the returned summary is the same run to run
+    files["report.md"] = provenance.with_line(files["report.md"], block)
     from ..report.html import tune_page
 
-    files["report.html"] = tune_page(summary, evals, curves, pareto, files["report.md"], COST_PARTS).write
-    files["summary.json"] = json.dumps(_clean(summary), indent=2, allow_nan=False) + "\n"
+    files["report.html"] = tune_page(summary, evals, curves, pareto, files["report.md"], COST_PARTS, provenance=block).write
+    files["summary.json"] = json.dumps(provenance.stamped(_clean(summary), block), indent=2, allow_nan=False) + "
+"
     return summary, files
 
 
