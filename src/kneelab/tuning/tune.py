@@ -420,8 +420,7 @@ def finish(problem: Problem, names, budget, seeds, evals, backend, fmt="png"):
     from ..report.html import tune_page
 
     files["report.html"] = tune_page(summary, evals, curves, pareto, files["report.md"], COST_PARTS, provenance=block).write
-    files["summary.json"] = json.dumps(provenance.stamped(_clean(summary), block), indent=2, allow_nan=False) + "
-"
+    files["summary.json"] = json.dumps(provenance.stamped(_clean(summary), block), indent=2, allow_nan=False) + "\n"
     return summary, files
 
 
