@@ -409,12 +409,16 @@ def test_every_bound_name_of_every_controller_reaches_the_batch(name):
     for key, (field, i) in element_names(cls).items():
         base = np.asarray(getattr(ctrl, field), dtype=float)
         lo = float(abs(base[i])) + 1.0
-        sp = SearchSpace(ctrl, {key: [lo, lo + 1.0]})
+        hi = lo + 1.0
+        high = getattr(next(f for f in kneelab.schema.spec_fields(cls) if f.name == field).metadata["spec"], "high", None)
+        if high is not None and hi > high:  # a bounded key (the FSM's phase boundaries, in [0, 1)): a box inside its range
+            lo, hi = 0.25 * high, 0.5 * high
+        sp = SearchSpace(ctrl, {key: [lo, hi]})
         p = sp.params(sp.values(np.array([[0.5]])))
         got = p[field][0]
         others = np.arange(len(base)) != i
         assert list(p) == [field] and np.array_equal(got[others], base[others]), key
-        assert got[i] == pytest.approx(lo + 0.5, rel=1e-14), key
+        assert got[i] == pytest.approx(lo + 0.5 * (hi - lo), rel=1e-14), key
 
 
 def test_the_readme_tune_command_runs_as_written(tmp_path):
