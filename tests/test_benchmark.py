@@ -13,6 +13,7 @@ import pytest
 
 import kneelab
 from kneelab.cli import main
+from kneelab.errors import ConfigError
 from kneelab.tuning.benchmark import DEFAULT_BOX, default_bounds, load_benchmark
 
 SCENARIO = """[model]
@@ -210,3 +211,24 @@ def test_the_readme_benchmark_command_runs_as_written(tmp_path):
     assert len(labels) == 14 and all(f"{c} tuned" in labels and f"{c} given" in labels for c in ("BC", "ABC", "PID", "FSM"))
     assert {"walk-knee-very-slow", "walk-knee-very-fast"} <= {row["scenario"] for row in rows}
     assert (out / "pairs.csv").read_text().startswith("scenario,controller_a,controller_b,metric,diff_p50,diff_lo,diff_hi,p_value,p_holm")
+
+
+def test_the_figure_format_reaches_compare_and_every_tuning(tmp_path, capsys):
+    """benchmark --format svg: compare's box plots and each tuning's convergence are SVG; a bad format
+    is one line, exit 2, before anything is written."""
+    f = suite(tmp_path)
+    assert main(["benchmark", str(f), "--budget", "8", "--seeds", "1", "--out", str(tmp_path / "o"), "--quiet", "--format", "svg"]) == 0
+    o = tmp_path / "o"
+    assert list(o.glob("box_*.svg")) and not list(o.glob("*.png"))
+    for label in ("PID", "BC"):
+        assert b"<svg" in (o / "tune" / label / "convergence.svg").read_bytes()[:400]
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:  # argparse's choices: its exit code
+        main(["benchmark", str(f), "--budget", "8", "--seeds", "1", "--out", str(tmp_path / "bad"), "--format", "gif"])
+    assert exc.value.code == 2
+    assert "gif" in capsys.readouterr().err and not (tmp_path / "bad").exists()
+    from kneelab.tuning.benchmark import benchmark
+
+    with pytest.raises(ConfigError, match="gif"):  # the API checks it too, before any work
+        benchmark(f, tmp_path / "bad", budget=8, seeds=1, fmt="gif")
+    assert not (tmp_path / "bad").exists()

@@ -256,3 +256,14 @@ def test_with_several_training_scenarios_each_gets_its_objectives_and_figure(tmp
     assert float(par[0]["fast:torque"]) != float(par[0]["free:torque"])
     for lb in ("free", "fast"):
         assert (tmp_path / "o" / f"pareto-{lb}.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_pareto_figure_follows_the_figure_format(tmp_path):
+    """tune --format svg: pareto.svg (an SVG file) beside convergence.svg, no pareto.png, and the report names it."""
+    from kneelab.tuning.tune import tune
+
+    tune(walk(tmp_path), tmp_path / "o", optimizers="nsga2", budget=12, seeds=1, fmt="svg")
+    o = tmp_path / "o"
+    assert b"<svg" in (o / "pareto.svg").read_bytes()[:400] and (o / "convergence.svg").exists()
+    assert not (o / "pareto.png").exists() and not (o / "convergence.png").exists()
+    assert "`pareto.svg`" in (o / "report.md").read_text()

@@ -198,8 +198,9 @@ def load_benchmark(path) -> Benchmark:
 
 
 def benchmark(path, out_dir, optimizer=None, budget: int = 300, seeds: int = 3, backend: str = "local", scheduler=None,
-              resume: bool = False, progress: bool = False, say=None) -> dict:
+              resume: bool = False, progress: bool = False, say=None, fmt: str = "png") -> dict:
     """Run the benchmark of the suite ``path`` into ``out_dir`` (see the module docstring).
+    ``fmt``: the figures' format (png, pdf, svg), compare's and each tuning's.
     ``optimizer``: default ``"nsga2"`` when ``[tuning] objectives`` is given, else ``"cmaes"``.
     ``say(text)`` hears the progress (default: the ``kneelab`` logger at INFO).
     Returns ``{"rows", "pairs", "tuned": {label: tune's summary}, "seconds"}``."""
@@ -208,6 +209,10 @@ def benchmark(path, out_dir, optimizer=None, budget: int = 300, seeds: int = 3, 
     from ..report.html import benchmark_part
     from .tune import prepare, tune
 
+    from ..cliutil import figure_format_error
+
+    if figure_format_error(fmt):  # before any work, without importing matplotlib
+        raise ConfigError(figure_format_error(fmt))
     t0 = time.monotonic()
     say = say or logging.getLogger("kneelab").info  # the CLI passes its stdout; a library call logs its progress
     out = check_out_dir(out_dir)
@@ -225,7 +230,8 @@ def benchmark(path, out_dir, optimizer=None, budget: int = 300, seeds: int = 3, 
         say(f"[{i}/{len(bench.problems)}] tuning {label} ({problem.controller.type_name}): {problem.space.dim} gain(s) "
             f"({bench.bounds_from[label]} bounds), {opt}, budget {budget} x {seeds} seed(s), "
             f"{problem.n_runs('training')} run(s) per evaluation")
-        s = tune(problem, dirs[label], opt, budget, seeds, backend=backend, scheduler=scheduler, resume=resume, progress=progress)
+        s = tune(problem, dirs[label], opt, budget, seeds, backend=backend, scheduler=scheduler, resume=resume, progress=progress,
+                 fmt=fmt)
         summaries[label] = s
         x = np.array([s["best"]["gains"][n] for n in problem.space.names])
         tuned[label] = problem.space.controller(x)
@@ -238,7 +244,7 @@ def benchmark(path, out_dir, optimizer=None, budget: int = 300, seeds: int = 3, 
     say(f"held-out runs: {len(controllers)} controllers x {len(bench.holdout)} scenario(s) x {bench.holdout_draws} draws")
     res = run_suite(out, bench.name, bench.holdout, bench.holdout_draws, controllers, None, backend, scheduler, progress,
                     extra_files=extra, appendix=appendix_md(bench, summaries, opt, budget, seeds),
-                    html_parts=[benchmark_part(bench, summaries, dirs)])
+                    html_parts=[benchmark_part(bench, summaries, dirs)], fmt=fmt)
     res["tuned"] = summaries
     res["seconds"] = time.monotonic() - t0
     return res
@@ -299,7 +305,7 @@ def appendix_md(bench: Benchmark, summaries: dict, opt: str, budget: int, seeds:
 
 # --------------------------------------------------------------------------------------------- the command line
 def add_parser(sub, func) -> None:
-    from ..cliutil import number_flag
+    from ..cliutil import add_figure_format, number_flag
 
     b = sub.add_parser("benchmark", help="tune every controller of a suite with the same budget, then compare them on "
                        "held-out runs (docs/benchmark.md)")
@@ -312,12 +318,13 @@ def add_parser(sub, func) -> None:
     b.add_argument("--scheduler", default=None, help="address of a dask scheduler")
     b.add_argument("--resume", action="store_true", help="continue an interrupted benchmark in --out")
     b.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_figure_format(b)
     b.set_defaults(func=func)
 
 
 def run(args, say) -> int:
     res = benchmark(args.suite, args.out, args.optimizer, args.budget, args.seeds, backend=args.backend,
-                    scheduler=args.scheduler, resume=args.resume, progress=not args.quiet, say=say)
+                    scheduler=args.scheduler, resume=args.resume, progress=not args.quiet, say=say, fmt=args.format)
     for r in res["rows"]:
         say(f"{r['scenario']:<28} {r['controller']:<30} diverged {r['diverged']:>3}/{r['runs']:<4} "
             f"knee RMS p50 {r['rms_knee_deg_p50']:.3g} deg")

@@ -120,10 +120,11 @@ def pareto_csv(problem, p: dict, scen=None) -> str:
     return csv_text(rows, header)
 
 
-def pareto_figure(p: dict, all_F: np.ndarray, title: str) -> bytes:
+def pareto_figure(p: dict, all_F: np.ndarray, title: str, fmt: str = "png") -> bytes:
     """The front (points joined in the order of the first objective) over every stable evaluation
-    (grey), the chosen point circled; the first two objectives (more are in pareto.csv)."""
-    from ..report.figures import plt, to_png
+    (grey), the chosen point circled; the first two objectives (more are in pareto.csv). The bytes of
+    a ``fmt`` (png, pdf, svg) file."""
+    from ..report.figures import plt, save
 
     names = p["objectives"]
     fig, ax = plt.subplots(figsize=(6.4, 4.6))
@@ -142,7 +143,7 @@ def pareto_figure(p: dict, all_F: np.ndarray, title: str) -> bytes:
     ax.set_title(title, fontsize=9)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    return to_png(fig)
+    return save(fig, fmt)
 
 
 def per_scenario(problem, V, backend) -> dict:
@@ -163,11 +164,12 @@ def per_scenario(problem, V, backend) -> dict:
     return out
 
 
-def pareto_files(problem, evals, backend=None) -> tuple[dict, dict]:
+def pareto_files(problem, evals, backend=None, fmt: str = "png") -> tuple[dict, dict]:
     """(:func:`pareto_of`'s dict, {"pareto.csv": text, "pareto.png": bytes, ...}). With several
     training scenarios (and a ``backend``), the front's points are run again on each scenario alone:
     pareto.csv gains the columns ``<scenario>:<objective>``, and ``pareto-<scenario>.png`` draws
-    the front's points by that scenario's objectives (the ones non-dominated there joined)."""
+    the front's points by that scenario's objectives (the ones non-dominated there joined). ``fmt``:
+    the figures' format (png, pdf, svg; the names keep their stem)."""
     from ..compare import file_label
     from .problem import COST_PARTS
 
@@ -176,7 +178,7 @@ def pareto_files(problem, evals, backend=None) -> tuple[dict, dict]:
     all_F = np.array([[float(e[6 + c]) for c in cols] for e in evals
                       if int(e[-1]) == 0 and all(math.isfinite(float(e[6 + c])) for c in cols)]).reshape(-1, len(cols))
     title = f"{problem.controller.type_name}: " + ", ".join(lb for lb, _ in problem.training)
-    files = {"pareto.png": pareto_figure(p, all_F, title)}
+    files = {f"pareto.{fmt}": pareto_figure(p, all_F, title, fmt)}
     scen = {}
     if len(problem.training) > 1 and backend is not None:
         V = np.array([r[4] for r in p["rows"]]).reshape(len(p["rows"]), problem.space.dim)
@@ -190,13 +192,13 @@ def pareto_files(problem, evals, backend=None) -> tuple[dict, dict]:
                 i = next(i for i, r in enumerate(p["rows"]) if (r[0], r[1], r[2]) == (ch["optimizer"], ch["seed"], ch["index"]))
                 sub["chosen"] = {"objectives": dict(zip(p["objectives"], map(float, F[i])))}
             sub["rows"].sort(key=lambda r: float(r[5][0]))
-            files[f"pareto-{file_label(label)}.png"] = pareto_figure(sub, F, f"{problem.controller.type_name} on {label} "
-                                                                     "(the search's front, run on this scenario alone)")
+            files[f"pareto-{file_label(label)}.{fmt}"] = pareto_figure(sub, F, f"{problem.controller.type_name} on {label} "
+                                                                       "(the search's front, run on this scenario alone)", fmt)
     files["pareto.csv"] = pareto_csv(problem, p, scen)
     return p, files
 
 
-def pareto_md(p: dict) -> str:
+def pareto_md(p: dict, fmt: str = "png") -> str:
     """The report's section on the front (from summary.json's ``pareto``)."""
     L = ["", "## Pareto front", "",
          f"- Objectives (each the mean over the training runs, minimized): {', '.join(p['objectives'])}.",
@@ -213,6 +215,7 @@ def pareto_md(p: dict) -> str:
         L.append(f"- Chosen by {p['rule']}: {c['optimizer']} seed {c['seed']} evaluation {c['index']}, "
                  + ", ".join(f"{k} {v:.4g}" for k, v in c["objectives"].items()) + "; its gains are best.toml's.")
     L += ["- `pareto.csv`: the front (gains, objectives, cost, the chosen row marked; with several training scenarios also "
-          "each scenario's objectives, `<scenario>:<objective>`, from the front's points run on it alone); `pareto.png`: the "
-          "front over every stable evaluation; `pareto-<scenario>.png`: the front's points on each training scenario.", ""]
+          "each scenario's objectives, `<scenario>:<objective>`, from the front's points run on it alone); "
+          f"`pareto.{fmt}`: the front over every stable evaluation; `pareto-<scenario>.{fmt}`: the front's points on each "
+          "training scenario.", ""]
     return "\n".join(L)

@@ -366,7 +366,7 @@ def finish(problem: Problem, names, budget, seeds, evals, backend, fmt="png"):
     if problem.objectives:
         from .pareto import pareto_files
 
-        pareto, pfiles = pareto_files(problem, evals, backend)
+        pareto, pfiles = pareto_files(problem, evals, backend, fmt)
         files.update(pfiles)
         if pareto["chosen"] is not None:
             ch = pareto["chosen"]
@@ -412,7 +412,7 @@ def finish(problem: Problem, names, budget, seeds, evals, backend, fmt="png"):
     if pareto is not None:
         from .pareto import pareto_md
 
-        files["report.md"] += pareto_md(summary["pareto"])
+        files["report.md"] += pareto_md(summary["pareto"], fmt)
     title = f"{problem.controller.type_name}: best cost against evaluations ({seeds} seed(s), budget {budget})"
     files[f"convergence.{fmt}"] = convergence_figure(curves, float(train["cost"][1]), title, fmt)
     block = provenance.provenance()  # in the files only: the returned summary is the same run to run
