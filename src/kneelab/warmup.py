@@ -16,8 +16,8 @@ A file is read as the command that takes it would read it:
 
 Each is run for a few control periods only (the compiled code does not depend on the duration;
 if a shorter run is refused, e.g. a fault after its end, the full one is run), with nothing
-written. With no files: the built-in scenarios (``kneelab scenario``) and, in a checkout, the
-example scenarios and fault files (``examples/scenarios``, ``examples/faults``).
+written. With no files: the built-in scenarios (``kneelab scenario``) and the shipped example
+scenarios and fault files (``examples/scenarios``, ``examples/faults``).
 
 :func:`warmup` returns one row per run made: the file, the scenario and controller, the form,
 the seconds it took and the engine modules it compiled (empty: they were in the cache already).
@@ -57,8 +57,11 @@ class Row:
 
 
 def example_files() -> list[Path]:
-    """The example scenario and fault files of the checkout kneelab runs from (none when installed)."""
-    root = Path(__file__).resolve().parents[2] / "examples"
+    """The shipped example scenario and fault files (:func:`kneelab.scenarios.examples_root`: the
+    package's ``examples/``, in a checkout the repository's)."""
+    from .scenarios import examples_root
+
+    root = Path(str(examples_root()))
     out = []
     for folder in EXAMPLE_FOLDERS:
         d = root / folder
