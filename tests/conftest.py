@@ -18,7 +18,8 @@ def pytest_addoption(parser):
 #: collected first, so that pytest-xdist's workers start them first and the run does not end on one
 #: of them while the other worker idles (the order of the other files and of the tests in a file is kept)
 LONG_FILES = ("test_readme.py", "test_compare.py", "test_plugins.py", "test_tuning.py", "test_benchmarks.py",
-              "test_speed_walks.py", "test_engine.py", "test_cli.py", "test_knee_only.py")
+              "test_speed_walks.py", "test_engine.py", "test_cli.py", "test_knee_only.py", "test_html_browser.py",
+              "test_notebooks.py")
 
 
 def pytest_collection_modifyitems(config, items):
