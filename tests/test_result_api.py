@@ -239,7 +239,7 @@ def test_simulate_plot_writes_plot_png_beside_result_csv(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["simulate", str(f), "--out", str(out), "--plot", "--quiet"]) == 0
     said = capsys.readouterr().out
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "plot.png", "result.csv", "scenario.toml"]
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "plot.png", "report.html", "result.csv", "scenario.toml"]
     png = (out / "plot.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
     from PIL import Image
@@ -249,7 +249,7 @@ def test_simulate_plot_writes_plot_png_beside_result_csv(tmp_path, capsys):
         assert w > 600 and h > 400 and len(im.convert("L").getcolors(maxcolors=256 ** 2) or ()) > 16  # drawn, not blank
     assert said.splitlines()[-1] == f"wrote {out}/"
     assert main(["simulate", str(f), "--out", str(out), "--quiet"]) == 0  # without --plot: the old figure goes
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "result.csv", "scenario.toml"]
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "report.html", "result.csv", "scenario.toml"]
 
 
 def test_join_keeps_what_result_needs():
