@@ -165,7 +165,7 @@ def _engine(sc, compiled: bool = True):
     p = sc.__dict__.get("_packed")
     e = None if p is None else p.engine
     if e is not None and (e[1] or not compiled):
-        for c, k in zip(p.components, e[2]):
+        for c, k in zip(p.components, e[2], strict=False):
             if type(c).kernel is not k:
                 break
         else:
@@ -192,7 +192,7 @@ def _python_engine(sc):
     class's kernel was replaced)."""
     p = sc.__dict__.get("_packed")
     e = None if p is None else p.py_engine
-    if e is not None and all(type(c).kernel is k for c, k in zip(p.components, e[1])):
+    if e is not None and all(type(c).kernel is k for c, k in zip(p.components, e[1], strict=False)):
         return p, e[0]
     class_kernels = tuple(type(c).kernel for c in _components(sc))
     kernels = _kernels(sc)  # a missing or non-numba kernel is reported before anything else

@@ -61,7 +61,6 @@ import hashlib
 import importlib.util
 import inspect
 import os
-import re
 import sys
 import tempfile
 from pathlib import Path
@@ -72,10 +71,8 @@ from numba.core.compiler import Compiler as _Compiler
 from ..errors import ConfigError
 from ..model._kernels import NPACK
 from ..contract import own_kernel
-from . import template
+from . import generate, template
 
-#: kernels by key, read by the generated modules at import
-KERNELS: dict[str, object] = {}
 _MODULES: dict[str, object] = {}
 _SOURCE_HASH: dict[str, str] = {}
 
@@ -184,11 +181,11 @@ def reach_hash(*functions) -> str:
 
 
 def loop_hash() -> str:
-    """:func:`reach_hash` of the generated loop's own helpers (what :mod:`.template` imports: the
-    plant's kernels, the solver, the random stream, the layout's indices) and of the template and
-    this generator: part of
-    every engine's and tick module's key, so that an edited helper recompiles them and an edited
-    report, CLI or docstring elsewhere does not."""
+    """:func:`reach_hash` of the generated loop's own helpers (what :mod:`.loop_template` imports: the
+    plant's kernels, the solver, the random stream, the layout's indices) and of the template's
+    text, the generator (:mod:`.generate`) and this module: part of every engine's and tick
+    module's key, so that an edited template or helper recompiles them and an edited report, CLI
+    or docstring elsewhere does not."""
     key = "<loop>"
     if key not in _SOURCE_HASH:
         from .. import layout
@@ -196,7 +193,8 @@ def loop_hash() -> str:
         from . import _core, rng
 
         # layout: the generated module names its indices (A_FAIL_T, LOG_X, ...) and numba compiles their values in
-        _SOURCE_HASH[key] = reach_hash(plant, _core, rng, layout) + _file_hash(template.__file__) + _file_hash(__file__)
+        _SOURCE_HASH[key] = (reach_hash(plant, _core, rng, layout) + _file_hash(str(template.PATH))
+                             + _file_hash(generate.__file__) + _file_hash(__file__))
     return _SOURCE_HASH[key]
 
 
@@ -237,7 +235,7 @@ def frozen_values(py, depth: int = 0) -> str:
     get keys of their own, so that neither runs the other's compiled engine."""
     parts = []
     code = py.__code__
-    for name, cell in zip(code.co_freevars, py.__closure__ or ()):
+    for name, cell in zip(code.co_freevars, py.__closure__ or (), strict=False):
         try:
             parts.append(f"{name}={_value_text(cell.cell_contents, depth)}")
         except ValueError:  # an empty cell
@@ -301,13 +299,14 @@ def cache_dir() -> Path:
     raise ConfigError(f"no writable cache folder for the compiled engine; set KNEELAB_CACHE_DIR to a writable folder (tried {base})")
 
 
-#: The extra numba options of ``run`` in the fast build, and the one place kneelab uses ``_nrt``:
+#: The extra numba options of ``run`` in the fast build (the template's ``RUN_OPTIONS`` slot), and
+#: the one place kneelab uses ``_nrt``:
 #: numba's (underscored, so unofficial) switch for its reference counting. Without it the arrays
 #: the loop is handed are not reference-counted around the kernels' work on them (3-9 % of a run
 #: with noisy sensors, nothing measurable with perfect ones); the loop allocates nothing, and
 #: kneelab's kernels do not either. Only for kneelab's own kernels (module doc); if such a build
 #: does not compile, :func:`build` falls back to the safe one.
-FAST_RUN_OPTIONS = ", _nrt=False"
+FAST_RUN_OPTIONS = {"_nrt": False}
 
 
 class NoAliasCompiler(_Compiler):
@@ -326,9 +325,6 @@ class NoAliasCompiler(_Compiler):
         return super().define_pipelines()
 
 
-#: the numba option of ``run`` in every build (:class:`NoAliasCompiler`)
-RUN_PIPELINE = ", pipeline_class=NoAliasCompiler"
-
 
 def _fast_supported() -> bool:
     """Whether this numba knows the option of :data:`FAST_RUN_OPTIONS`."""
@@ -336,7 +332,7 @@ def _fast_supported() -> bool:
         from numba.core.cpu import CPUTargetOptions
     except ImportError:  # pragma: no cover - another numba layout
         return False
-    return hasattr(CPUTargetOptions, "_nrt")
+    return all(hasattr(CPUTargetOptions, k) for k in FAST_RUN_OPTIONS)
 
 
 _own = own_kernel  #: kneelab.contract.own_kernel
@@ -373,80 +369,57 @@ def inlinable(kernel) -> bool:
     return all(k in _INLINE_SAFE and _INLINE_SAFE[k](v) for k, v in opts.items())
 
 
-_INLINED: dict[str, tuple] = {}
+_INLINED: dict[int, tuple] = {}
 
 
-def inline_copy(key: str):
-    """The kernel ``KERNELS[key]`` re-jitted with ``inline="always"``: numba then compiles it as
-    part of the loop that calls it, under the loop's options. Not cached on its own (it would
-    share the kernel's cache file): it lives on in the compiled, cached ``run``."""
+def inline_copy(kernel):
+    """``kernel`` re-jitted with ``inline="always"``: numba then compiles it as part of the loop
+    that calls it, under the loop's options. Not cached on its own (it would share the kernel's
+    cache file): it lives on in the compiled, cached ``run``. One copy per kernel object."""
     from numba import njit
 
-    kernel = KERNELS[key]
-    hit = _INLINED.get(key)
+    hit = _INLINED.get(id(kernel))
     if hit is None or hit[0] is not kernel:
         hit = (kernel, njit(error_model="numpy", inline="always")(kernel.py_func))
-        _INLINED[key] = hit
+        _INLINED[id(kernel)] = hit
     return hit[1]
 
 
-#: the prefix of a kernel's key in :data:`KERNELS` under which the Python engine finds its Python function
-PYTHON_KEY = "python:"
-
-_NJIT_LINE = re.compile(r"^@njit\(.*\)$", re.M)
+#: a template line ``f1, f2 = DIST(t, q1, q2, v1, v2)`` written out (:func:`.generate.expand_dist`)
+_expand_dist = generate.expand_dist
 
 
 def render(ctrl_key: str, ref_key: str, sens_key: str, dist_keys: list[str], key: str, *, knee: bool = False,
-           nsub1: bool = False, inline: tuple = (), run_options: str = "", python: bool = False) -> str:
-    """The engine's source. ``inline[i]``: whether kernel i (controller, reference, sensor, then the
-    disturbances) is compiled as part of ``run``; ``run_options``: extra numba options of ``run``.
-    ``python``: the Python engine's source instead (:func:`python_engine`): every kernel slot reads
-    ``KERNELS[PYTHON_KEY + key]`` (the kernel's Python function) and every ``@njit`` line is a
-    comment, so that the lines are those of the compiled engine and nothing is compiled."""
+           nsub1: bool = False, inline: tuple = (), run_options: dict | None = None, python: bool = False,
+           kernels: tuple | None = None) -> str:
+    """The engine's source: :mod:`.loop_template` rendered by :func:`.generate.render`. ``kernels``:
+    the kernel objects of the keys (controller, reference, sensor, then the disturbances), each
+    bound by module and name or, without one, registered under its key
+    (:func:`.generate.kernel_binding`); without ``kernels`` every slot looks its key up.
+    ``inline[i]``: whether kernel i is compiled as part of ``run``; ``run_options``: extra numba
+    options of ``run``. ``python``: the Python engine's source instead (:func:`python_engine`):
+    every slot is bound to the kernel's Python function and every ``@njit`` line is a comment,
+    so that the lines are those of the compiled engine and nothing is compiled."""
+    keys = [ctrl_key, ref_key, sens_key, *dist_keys]
     n = len(dist_keys)
     inline = tuple(inline) + (False,) * (3 + n - len(inline))
+    objs = tuple(kernels) if kernels is not None else (None,) * len(keys)
+    if len(objs) != len(keys):
+        raise ValueError(f"render: {len(objs)} kernels for {len(keys)} keys")
 
-    def slot(i, k):
-        if python:
-            return f"KERNELS[{PYTHON_KEY + k!r}]"
-        return f"inline_copy({k!r})" if inline[i] else f"KERNELS[{k!r}]"
+    def bind(i, slot):
+        wrap = "python" if python else ("inline" if inline[i] else None)
+        return generate.kernel_binding(slot, objs[i], keys[i], wrap)
 
-    dargs = "".join(f"pd{i}, " for i in range(n))
-    dist_globals = "\n".join(f"D{i} = {slot(3 + i, k)}" for i, k in enumerate(dist_keys))
-    pq = "(" + ", ".join(f"pp[{i}]" for i in range(NPACK)) + ")"
-    src = template.SOURCE.format(key=key, ctrl=slot(0, ctrl_key), ref=slot(1, ref_key), sens=slot(2, sens_key),
-                                 dist_globals=dist_globals, dargs=dargs,
-                                 knee=bool(knee), nsub1=bool(nsub1), pq=pq, run_options=run_options,
-                                 accel=template.ACCEL, rk4=template.RK4,
-                                 accept_run=template.ACCEPT_RUN, accept_advance=template.ACCEPT_ADVANCE)
-    src = "\n".join(_expand_dist(line, n) for line in src.split("\n"))
-    if python:
-        src = _NJIT_LINE.sub(lambda m: f"# {m.group(0)}: not compiled (engine=\"python\")", src)
-    return src
-
-
-_DIST_LINE = re.compile(r"^(\s*)(\w+), (\w+) = DIST\((.*)\)$")
-
-
-def _expand_dist(line: str, n: int) -> str:
-    """A template line ``f1, f2 = DIST(t, q1, q2, v1, v2)`` as one call per disturbance term, summed
-    in order from 0.0 (the arguments evaluated once, before the first term); other lines as they are."""
-    m = _DIST_LINE.match(line)
-    if m is None:
-        return line
-    ind, o1, o2, args = m.groups()
-    parts = [a.strip() for a in args.split(",")]
-    if len(parts) != 5:
-        raise ValueError(f"template: DIST takes (t, q1, q2, v1, v2): {line.strip()!r}")
-    out = [f"{ind}{o1} = 0.0", f"{ind}{o2} = 0.0"]
-    if n:
-        out.append(f"{ind}dist_t = {parts[0]}")
-        out.append(f"{ind}dist_x = ({', '.join(parts[1:])})")
-    for i in range(n):
-        out.append(f"{ind}dist_a, dist_b = D{i}(pd{i}, dist_t, dist_x)")
-        out.append(f"{ind}{o1} += dist_a")
-        out.append(f"{ind}{o2} += dist_b")
-    return "\n".join(out)
+    dist = [line for i in range(n) for line in bind(3 + i, f"D{i}")]
+    slots = {"CTRL": bind(0, "CTRL"), "REF": bind(1, "REF"), "SENS": bind(2, "SENS"), "DIST": dist, "PLANT": [],
+             "KNEE": [f"KNEE = {bool(knee)}"], "NSUB1": [f"NSUB1 = {bool(nsub1)}"],
+             "RUN_OPTIONS": [f"RUN_OPTIONS: dict = {dict(run_options or {})!r}"]}
+    return generate.render(
+        template.MODULE, f"Generated by kneelab.engine.codegen from {template.MODULE}; do not edit. Key: {key}",
+        slots=slots, args={"PD": [f"pd{i}" for i in range(n)]},
+        exprs={"PLANT": lambda arg: "(" + ", ".join(f"{arg}[{i}]" for i in range(NPACK)) + ")"},
+        n_dist=n, python=python)
 
 
 BUILDS = ("fast", "inline", "safe")
@@ -459,8 +432,8 @@ def _ident(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, knee, nsub1, buil
     keys += [kernel_key(k, "disturbance") for k in dist_kernels]
     kernels = [ctrl_kernel, ref_kernel, sens_kernel, *dist_kernels]
     inline = tuple(build != "safe" and inlinable(k) for k in kernels)
-    options = RUN_PIPELINE + (FAST_RUN_OPTIONS if build == "fast" else "")
-    how = {"fast": f"fast[{options.lstrip(', ')}]:", "inline": "inline:", "safe": "safe"}[build]
+    options = dict(FAST_RUN_OPTIONS) if build == "fast" else {}
+    how = {"fast": "fast[" + ", ".join(f"{k}={v!r}" for k, v in options.items()) + "]:", "inline": "inline:", "safe": "safe"}[build]
     if build != "safe":
         how += "".join("1" if i else "0" for i in inline)
     ident = "|".join([template.TEMPLATE_VERSION, loop_hash(), *keys, f"knee={bool(knee)}|nsub1={bool(nsub1)}|{how}"])
@@ -474,11 +447,10 @@ def engine_for(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, *, knee: bool
     step) compiled in. Imported, not compiled (numba compiles at the first call)."""
     keys, kernels, inline, options, ident, digest = _ident(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, knee,
                                                            nsub1, build)
-    for k, fn in zip(keys, kernels):
-        KERNELS[k] = fn
     if digest in _MODULES:
         return _MODULES[digest]
-    src = render(keys[0], keys[1], keys[2], keys[3:], ident, knee=knee, nsub1=nsub1, inline=inline, run_options=options)
+    src = render(keys[0], keys[1], keys[2], keys[3:], ident, knee=knee, nsub1=nsub1, inline=inline, run_options=options,
+                 kernels=kernels)
     module = import_generated(f"kneelab_engine_{digest}", src)
     _MODULES[digest] = module
     return module
@@ -505,9 +477,8 @@ def python_engine(ctrl_kernel, ref_kernel, sens_kernel, dist_kernels, *, knee: b
     keys += [kernel_key(k, "disturbance") for k in dist_kernels]
     ident = "|".join([template.TEMPLATE_VERSION, loop_hash(), *keys, f"knee={bool(knee)}|nsub1={bool(nsub1)}|python"])
     digest = hashlib.sha256(ident.encode()).hexdigest()[:20]
-    for k, fn in zip(keys, (ctrl_kernel, ref_kernel, sens_kernel, *dist_kernels)):
-        KERNELS[PYTHON_KEY + k] = python_function(fn)  # read by the module as it is imported, next line
-    src = render(keys[0], keys[1], keys[2], keys[3:], ident, knee=knee, nsub1=nsub1, python=True)
+    src = render(keys[0], keys[1], keys[2], keys[3:], ident, knee=knee, nsub1=nsub1, python=True,
+                 kernels=(ctrl_kernel, ref_kernel, sens_kernel, *dist_kernels))
     module = import_generated(f"kneelab_pyengine_{digest}", src)
     _PYTHON[memo] = module
     return module
