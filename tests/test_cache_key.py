@@ -103,6 +103,34 @@ def test_the_loop_hash_follows_the_plant_kernels_and_not_the_reports():
     codegen._SOURCE_HASH.clear()
 
 
+def test_the_loop_hash_follows_the_templates_text_and_the_generator():
+    """The template module is read, never imported: its text (and the generator's) must be in the key."""
+    from kneelab.engine import generate, template
+
+    codegen._SOURCE_HASH.clear()
+    base = codegen.loop_hash()
+    for path in (str(template.PATH), generate.__file__, codegen.__file__):
+        codegen._SOURCE_HASH.clear()
+        codegen._SOURCE_HASH[path] = "edited"
+        assert codegen.loop_hash() != base, path
+    codegen._SOURCE_HASH.clear()
+
+
+def test_a_tick_modules_name_changes_with_its_template():
+    from kneelab.engine import generate
+    from kneelab.runtime import tick
+
+    sc = kneelab.scenarios.paper("bc")
+    args = (type(sc.controller).kernel, type(sc.reference).kernel, False)
+    codegen._SOURCE_HASH.clear()
+    d1 = tick.ident(*args)[1]
+    codegen._SOURCE_HASH.clear()
+    codegen._SOURCE_HASH[str(generate.template_path(tick.TEMPLATE))] = "edited"
+    assert tick.ident(*args)[1] != d1
+    codegen._SOURCE_HASH.clear()
+    assert tick.ident(*args)[1] == d1
+
+
 def test_an_engines_name_changes_with_the_loop_hash(monkeypatch):
     ctrl = _controller_kernel("bc")
     args = (ctrl, ctrl, ctrl, [])  # any kernels: only the identity's dependence on the loop is tested

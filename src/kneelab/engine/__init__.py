@@ -1,4 +1,4 @@
-"""simulate() and simulate_batch(): one loop (:mod:`.template`), assembled from the scenario's
+"""simulate() and simulate_batch(): one loop (:mod:`.loop_template`), assembled from the scenario's
 component kernels (:mod:`.codegen`).
 
 * ``engine="compiled"`` (default): the loop compiled by numba and cached on disk.
@@ -549,7 +549,8 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
     for name, d in (("params", params), ("plant", plant)):
         for key, val in d.items():
             what = f"{name}[{key!r}]"
-            fix = f"give one value per run (an array of shape (n,){' or (n, ' + str(specs[key].size) + ')' if name == 'params' and specs[key].size > 1 else ''})"
+            shape = f" or (n, {specs[key].size})" if name == "params" and specs[key].size > 1 else ""
+            fix = f"give one value per run (an array of shape (n,){shape})"
             a = _numbers(val, what, fix)
             if a.ndim == 0:
                 raise ConfigError(f"simulate_batch: {what} = {_show(val)} is a single number; {fix}")

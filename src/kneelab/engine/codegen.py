@@ -1,13 +1,17 @@
-"""Assemble an engine from component kernels: fill :mod:`.template` in, write it once to a cache
-folder, import it, and let numba compile (and cache) it.
+"""Assemble an engine from component kernels: render the loop's template (:mod:`.loop_template`, a
+real Python module) with them through the one generator (:func:`.generate.render`, which the
+runtime's tick uses too), write the result once to a cache folder, import it, and let numba
+compile (and cache) it. The generated module imports each kernel by module and name; only a
+kernel without an importable name (a closure a factory made) is looked up, by its key, in
+:data:`.generate.KERNELS` (:func:`.generate.kernel_binding`).
 
 Why source generation: numba specialises a function on the *identity* of a jitted function
 passed to it as an argument, and such a specialisation cannot be cached, so every process would
 pay about a second of compilation per component combination. A generated module that names its
 kernels as globals is an ordinary cacheable numba function: the second process loads it from
 disk. The module's name is a hash of the kernels' identities and of the source files they and the
-loop can reach (:func:`reach_hash`, :func:`loop_hash`), so an edited kernel or helper gets a new
-engine and a stale cache is never used, while an edit elsewhere (a report, the CLI, a docstring in
+loop can reach, the template's text included (:func:`reach_hash`, :func:`loop_hash`), so an edited
+kernel, helper or template gets a new engine and a stale cache is never used, while an edit elsewhere (a report, the CLI, a docstring in
 another module) recompiles nothing.
 
 The cache folder is ``$KNEELAB_CACHE_DIR`` or ``$XDG_CACHE_HOME/kneelab`` (default
@@ -72,6 +76,10 @@ from ..errors import ConfigError
 from ..model._kernels import NPACK
 from ..contract import own_kernel
 from . import generate, template
+
+#: how a generated module binds a kernel (kneelab.engine.generate's, named here too)
+inline_copy = generate.inline_copy
+python_function = generate.python_function
 
 _MODULES: dict[str, object] = {}
 _SOURCE_HASH: dict[str, str] = {}
@@ -202,12 +210,6 @@ def jit_disabled() -> bool:
     """Whether numba compiles nothing (``NUMBA_DISABLE_JIT=1``): ``@njit`` then returns the
     function itself, and every engine runs as Python (module doc)."""
     return bool(_numba_config.DISABLE_JIT)
-
-
-def python_function(kernel):
-    """The Python function of a kernel: an ``@njit`` function's ``py_func``, or the kernel itself
-    (a plain function: what ``@njit`` returns under ``NUMBA_DISABLE_JIT=1``)."""
-    return getattr(kernel, "py_func", kernel)
 
 
 def _value_text(v, depth: int = 0) -> str | None:
@@ -367,22 +369,6 @@ def inlinable(kernel) -> bool:
     if not isinstance(opts, dict):
         return False
     return all(k in _INLINE_SAFE and _INLINE_SAFE[k](v) for k, v in opts.items())
-
-
-_INLINED: dict[int, tuple] = {}
-
-
-def inline_copy(kernel):
-    """``kernel`` re-jitted with ``inline="always"``: numba then compiles it as part of the loop
-    that calls it, under the loop's options. Not cached on its own (it would share the kernel's
-    cache file): it lives on in the compiled, cached ``run``. One copy per kernel object."""
-    from numba import njit
-
-    hit = _INLINED.get(id(kernel))
-    if hit is None or hit[0] is not kernel:
-        hit = (kernel, njit(error_model="numpy", inline="always")(kernel.py_func))
-        _INLINED[id(kernel)] = hit
-    return hit[1]
 
 
 #: a template line ``f1, f2 = DIST(t, q1, q2, v1, v2)`` written out (:func:`.generate.expand_dist`)

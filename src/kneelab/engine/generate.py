@@ -65,6 +65,28 @@ def registered(key: str):
         ) from None
 
 
+def python_function(kernel):
+    """The Python function of a kernel: an ``@njit`` function's ``py_func``, or the kernel itself
+    (a plain function: what ``@njit`` returns under ``NUMBA_DISABLE_JIT=1``)."""
+    return getattr(kernel, "py_func", kernel)
+
+
+_INLINED: dict[int, tuple] = {}
+
+
+def inline_copy(kernel):
+    """``kernel`` re-jitted with ``inline="always"``: numba then compiles it as part of the loop
+    that calls it, under the loop's options. Not cached on its own (it would share the kernel's
+    cache file): it lives on in the compiled, cached ``run``. One copy per kernel object."""
+    from numba import njit
+
+    hit = _INLINED.get(id(kernel))
+    if hit is None or hit[0] is not kernel:
+        hit = (kernel, njit(error_model="numpy", inline="always")(kernel.py_func))
+        _INLINED[id(kernel)] = hit
+    return hit[1]
+
+
 def importable_name(kernel) -> tuple[str, str] | None:
     """``(module, name)`` from which ``from module import name`` gives this very kernel object, or None:
     its qualified name in its module if that is the kernel, else the first (sorted) module-level name
@@ -86,27 +108,26 @@ def importable_name(kernel) -> tuple[str, str] | None:
 def kernel_binding(slot: str, kernel, key: str, wrap: str | None = None) -> list[str]:
     """The generated lines that bind the template's slot ``slot`` to ``kernel``: imported by module
     and name (:func:`importable_name`), else registered under ``key`` (:data:`KERNELS`) and looked up
-    with :func:`registered`. ``wrap``: ``"inline"`` binds ``inline_copy(kernel)``
-    (:func:`.codegen.inline_copy`), ``"python"`` its Python function (:func:`.codegen.python_function`).
+    with :func:`registered`. ``wrap``: ``"inline"`` binds :func:`inline_copy` of it, ``"python"`` its
+    Python function (:func:`python_function`). Always two lines, whatever the wrap, so that the
+    Python engine's lines are the compiled engine's, line for line; the template imports
+    ``registered``, ``inline_copy`` and ``python_function`` from this module.
     ``kernel=None``: looked up by ``key`` alone (registered by whoever imports the module)."""
     local = f"_{slot}_kernel"
     ref = None if kernel is None else importable_name(kernel)
     if ref is not None:
-        lines = [f"from {ref[0]} import {ref[1]} as {local}"]
+        line = f"from {ref[0]} import {ref[1]} as {local}"
     else:
         if kernel is not None:
             KERNELS[key] = kernel
-        lines = ["from kneelab.engine.generate import registered",
-                 f"{local} = registered({key!r})  # no importable name (a closure or a local function)"]
-    if wrap is None:
-        lines.append(f"{slot} = {local}")
-    elif wrap == "inline":
-        lines += ["from kneelab.engine.codegen import inline_copy", f"{slot} = inline_copy({local})"]
-    elif wrap == "python":
-        lines += ["from kneelab.engine.codegen import python_function", f"{slot} = python_function({local})"]
-    else:
+        line = f"{local} = registered({key!r})  # no importable name (a closure or a local function)"
+    if wrap not in _WRAPS:
         raise ValueError(f"wrap = {wrap!r}; use None, 'inline' or 'python'")
-    return lines
+    return [line, f"{slot} = {_WRAPS[wrap].format(local)}"]
+
+
+#: how :func:`kernel_binding` wraps a kernel (the template imports these helpers from this module)
+_WRAPS = {None: "{}", "inline": "inline_copy({})", "python": "python_function({})"}
 
 
 def template_path(module: str) -> Path:
@@ -120,14 +141,15 @@ def template_path(module: str) -> Path:
 _TEXT: dict[str, tuple[float, str]] = {}
 
 
-def template_text(module: str) -> str:
-    """The text of a template module, read once per change of its file."""
-    path = template_path(module)
+def template_text(module: str | Path) -> str:
+    """The text of a template: a kneelab module by name (:func:`template_path`) or a file, read once
+    per change of its file."""
+    path = Path(module) if isinstance(module, Path) else template_path(module)
     stamp = path.stat().st_mtime_ns
-    hit = _TEXT.get(module)
+    hit = _TEXT.get(str(path))
     if hit is None or hit[0] != stamp:
         hit = (stamp, path.read_text(encoding="utf-8"))
-        _TEXT[module] = hit
+        _TEXT[str(path)] = hit
     return hit[1]
 
 
@@ -190,7 +212,7 @@ def placeholders(text: str, names) -> list[str]:
     return found
 
 
-def render(module: str, header: str, *, slots: dict[str, list[str]], args: dict[str, list[str]] | None = None,
+def render(module: str | Path, header: str, *, slots: dict[str, list[str]], args: dict[str, list[str]] | None = None,
            exprs: dict | None = None, n_dist: int = 0, python: bool = False) -> str:
     """The source of a generated module from the template ``module`` (module doc): its docstring
     replaced by ``header``, each slot by its lines, each argument list and expression placeholder
@@ -206,7 +228,7 @@ def render(module: str, header: str, *, slots: dict[str, list[str]], args: dict[
     lines = text.split("\n")
     if doc is not None:
         lines[doc.lineno - 1:doc.end_lineno] = ['"""' + header.replace('"""', "'''") + '"""']
-    out, seen, imported = [], set(), set()
+    out, seen = [], set()
     for line in lines:
         m = _SLOT.match(line)
         if m is None:
@@ -216,12 +238,7 @@ def render(module: str, header: str, *, slots: dict[str, list[str]], args: dict[
         if name not in slots:
             raise ValueError(f"{module}: slot {name} is not bound; give render(slots={{{name!r}: [...]}})")
         seen.add(name)
-        for b in slots[name]:  # a helper two bindings import (registered, inline_copy, ...) is imported once
-            if b.startswith("from ") and " as " not in b:
-                if b in imported:
-                    continue
-                imported.add(b)
-            out.append(b)
+        out.extend(slots[name])
     extra = set(slots) - seen
     if extra:
         raise ValueError(f"{module}: no slot for {', '.join(sorted(extra))}; mark its line '{sorted(extra)[0]} = ...  # slot'")

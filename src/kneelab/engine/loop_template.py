@@ -6,7 +6,7 @@ kernels; nothing runs this module itself (its slots hold placeholders).
 Slots (lines ending in ``# slot``, bound by :func:`kneelab.engine.codegen.render`): ``CTRL``
 (controller kernel), ``REF`` (reference), ``SENS`` (sensor model) and, on the ``DIST`` line, one
 ``D<i>`` per disturbance term, each the kernel itself, its copy for inlining
-(:func:`.codegen.inline_copy`) or in the Python engine its Python function, imported by module and
+(:func:`.generate.inline_copy`) or in the Python engine its Python function, imported by module and
 name (:func:`.generate.kernel_binding`); ``KNEE`` and ``NSUB1``, constants of an engine (knee-only
 mode, a control sample at every step), so that the compiled loop does not test them;
 ``RUN_OPTIONS``, extra numba options of ``run`` (every build compiles it with its array arguments
@@ -44,6 +44,7 @@ from numba import njit, prange
 from kneelab.engine._core import clip, resolve
 from kneelab.engine.rng import WORDS, seed_stream
 from kneelab.engine.codegen import NoAliasCompiler
+from kneelab.engine.generate import inline_copy, python_function, registered  # noqa: F401 (the slots' bindings call them)
 from kneelab.model._kernels import accel, accel_knee, hip_torque
 from kneelab.layout import (NACC, A_E2_1, A_E2_2, A_EMAX_1, A_EMAX_2, A_TAU2_1, A_TAU2_2, A_RATE2_1, A_RATE2_2,
                             A_N_RATE, A_SAT_1, A_SAT_2, A_N, A_FAIL_T, A_KNEE_E2, LOG_X, LOG_R, LOG_U, LOG_F, LOG_Y,

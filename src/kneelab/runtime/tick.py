@@ -30,34 +30,42 @@ TEMPLATE = "kneelab.runtime.tick_template"
 _MODULES: dict[str, object] = {}
 
 
-def module_for(ctrl_kernel, ref_kernel, knee: bool):
-    """The generated tick module for these kernels (imported; numba compiles it at the first call
-    or loads it from its cache)."""
+def ident(ctrl_kernel, ref_kernel, knee: bool) -> tuple[str, str]:
+    """``(key, digest)`` of the tick module for these kernels: the loop's hash, the template's text,
+    the kernels' keys, knee-only mode, which kernels are inlined, and the supervisor's kernel."""
     from ..engine import codegen, generate
 
     keys = [codegen.kernel_key(ctrl_kernel, "controller"), codegen.kernel_key(ref_kernel, "reference")]
     own = codegen.inlinable(ctrl_kernel), codegen.inlinable(ref_kernel)
-    ident = "|".join([VERSION, codegen.loop_hash(), codegen._file_hash(str(generate.template_path(TEMPLATE))), *keys,
-                      f"knee={bool(knee)}", "".join("1" if o else "0" for o in own),
-                      codegen.kernel_key(_supervisor_kernel(), "supervisor")])
+    key = "|".join([VERSION, codegen.loop_hash(), codegen._file_hash(str(generate.template_path(TEMPLATE))), *keys,
+                    f"knee={bool(knee)}", "".join("1" if o else "0" for o in own),
+                    codegen.kernel_key(_supervisor_kernel(), "supervisor")])
     if codegen.jit_disabled():  # NUMBA_DISABLE_JIT=1: @njit returns the plain functions, the tick runs as Python
-        ident += "|nojit"
-    digest = hashlib.sha256(ident.encode()).hexdigest()[:20]
+        key += "|nojit"
+    return key, hashlib.sha256(key.encode()).hexdigest()[:20]
+
+
+def module_for(ctrl_kernel, ref_kernel, knee: bool):
+    """The generated tick module for these kernels (imported; numba compiles it at the first call
+    or loads it from its cache)."""
+    from ..engine import codegen
+
+    key, digest = ident(ctrl_kernel, ref_kernel, knee)
     if digest in _MODULES:
         return _MODULES[digest]
-    module = codegen.import_generated(f"kneelab_tick_{digest}", render(ctrl_kernel, ref_kernel, knee, ident, keys, own))
+    inline = codegen.inlinable(ctrl_kernel), codegen.inlinable(ref_kernel)
+    module = codegen.import_generated(f"kneelab_tick_{digest}", render(ctrl_kernel, ref_kernel, knee, key, inline=inline))
     _MODULES[digest] = module
     return module
 
 
-def render(ctrl_kernel, ref_kernel, knee: bool, key: str, keys=None, inline=(False, False)) -> str:
+def render(ctrl_kernel, ref_kernel, knee: bool, key: str, inline=(False, False)) -> str:
     """The tick module's source: :data:`TEMPLATE` rendered by :func:`kneelab.engine.generate.render`
-    with the kernels bound by module and name (or registered under their keys ``keys``:
-    :func:`kneelab.engine.generate.kernel_binding`), ``inline[i]``: kernel i compiled as part of the tick."""
+    with the kernels bound by module and name (or, without one, registered under their kernel keys:
+    :func:`kneelab.engine.generate.kernel_binding`); ``inline[i]``: kernel i compiled as part of the tick."""
     from ..engine import codegen, generate
 
-    if keys is None:
-        keys = [codegen.kernel_key(ctrl_kernel, "controller"), codegen.kernel_key(ref_kernel, "reference")]
+    keys = [codegen.kernel_key(ctrl_kernel, "controller"), codegen.kernel_key(ref_kernel, "reference")]
     slots = {"CTRL": generate.kernel_binding("CTRL", ctrl_kernel, keys[0], "inline" if inline[0] else None),
              "REF": generate.kernel_binding("REF", ref_kernel, keys[1], "inline" if inline[1] else None),
              "KNEE": [f"KNEE = {bool(knee)}"]}

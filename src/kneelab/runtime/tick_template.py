@@ -4,7 +4,7 @@ controller and reference kernel (:func:`kneelab.runtime.tick.module_for`); nothi
 module itself (its slots hold placeholders).
 
 Slots (lines ending in ``# slot``): ``CTRL`` (the controller kernel), ``REF`` (the reference), each
-the kernel or its copy for inlining (:func:`kneelab.engine.codegen.inline_copy`), imported by
+the kernel or its copy for inlining (:func:`kneelab.engine.generate.inline_copy`), imported by
 module and name (:func:`kneelab.engine.generate.kernel_binding`); ``KNEE``, knee-only mode.
 """
 import math
@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit
 
 from kneelab.engine._core import clip
+from kneelab.engine.generate import inline_copy, python_function, registered  # noqa: F401 (the slots' bindings call them)
 from kneelab.runtime.supervisor import check_sample, finish
 
 CTRL = None  # slot: the controller kernel
