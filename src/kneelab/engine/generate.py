@@ -33,12 +33,10 @@ generated module reads nothing else of kneelab's state.
 
 from __future__ import annotations
 
-import ast
 import io
 import re
 import sys
 import textwrap
-import tokenize
 from pathlib import Path
 
 from ..errors import ConfigError
@@ -203,13 +201,36 @@ def check_blocks(text: str, where: str = "template") -> dict[str, str]:
 
 
 def placeholders(text: str, names) -> list[str]:
-    """The names of ``names`` that occur in ``text`` as code (not in comments or strings)."""
+    """The names of ``names`` that occur in ``text`` as code (not in comments or strings). A quick
+    search first: only text that holds one of them at all is tokenized (tokenizing an engine
+    costs about 60 ms, a first simulate()'s start-up)."""
     names = set(names)
+    if not names or re.search(r"\b(?:" + "|".join(map(re.escape, sorted(names))) + r")\b", text) is None:
+        return []
+    import tokenize
+
     found = []
     for tok in tokenize.generate_tokens(io.StringIO(text).readline):
         if tok.type == tokenize.NAME and tok.string in names and tok.string not in found:
             found.append(tok.string)
     return found
+
+
+_CHECKED: dict[str, tuple | None] = {}
+
+
+def _checked(text: str, where: str):
+    """A template's shared blocks checked (:func:`check_blocks`), once per text: the lines
+    ``[start, stop)`` of its module docstring, or None."""
+    if text not in _CHECKED:
+        check_blocks(text, where)
+        span = None
+        if text.startswith('"""'):  # the module docstring (the tests compile every template)
+            span = (0, text.count("\n", 0, text.index('"""', 3)) + 1)
+        if len(_CHECKED) > 16:
+            _CHECKED.clear()
+        _CHECKED[text] = span
+    return _CHECKED[text]
 
 
 def render(module: str | Path, header: str, *, slots: dict[str, list[str]], args: dict[str, list[str]] | None = None,
@@ -221,13 +242,10 @@ def render(module: str | Path, header: str, *, slots: dict[str, list[str]], args
     args = args or {}
     exprs = exprs or {}
     text = template_text(module)
-    tree = ast.parse(text)
-    check_blocks(text, module)
-    doc = tree.body[0] if tree.body and isinstance(tree.body[0], ast.Expr) and isinstance(
-        getattr(tree.body[0], "value", None), ast.Constant) else None
+    doc = _checked(text, str(module))
     lines = text.split("\n")
     if doc is not None:
-        lines[doc.lineno - 1:doc.end_lineno] = ['"""' + header.replace('"""', "'''") + '"""']
+        lines[doc[0]:doc[1]] = ['"""' + header.replace('"""', "'''") + '"""']
     out, seen = [], set()
     for line in lines:
         m = _SLOT.match(line)
