@@ -1,4 +1,4 @@
-"""simulate() and simulate_batch(): one loop (:mod:`.template`), assembled from the scenario's
+"""simulate() and simulate_batch(): one loop (:mod:`.loop_template`), assembled from the scenario's
 component kernels (:mod:`.codegen`).
 
 * ``engine="compiled"`` (default): the loop compiled by numba and cached on disk.
@@ -165,7 +165,7 @@ def _engine(sc, compiled: bool = True):
     p = sc.__dict__.get("_packed")
     e = None if p is None else p.engine
     if e is not None and (e[1] or not compiled):
-        for c, k in zip(p.components, e[2]):
+        for c, k in zip(p.components, e[2], strict=False):
             if type(c).kernel is not k:
                 break
         else:
@@ -192,7 +192,7 @@ def _python_engine(sc):
     class's kernel was replaced)."""
     p = sc.__dict__.get("_packed")
     e = None if p is None else p.py_engine
-    if e is not None and all(type(c).kernel is k for c, k in zip(p.components, e[1])):
+    if e is not None and all(type(c).kernel is k for c, k in zip(p.components, e[1], strict=False)):
         return p, e[0]
     class_kernels = tuple(type(c).kernel for c in _components(sc))
     kernels = _kernels(sc)  # a missing or non-numba kernel is reported before anything else
@@ -549,7 +549,8 @@ def simulate_batch(scenario, params: dict | None = None, plant: dict | None = No
     for name, d in (("params", params), ("plant", plant)):
         for key, val in d.items():
             what = f"{name}[{key!r}]"
-            fix = f"give one value per run (an array of shape (n,){' or (n, ' + str(specs[key].size) + ')' if name == 'params' and specs[key].size > 1 else ''})"
+            shape = f" or (n, {specs[key].size})" if name == "params" and specs[key].size > 1 else ""
+            fix = f"give one value per run (an array of shape (n,){shape})"
             a = _numbers(val, what, fix)
             if a.ndim == 0:
                 raise ConfigError(f"simulate_batch: {what} = {_show(val)} is a single number; {fix}")
