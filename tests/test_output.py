@@ -123,6 +123,65 @@ def test_the_formatter_uncompiled_is_the_same(tmp_path):
     assert p.returncode == 0, p.stderr
 
 
+def test_pythons_formatter_gives_savetxts_text_for_the_hard_numbers():
+    """The path of a short table on a new installation (no compiled formatter yet): Python's "%"."""
+    a = hard_numbers()
+    a = a[: len(a) // 4 * 4].reshape(-1, 4)
+    assert bytes(csvtext.format_block(a, compiled=False)) == savetxt(a)
+    assert bytes(csvtext.format_block(a, compiled=False)) == bytes(csvtext.format_block(a))
+    assert bytes(csvtext.format_block(np.zeros((3, 0)), compiled=False)) == bytes(csvtext.format_block(np.zeros((3, 0))))
+
+
+@given(hnp.arrays(np.float64, hnp.array_shapes(min_dims=2, max_dims=2, max_side=12),
+                  elements=st.floats(allow_nan=True, allow_infinity=True, width=64)),
+       st.integers(1, 5))
+def test_pythons_formatter_gives_savetxts_text_for_any_float64_in_any_slices(a, rows):
+    assert csvtext._python_text(np.ascontiguousarray(a), rows) == savetxt(a)
+
+
+def test_the_formatter_has_one_signature_whatever_it_is_given():
+    """Numbers outside the compiled range (their fallback texts) and a read-only block take the same
+    argument types: one compilation of the formatter, not one per kind of input."""
+    ro = np.array([[1.0, 1e-300], [5e-324, 2.0]])
+    ro.flags.writeable = False
+    for a in (ro, np.array([[1.0, 0.5]]), np.asfortranarray(np.ones((3, 2))), np.ones((2, 2), np.float32)):
+        assert bytes(csvtext.format_block(a)) == savetxt(a)
+    assert len(csvtext._format.signatures) == 1
+    assert csvtext._format.signatures[0] == csvtext._signature()
+
+
+def test_a_small_table_compiles_the_formatter_only_if_numba_has_it(monkeypatch):
+    monkeypatch.setattr(csvtext, "compiled_ready", lambda: False)
+    assert not csvtext.use_compiled(csvtext.COMPILE_ABOVE - 1)
+    assert csvtext.use_compiled(csvtext.COMPILE_ABOVE)  # a long table: the compilation pays
+    monkeypatch.setattr(csvtext, "compiled_ready", lambda: True)
+    assert csvtext.use_compiled(1)
+
+
+def test_the_formatter_is_found_in_numbas_cache_without_compiling(tmp_path):
+    """A new NUMBA_CACHE_DIR: not ready until it is compiled once; a later process finds it in the
+    cache and loads it with no compilation (numba's "numba:compile" event never fires)."""
+    code = ("import sys, numpy as np\n"
+            "from numba.core import event\n"
+            "from kneelab import csvtext\n"
+            "seen = []\n"
+            "class L(event.Listener):\n"
+            "    def on_start(self, e): seen.append(e.data['dispatcher'].py_func.__name__)\n"
+            "    def on_end(self, e): pass\n"
+            "event.register('numba:compile', L())\n"
+            "first = sys.argv[1] == 'first'\n"
+            "assert csvtext.compiled_ready() is not first, 'ready before'\n"
+            "assert seen == [], seen\n"
+            "assert bytes(csvtext.format_block(np.array([[0.5, -2.0]]))) == b'0.5,-2\\n'\n"
+            "assert seen[:1] == (['_format'] if first else []), seen  # (numba's own helpers inside it after)\n"
+            "assert csvtext.compiled_ready()\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    env.pop("NUMBA_DISABLE_JIT", None)
+    for which in ("first", "later"):
+        p = subprocess.run([sys.executable, "-c", code, which], env=env, capture_output=True, text=True, timeout=300)
+        assert p.returncode == 0, (which, p.stderr)
+
+
 # -- result.csv: streamed, the same bytes ----------------------------------------------------------
 @pytest.fixture(scope="module")
 def runs():
@@ -132,9 +191,15 @@ def runs():
             "walk": kneelab.load_experiment(WALK).replace(duration=1.3).run()}
 
 
+@pytest.mark.parametrize("compiled", [True, False])
 @pytest.mark.parametrize("which", ["abc", "walk"])
 @pytest.mark.parametrize("rows", [1, 7, 1000, 8192])
-def test_write_csv_in_chunks_gives_savetxts_bytes(runs, which, rows):
+def test_write_csv_in_chunks_gives_savetxts_bytes(runs, which, rows, compiled, monkeypatch):
+    """Either formatter (the compiled one, or Python's "%" that a short table on a new installation
+    gets): the same bytes."""
+    monkeypatch.setattr(csvtext, "use_compiled", lambda numbers: compiled)
+    if not compiled:
+        monkeypatch.setattr(csvtext, "_format", None)  # never called
     r = runs[which]
     ref = io.StringIO()
     np.savetxt(ref, r.table(), delimiter=",", header=",".join(r.columns()), comments="", fmt="%.17g")
@@ -352,10 +417,13 @@ def test_a_removal_is_rolled_back_with_the_rest(tmp_path, monkeypatch):
 
 
 # -- bounded memory ------------------------------------------------------------------------------
-@pytest.mark.parametrize("fmt", ["csv", "npz"])
-def test_writing_takes_bounded_memory(fmt, tmp_path):
+@pytest.mark.parametrize("fmt", ["csv", "npz", "csv by Python"])
+def test_writing_takes_bounded_memory(fmt, tmp_path, monkeypatch):
     """The writer's own peak (traced beyond the result's arrays) is within stream_bytes, a small
-    fraction of what the whole table and text would take for a 60 s run."""
+    fraction of what the whole table and text would take for a 60 s run; with either CSV formatter."""
+    if fmt == "csv by Python":
+        fmt = "csv"
+        monkeypatch.setattr(csvtext, "use_compiled", lambda numbers: False)
     r = kneelab.load_experiment(PAPER_ABC).replace(duration=60.0).run()
     r.t  # the arrays, made before tracing
     width = len(r.columns())

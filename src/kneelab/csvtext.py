@@ -8,16 +8,29 @@ scale ``s = 16 - floor(log10 |x|)``, the 17 digits are ``m 5^s 2^(e + s)`` round
 with ``m 5^s`` held exactly in three 64-bit limbs (``5^s < 2^128`` for ``s <= 55``). That covers
 ``1e-38 <= |x| < 1e16``, zeros, infinities and NaN; the few numbers outside (a subnormal, a huge
 value) are formatted by Python's ``%`` and copied in, so every number is the text ``%.17g`` gives.
+
+Compiling the formatter takes numba about two seconds, once for an installation (numba caches it
+beside the package or in ``NUMBA_CACHE_DIR``); Python's ``%`` takes about 0.7 s per million
+numbers. :func:`use_compiled` decides for a table of a given size: the compiled formatter when
+numba has it already (this process compiled it, or numba's cache holds it) or when the table is
+large enough (:data:`COMPILE_ABOVE` numbers) for the compilation to pay; else Python's ``%``, row
+by row, which is the text ``numpy.savetxt`` writes by definition. So a first short run on a new
+installation (``kneelab simulate`` of the paper's scenario: 170 000 numbers) does not wait for the
+compiler, and every later run, or any long one, gets the compiled speed. Either way the bytes are
+the same.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, typeof
 
 #: the compiled path formats |x| in [LO, HI) (and 0, inf, NaN); Python's "%.17g" the others
 LO, HI = 1e-38, 1e16
 CHARS = 24  #: the most characters one number takes ("-1.2345678901234567e-308" has 24)
+#: from this many numbers in a table on, :func:`use_compiled` compiles the formatter if numba has
+#: not: Python's ``%`` would take about as long as the compilation (about 2 s, once)
+COMPILE_ABOVE = 2_000_000
 
 _U0, _U1 = np.uint64(0), np.uint64(1)
 _M32, _S32 = np.uint64(0xFFFFFFFF), np.uint64(32)
@@ -224,18 +237,70 @@ def _fallbacks(block: np.ndarray):
     texts = [("%.17g" % v).encode("ascii") for v in block[odd].tolist()]
     off = np.zeros(len(texts) + 1, np.int64)
     np.cumsum([len(t) for t in texts], out=off[1:])
-    return np.frombuffer(b"".join(texts), np.uint8), off
+    # a copy: frombuffer's array is read-only, a second type (and compilation) for numba
+    return np.frombuffer(b"".join(texts), np.uint8).copy(), off
 
 
-def format_block(block, out: np.ndarray | None = None) -> memoryview:
+def _signature() -> tuple:
+    """The one set of argument types :func:`_format` is called with (all C-contiguous, writable)."""
+    f2, i1, u1 = np.empty((1, 1)), np.empty(1, np.int64), np.empty(1, np.uint8)
+    return tuple(typeof(x) for x in (f2, f2.view(np.uint64), u1, i1, u1))
+
+
+def compiled_ready() -> bool:
+    """Whether numba has :func:`_format`'s machine code without compiling: this process compiled or
+    loaded it, or numba's cache holds it (then it is loaded now, in milliseconds)."""
+    overloads = getattr(_format, "overloads", None)
+    if overloads is None:  # NUMBA_DISABLE_JIT: a Python function, nothing to compile
+        return False
+    sig = _signature()
+    if sig in overloads:
+        return True
+    try:  # numba's own look-up (what Dispatcher.compile does first); any trouble reads as "not cached"
+        found = _format._cache.load_overload(sig, _format.targetctx) is not None
+    except Exception:  # noqa: BLE001 - an unreadable cache costs speed, never text
+        return False
+    if found:
+        _format.compile(sig)  # a cache hit: loads it, never compiles
+    return found
+
+
+def use_compiled(numbers: int) -> bool:
+    """Whether a table of ``numbers`` numbers is formatted by the compiled formatter (see the
+    module's docstring): yes if numba has it already or ``numbers >= COMPILE_ABOVE``."""
+    if getattr(_format, "overloads", None) is None:  # NUMBA_DISABLE_JIT: Python's "%" is the faster Python
+        return False
+    return numbers >= COMPILE_ABOVE or compiled_ready()
+
+
+def _python_text(a: np.ndarray, rows: int = 512) -> bytes:
+    """The rows of ``a`` as ``numpy.savetxt(fmt="%.17g", delimiter=",")`` makes them: ``%`` on each
+    row, ``rows`` rows at a time (the Python floats and strings of a few rows in memory, not a
+    whole chunk's)."""
+    n, c = a.shape
+    if c == 0:
+        return b"\n" * n
+    row = ",".join(["%.17g"] * c) + "\n"
+    return b"".join(["".join([row % tuple(r) for r in a[i:i + rows].tolist()]).encode("ascii")
+                     for i in range(0, n, rows)])
+
+
+def format_block(block, out: np.ndarray | None = None, compiled: bool = True) -> memoryview:
     """The rows of ``block`` (n, c), as ``np.savetxt(fmt="%.17g", delimiter=",")`` writes them, as
     bytes. ``out`` (uint8, at least :func:`buffer_size` of the shape) is reused if given; the result
-    is a view of it, valid until it is written again."""
+    is a view of it, valid until it is written again. ``compiled=False``: made by Python's ``%``
+    instead of the compiled formatter (the same bytes, in a new buffer; :func:`use_compiled`
+    chooses)."""
     a = np.ascontiguousarray(block, dtype=np.float64)
     if a.ndim != 2:
         raise ValueError(f"format_block takes a 2-D array, not {a.ndim}-D")
+    if not compiled:
+        return memoryview(_python_text(a))
+    if not a.flags.writeable:  # one argument type for numba: a read-only array would compile again
+        a = a.copy()
     need = buffer_size(*a.shape)
-    if out is None or out.dtype != np.uint8 or out.ndim != 1 or out.shape[0] < need:
+    if out is None or out.dtype != np.uint8 or out.ndim != 1 or out.shape[0] < need or not out.flags.c_contiguous \
+            or not out.flags.writeable:
         out = np.empty(need, np.uint8)
     fb, off = _fallbacks(a)
     with np.errstate(over="ignore"):  # run as Python (NUMBA_DISABLE_JIT), uint64 sums wrap by design

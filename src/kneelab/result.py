@@ -267,15 +267,18 @@ class Result:
         """Write result.csv's bytes to the binary file ``fh``, ``chunk_rows`` rows at a time: the text
         ``numpy.savetxt(fmt="%.17g", delimiter=",")`` gives :meth:`table` under a header of
         :meth:`columns` (every number read back gives the same float64), made by
-        :mod:`kneelab.csvtext` in bounded memory (:func:`stream_bytes`)."""
-        from .csvtext import buffer_size, format_block
+        :mod:`kneelab.csvtext` in bounded memory (:func:`stream_bytes`): by its compiled formatter,
+        or for a short table on a new installation by Python's ``%`` (:func:`kneelab.csvtext.use_compiled`)."""
+        from .csvtext import buffer_size, format_block, use_compiled
 
         fh.write((",".join(self.columns()) + "\n").encode("utf-8"))
         n = len(self.t)
         rows = max(1, int(chunk_rows))
-        buf = np.empty(buffer_size(min(rows, n), len(self.columns())), np.uint8)
+        width = len(self.columns())
+        compiled = use_compiled(n * width)
+        buf = np.empty(buffer_size(min(rows, n), width), np.uint8) if compiled else None
         for a in range(0, n, rows):
-            fh.write(format_block(self._rows(a, min(a + rows, n)), buf))
+            fh.write(format_block(self._rows(a, min(a + rows, n)), buf, compiled=compiled))
 
     def to_csv(self) -> str:
         """result.csv's text (:meth:`write_csv`) as one string."""
