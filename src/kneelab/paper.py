@@ -8,13 +8,20 @@ sinusoidal load with one *common* adaptation gain (:func:`fit_table3_sine`, :fun
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import brentq
 
 from .disturbances import Sine
 from .engine import simulate
 from .metrics import enhancement_rate, rms_error
 from .scenario import Scenario
 from .scenarios import PAPER_DISTURBANCE, PAPER_GAMMA, paper
+
+def _brentq():
+    """scipy's root finder, imported when a fit runs: scipy.optimize takes about 0.2 s to import, and
+    this module is imported by every report (its tables), the fits by few."""
+    from scipy.optimize import brentq
+
+    return brentq
+
 
 #: Table III as printed [rad], [link 1, link 2].
 TABLE3_BC = np.array([0.02744, 0.06229])
@@ -53,7 +60,7 @@ def fit_table3(form: str = "per-link") -> dict:
                 gm[i] = g
                 return np.log(rms_error(simulate(paper("abc", form=form, disturbance=F, gamma=gm)))[i] / TABLE3_ABC[i])
 
-            gamma[i] = brentq(f, 100.0, 1400.0, xtol=1e-6)
+            gamma[i] = _brentq()(f, 100.0, 1400.0, xtol=1e-6)
     return {"disturbance": F, "gamma": gamma, "bc_rms_per_unit_F": unit}
 
 
@@ -80,7 +87,7 @@ def fit_common_gamma(abc: Scenario, bracket=(100.0, 1400.0)) -> dict:
         sc = abc.replace(controller=abc.controller.replace(gamma=np.array([g, g], dtype=float)))
         return rms_error(simulate(sc)) / TABLE3_ABC - 1
 
-    g = brentq(lambda g: float(np.sum(rel(g))), *bracket, xtol=1e-6)
+    g = _brentq()(lambda g: float(np.sum(rel(g))), *bracket, xtol=1e-6)
     r = rel(g)
     return {"gamma": float(g), "relative_deviation_abc": r, "max_relative_deviation": float(np.max(np.abs(r)))}
 
