@@ -13,9 +13,10 @@ install; ``shared`` leaves that one as it is (warm after any run on this install
 ``bench_engine.py``'s cold start). Warm: the same command again, with the caches the cold run
 filled. ``--warmup``: a third measurement, in fresh caches again: ``kneelab warmup FILE`` first
 (timed apart), then the command, which must then not compile. For each run it prints the seconds
-of the whole process and whether the command said it compiled (a ``kneelab: compiling the engine
-...`` or ``kneelab: compiling kneelab's numba helpers ...`` line, kneelab.engine.notice). Seconds
-are wall-clock on whatever else the machine is doing: read them with its load in mind.
+of the whole process, its CPU seconds (user + system: steadier on a busy machine) and whether the
+command said it compiled (a ``kneelab: compiling the engine ...`` or ``kneelab: compiling
+kneelab's numba helpers ...`` line, kneelab.engine.notice). Seconds are wall-clock on whatever else
+the machine is doing: read them with its load in mind.
 """
 
 from __future__ import annotations
@@ -56,14 +57,20 @@ def _env(d: Path, numba_cache: str) -> dict:
     return env
 
 
-def timed(argv, env) -> tuple[float, bool]:
-    """(seconds of the whole process, whether it said it compiled); raises if it failed."""
-    t0 = time.perf_counter()
-    r = subprocess.run(argv, env=env, capture_output=True, text=True, cwd=ROOT)
-    took = time.perf_counter() - t0
-    if r.returncode not in (0, 1):  # 1: a run that diverged still wrote its files (none of these does)
-        raise RuntimeError(f"{' '.join(map(str, argv))} exited with {r.returncode}: {r.stderr.strip()[-2000:]}")
-    return took, NOTICE in r.stderr
+def timed(argv, env) -> tuple[float, bool, float]:
+    """(seconds of the whole process, whether it said it compiled, its CPU seconds: user + system,
+    steadier than the wall clock on a busy machine); raises if it failed."""
+    with tempfile.TemporaryFile() as err:
+        t0 = time.perf_counter()
+        p = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=err, cwd=ROOT)
+        _, status, usage = os.wait4(p.pid, 0)
+        took = time.perf_counter() - t0
+        code = os.waitstatus_to_exitcode(status)
+        err.seek(0)
+        stderr = err.read().decode("utf-8", "replace")
+    if code not in (0, 1):  # 1: a run that diverged still wrote its files (none of these does)
+        raise RuntimeError(f"{' '.join(map(str, argv))} exited with {code}: {stderr.strip()[-2000:]}")
+    return took, NOTICE in stderr, usage.ru_utime + usage.ru_stime
 
 
 def measure(name: str, numba_cache: str, with_warmup: bool) -> dict:
@@ -71,13 +78,14 @@ def measure(name: str, numba_cache: str, with_warmup: bool) -> dict:
         d = Path(tmp)
         label, argv, file = _cases(d / "out")[name]
         env = _env(d / "a", numba_cache)
-        cold, cold_said = timed(argv, env)
-        warm, warm_said = timed(argv, env)
-        row = {"label": label, "cold": cold, "cold_said": cold_said, "warm": warm, "warm_said": warm_said}
+        cold, cold_said, cold_cpu = timed(argv, env)
+        warm, warm_said, warm_cpu = timed(argv, env)
+        row = {"label": label, "cold": cold, "cold_said": cold_said, "warm": warm, "warm_said": warm_said,
+               "cold_cpu": cold_cpu, "warm_cpu": warm_cpu}
         if with_warmup and file is not None:
             env = _env(d / "b", numba_cache)
-            row["warmup"], _ = timed([sys.executable, "-m", "kneelab", "warmup", str(file)], env)
-            row["after"], row["after_said"] = timed(argv, env)
+            row["warmup"], _, _ = timed([sys.executable, "-m", "kneelab", "warmup", str(file)], env)
+            row["after"], row["after_said"], row["after_cpu"] = timed(argv, env)
     return row
 
 
@@ -94,14 +102,16 @@ def main(argv=None) -> int:
         ap.error(f"--cases {args.cases!r}: use simulate, run and/or check")
     print(f"cold and warm start, each a fresh process ({os.cpu_count()} CPUs; load average "
           f"{', '.join(f'{x:.1f}' for x in os.getloadavg())}; numba cache {args.numba_cache})")
-    print(f"  {'command':<48} {'cold [s]':>9} {'warm [s]':>9} {'cold/warm':>9}  said it compiles (cold, warm)")
+    print(f"  {'command':<48} {'cold [s]':>9} {'warm [s]':>9} {'cold/warm':>9} {'CPU cold':>9} {'CPU warm':>9}"
+          "  said it compiles (cold, warm)")
     for n in names:
         r = measure(n, args.numba_cache, args.warmup)
         said = f"{'yes' if r['cold_said'] else 'no'}, {'yes' if r['warm_said'] else 'no'}"
-        print(f"  {r['label']:<48} {r['cold']:9.1f} {r['warm']:9.1f} {r['cold'] / r['warm']:9.1f}  {said}")
+        print(f"  {r['label']:<48} {r['cold']:9.1f} {r['warm']:9.1f} {r['cold'] / r['warm']:9.1f} {r['cold_cpu']:9.1f}"
+              f" {r['warm_cpu']:9.1f}  {said}")
         if "after" in r:
-            print(f"  {'  after kneelab warmup (' + format(r['warmup'], '.1f') + ' s)':<48} {'':>9} {r['after']:9.1f} {'':>9}  "
-                  f"{'yes' if r['after_said'] else 'no'}")
+            print(f"  {'  after kneelab warmup (' + format(r['warmup'], '.1f') + ' s)':<48} {'':>9} {r['after']:9.1f} {'':>9}"
+                  f" {'':>9} {r['after_cpu']:9.1f}  {'yes' if r['after_said'] else 'no'}")
     return 0
 
 
