@@ -189,6 +189,24 @@ def test_strip_notice_removes_only_the_notice():
     assert notice.strip_notice("kneelab: warning: x\n") == "kneelab: warning: x\n"
 
 
+def test_warmup_compiles_the_csv_formatter_that_only_a_long_run_needs(tmp_path):
+    """A short run's result.csv is formatted by Python's "%" on a new installation
+    (kneelab.csvtext.use_compiled), so warmup compiles the formatter itself: a long run after it
+    must not compile either. A fresh NUMBA_CACHE_DIR is the new installation."""
+    f = tmp_path / "small.toml"
+    f.write_text(SMALL)
+    env = {**os.environ, "KNEELAB_CACHE_DIR": str(tmp_path / "cache"), "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    env.pop("NUMBA_DISABLE_JIT", None)
+    ready = [sys.executable, "-c", "import sys; from kneelab import csvtext; sys.exit(0 if csvtext.compiled_ready() else 3)"]
+    before = subprocess.run(ready, capture_output=True, text=True, env=env, timeout=300)
+    assert before.returncode == 3, before.stderr
+    w = subprocess.run([sys.executable, "-m", "kneelab", "warmup", str(f)], capture_output=True, text=True, env=env,
+                       timeout=1200)
+    assert w.returncode == 0, w.stderr
+    after = subprocess.run(ready, capture_output=True, text=True, env=env, timeout=300)
+    assert after.returncode == 0, after.stderr
+
+
 @pytest.mark.slow
 def test_bench_cold_prints_cold_and_warm_seconds_and_that_only_the_cold_run_said_it_compiles():
     p = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_cold.py"), "--cases", "simulate", "--warmup"],

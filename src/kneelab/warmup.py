@@ -16,7 +16,8 @@ A file is read as the command that takes it would read it:
 
 Each is run for a few control periods only (the compiled code does not depend on the duration;
 if a shorter run is refused, e.g. a fault after its end, the full one is run), with nothing
-written. With no files: the built-in scenarios (``kneelab scenario``) and, in a checkout, the
+written, except that result.csv's formatter is compiled too (:mod:`kneelab.csvtext`: a short
+run's table does without it on a new installation, a long one's needs it). With no files: the built-in scenarios (``kneelab scenario``) and, in a checkout, the
 example scenarios and fault files (``examples/scenarios``, ``examples/faults``).
 
 :func:`warmup` returns one row per run made: the file, the scenario and controller, the form,
@@ -156,6 +157,17 @@ def _timed(fn):
     return took, [f"{m}.{f}" for m, f, _s in notice.COMPILED[n0:]]
 
 
+def _csv_formatter():
+    """Compile (or load) result.csv's formatter: a short run's table is formatted by Python's ``%``
+    while numba has not compiled it (:func:`kneelab.csvtext.use_compiled`), a long one by the
+    formatter, which must then not compile either."""
+    import numpy as np
+
+    from .csvtext import format_block
+
+    format_block(np.zeros((1, 1)))
+
+
 def _supervised(exp):
     """The supervised run and the files ``kneelab run`` writes of it (their writers compile too)."""
     from . import metrics
@@ -163,6 +175,7 @@ def _supervised(exp):
     run = exp.run(throw=False)
     metrics.summary(run.result)
     run.result.to_csv()
+    _csv_formatter()
     run.events_csv()
     run.timing_csv()
 
@@ -175,6 +188,7 @@ def _simulated(sc):
     result = simulate(sc, throw=False)
     metrics.summary(result)
     result.to_csv()
+    _csv_formatter()
 
 
 def warmup(files=(), say=None) -> list[Row]:
