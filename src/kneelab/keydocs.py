@@ -32,3 +32,19 @@ def markdown_tables() -> str:
     out.append("\n### `[simulation]`\n")
     out.append(keys_markdown(Scenario))
     return "\n".join(out) + "\n"
+
+
+def tuning_tables() -> str:
+    """The keys of ``[tuning]`` and ``[tuning.cost]`` (``docs/tuning.md``'s ``<!-- tuning-keys -->``)."""
+    from .tuning.problem import CostWeights, TuningKeys
+
+    return (f"### `[tuning]`\n\n{keys_markdown(TuningKeys)}\n\n"
+            f"### `[tuning.cost]`\n\n(no table: `tracking = 1`; a part the table does not name weighs 0; at least one "
+            f"weight must be > 0)\n\n{keys_markdown(CostWeights)}\n")
+
+
+def benchmark_tuning_table() -> str:
+    """The keys of a benchmark suite's ``[tuning]`` (``docs/tuning.md``'s ``<!-- benchmark-tuning-keys -->``)."""
+    from .tuning.benchmark import BenchmarkTuning
+
+    return keys_markdown(BenchmarkTuning) + "\n"

@@ -190,15 +190,26 @@ class Real(Spec):
     low: float | None = None
     high: float | None = None
     optional: bool = False  #: None allowed (the component resolves it; packs as 0)
+    what: str = ""  #: what it takes, e.g. "a finite weight >= 0": then every refusal is "<key> = <value> must be <what>"
 
     def check(self, value, key):
         if value is None and self.optional:
             return None
+        if self.what:
+            try:
+                return self.check_plain(value, key)
+            except ConfigError:
+                raise ConfigError(f"{key} = {brief(value)} must be {self.what}") from None
+        return self.check_plain(value, key)
+
+    def check_plain(self, value, key):
         v = _to_float(value, key)
         _bounds_check(v, key, self.positive, self.nonnegative, self.low, self.high, self.unit)
         return v
 
     def describe(self):
+        if self.what:
+            return self.what
         if self.low is not None and self.high is not None:
             return f"a number from {self.low:g} to {self.high:g}"
         out = "a number" + (f" >= {self.low:g}" if self.low is not None else " > 0" if self.positive else " >= 0" if self.nonnegative else "")
@@ -316,11 +327,20 @@ class Integer(Spec):
     low: int | None = None
     high: int | None = None
     optional: bool = False  #: None allowed (packs as 0)
+    what: str = ""  #: what it takes, e.g. "a whole number from 1 to 10000": then every refusal is "<key> = <value> must be <what>"
     numeric = False
 
     def check(self, value, key):
         if value is None and self.optional:
             return None
+        if self.what:
+            try:
+                return self.check_plain(value, key)
+            except ConfigError:
+                raise ConfigError(f"{key} = {brief(value)} must be {self.what}") from None
+        return self.check_plain(value, key)
+
+    def check_plain(self, value, key):
         if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
             extra = " or absent" if self.optional else ""
             raise ConfigError(f"{key} = {brief(value)} must be a whole number{extra}")
@@ -338,7 +358,7 @@ class Integer(Spec):
         return value
 
     def describe(self):
-        return "a whole number"
+        return self.what or "a whole number"
 
 
 @dataclass(frozen=True)
@@ -359,6 +379,89 @@ class Text(Spec):
 
     def describe(self):
         return "a string"
+
+
+_COUNT = ("no", "one", "two", "three", "four")
+
+
+def _count(n: int, item: str) -> str:
+    return f"{_COUNT[n] if n < len(_COUNT) else n} {item}{'' if n == 1 else 's'}"
+
+
+@dataclass(frozen=True)
+class Names(Spec):
+    """A list of strings (a TOML array), kept as a tuple: file names, or with ``options`` names
+    from a closed set; ``distinct``: each once; ``at_least``: that many or more; ``optional``:
+    None (absent) allowed."""
+
+    item: str = "name"  #: what one string is, singular ("part", "scenario file name")
+    example: str = ""  #: a valid value for the fix, TOML-written
+    options: tuple = ()
+    among: str = ""  #: what the options are of, e.g. "the cost" ("which is not a part of the cost")
+    distinct: bool = False
+    at_least: int = 0
+    why: str = ""  #: said after a list that is too short, e.g. "for a Pareto front"
+    optional: bool = False
+    size = 0
+    numeric = False
+
+    def check(self, value, key):
+        if value is None and self.optional:
+            return None
+        if isinstance(value, tuple):
+            value = list(value)
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            eg = f", e.g. {self.example}" if self.example else ""
+            raise ConfigError(f"{key} = {brief(value)} must be a list of {self.item}s{eg}")
+        if self.options:
+            for v in value:
+                if v not in self.options:
+                    of = f" of {self.among}" if self.among else ""
+                    raise ConfigError(f"{key} names {brief(v)}, which is not a {self.item}{of}; the {self.item}s are {', '.join(self.options)}")
+        if self.distinct and len(set(value)) != len(value):
+            raise ConfigError(f"{key} = {brief(value)} names a {self.item} twice; give each once")
+        if len(value) < self.at_least:
+            why = f" {self.why}" if self.why else ""
+            raise ConfigError(f"{key} = {brief(value)} has {_count(len(value), self.item)}; give {_COUNT[self.at_least]} or more{why}")
+        return tuple(value)
+
+    def encode(self, value):
+        return []
+
+    def to_toml(self, value):
+        return list(value)
+
+    def describe(self):
+        cond = f"{_COUNT[self.at_least]} or more " if self.at_least else ""
+        each = ", each once" if self.distinct else ""
+        of = f" of {', '.join(map(repr, self.options))}" if self.options else ""
+        return f"a list of {cond}{self.item}s{of}{each}"
+
+
+@dataclass(frozen=True)
+class Table(Spec):
+    """A TOML table (a dict), checked as a whole by its reader (``what``: what its keys and values are)."""
+
+    what: str = "a table"
+    optional: bool = False
+    size = 0
+    numeric = False
+
+    def check(self, value, key):
+        if value is None and self.optional:
+            return None
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key} must be {self.what}, got {kind_of(value)}")
+        return value
+
+    def encode(self, value):
+        return []
+
+    def to_toml(self, value):
+        return value
+
+    def describe(self):
+        return self.what
 
 
 REQUIRED = dataclasses.MISSING  #: the default of a key that must be given (put such fields first)
@@ -387,6 +490,25 @@ def check_fields(obj, where: str) -> None:
     key as ``<where>.<field>``."""
     for f in spec_fields(obj):
         object.__setattr__(obj, f.name, f.metadata["spec"].check(getattr(obj, f.name), f"{where}.{f.name}"))
+
+
+def keys_from_table(cls, table, key: str, where: str | None = None, unknown: str = "unknown key", allowed: str = "allowed keys:", **extra):
+    """The :func:`param` dataclass ``cls`` built from the TOML table ``table`` found at ``key`` (e.g.
+    ``"tuning"``), whose ``__post_init__`` checks its fields with :func:`check_fields` under ``key``:
+    a key that is no field is refused (``"<unknown> <key>.<name>; <allowed> ..."``, the fields in
+    order), then each field by its Spec. ``where`` (a file) starts every message (``"<where>: ..."``);
+    ``extra`` are fields the reader sets (a default that depends on the file)."""
+    pre = f"{where}: " if where else ""
+    names = [f.name for f in spec_fields(cls)]
+    if not isinstance(table, dict):
+        raise ConfigError(f"{pre}{key} must be a table, got {kind_of(table)}")
+    for k in table:
+        if k not in names:
+            raise ConfigError(f"{pre}{unknown} {key}.{printable_key(k)}; {allowed} {', '.join(names)}")
+    try:
+        return cls(**{**extra, **table})
+    except ConfigError as exc:
+        raise ConfigError(f"{pre}{exc}") from None
 
 
 def fields_table(obj) -> dict:

@@ -36,6 +36,8 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..text import brief, kind_of, printable_key
+from ..schema import Integer, Names, Table, keys_from_table, param
+from .problem import TuningKeys
 from .store import csv_text
 
 DEFAULT_BOX = 10.0  #: a default bound is [v / 10, 10 v] around the controller's given value v
@@ -109,6 +111,22 @@ class Benchmark:
     training_labels: list
 
 
+@dataclasses.dataclass(frozen=True)
+class BenchmarkTuning(TuningKeys):
+    """A benchmark suite's ``[tuning]``: tune's keys (:class:`kneelab.tuning.problem.TuningKeys`),
+    with ``bounds`` a table per controller label and held-out runs of the benchmark's own."""
+
+    bounds: dict | None = param(None, Table(what="a table per controller label, e.g. [tuning.bounds.PID] kp2 = [10.0, 1000.0]",
+                                            optional=True),
+                                "`[tuning.bounds.<label>]` per controller label: the gains searched and their ranges; "
+                                "a label without one: default boxes")
+    holdout: tuple = param((), Names(item="scenario file name", example='["walk-very-fast.toml"]'),
+                           "held-out scenario files (relative to this file), drawn like the training scenarios' other draws")
+    holdout_draws: int = param(DEFAULT_HOLDOUT_DRAWS, Integer(low=1, high=100_000,
+                                                              what="a whole number from 1 to 100000 (the held-out runs per scenario)"),
+                               "runs per held-out scenario (the judging's, not the tuning's)")
+
+
 def _read(path):
     from ..config import read_toml
 
@@ -127,7 +145,7 @@ def _other_draws(exp):
 def load_benchmark(path) -> Benchmark:
     """Read a benchmark suite (see the module docstring); bad input raises one ConfigError."""
     from ..compare import suite_from_dict
-    from .problem import TUNING_KEYS, holdout_files, problem_from_dict
+    from .problem import holdout_files, problem_from_dict
 
     path = Path(path)
     where = str(path)
@@ -135,16 +153,12 @@ def load_benchmark(path) -> Benchmark:
     t = d.get("tuning", {})
     if not isinstance(t, dict):
         raise ConfigError(f"{where}: tuning must be a table, got {kind_of(t)}")
-    for k in t:
-        if k not in TUNING_KEYS:
-            raise ConfigError(f"{where}: unknown key tuning.{printable_key(k)}; allowed keys: {', '.join(TUNING_KEYS)}")
+    keys = keys_from_table(BenchmarkTuning, t, "tuning", where)
     suite_only = {k: v for k, v in d.items() if k != "tuning"}
     name, scenarios, _seeds, controllers, unc = suite_from_dict(suite_only, path)
     tables = d["controller"] if isinstance(d["controller"], list) else [d["controller"]]
     labels = [lb for lb, _ in controllers]
-    bounds = t.get("bounds", {})
-    if not isinstance(bounds, dict):
-        raise ConfigError(f"{where}: tuning.bounds must be a table per controller label, e.g. [tuning.bounds.PID] kp2 = [10.0, 1000.0]")
+    bounds = keys.bounds or {}
     for lb, b in bounds.items():
         if lb not in labels:
             raise ConfigError(f"{where}: tuning.bounds.{printable_key(lb)} names no [[controller]] label; the labels are "
@@ -171,17 +185,14 @@ def load_benchmark(path) -> Benchmark:
             if label in bounds and "tuning.bounds." in msg:
                 msg = msg.replace("tuning.bounds.", f"tuning.bounds.{label}.", 1)
             raise ConfigError(msg if msg.startswith(where) else f"{where}: {msg}") from None
-    hd = t.get("holdout_draws", DEFAULT_HOLDOUT_DRAWS)
-    if isinstance(hd, bool) or not isinstance(hd, int) or not 1 <= hd <= 100_000:
-        raise ConfigError(f"{where}: tuning.holdout_draws = {brief(hd)} must be a whole number from 1 to 100000 "
-                          "(the held-out runs per scenario)")
+    hd = keys.holdout_draws
     held = []
     for lb, sc in scenarios:
         if unc is not None:
             sc = sc.replace(uncertainty=unc)
         if sc.sensors.random or sc.uncertainty is not None:
             held.append((f"{lb}-other-draws", _other_draws(sc)))
-    for f, exp in holdout_files(t, path, where, "kneelab benchmark", "walk-very-fast.toml"):
+    for f, exp in holdout_files(keys.holdout, path, where, "kneelab benchmark"):
         if unc is not None:
             exp = exp.replace(uncertainty=unc)
         exp = _other_draws(exp)

@@ -51,11 +51,11 @@ import numpy as np
 
 from ..backends import Job
 from ..errors import ConfigError
-from ..text import brief, kind_of, printable_key
+from ..schema import Integer, Names, Real, Table, check_fields, keys_from_table, param
+from ..text import kind_of
 from ..seeds import child_seeds
 from .space import SearchSpace
 
-TUNING_KEYS = ("bounds", "cost", "popsize", "draws", "holdout", "holdout_draws", "diverged_cost", "objectives", "torque_cap")
 COST_PARTS = ("tracking", "torque", "torque_rate", "saturation")
 DEFAULT_WEIGHTS = {"tracking": 1.0}  #: with no [tuning.cost] table
 DEFAULT_POPSIZE = 30
@@ -63,19 +63,74 @@ DEFAULT_DIVERGED_COST = 1000.0
 MAX_DRAWS = 10_000
 
 
-def _finite(v) -> bool:
-    """A finite float (a TOML integer too large for a float is not: no OverflowError)."""
-    try:
-        return math.isfinite(float(v))
-    except OverflowError:
-        return False
+@dataclass(frozen=True)
+class TuningKeys:
+    """The ``[tuning]`` table of a scenario or suite file, each key checked by its Spec
+    (:func:`kneelab.schema.check_fields`); :func:`load_problem` adds what needs the file's runs
+    (the bounds against the controller, the held-out files, the objectives' cross-checks)."""
+
+    bounds: dict | None = param(None, Table(what="a table of gain = [low, high]", optional=True),
+                                "the gains searched and their ranges (required; docs: the bound names below)")
+    cost: dict | None = param(None, Table(what="a table of part = weight", optional=True),
+                              "the weights of the cost's parts (`[tuning.cost]`, below); absent: tracking = 1")
+    popsize: int = param(DEFAULT_POPSIZE, Integer(low=4, high=10_000, what="a whole number from 4 to 10000"),
+                         "agents per generation")
+    draws: int | None = param(None, Integer(low=1, high=MAX_DRAWS, optional=True, what=f"a whole number from 1 to {MAX_DRAWS}"),
+                              "Monte Carlo runs per training scenario (plants from [uncertainty], noise seeds); "
+                              "absent: a suite's suite.seeds, else 1")
+    holdout: tuple = param((), Names(item="scenario file name", example='["walk-fast.toml"]'),
+                           "held-out scenario files (relative to this file), evaluated on the result only")
+    holdout_draws: int = param(10, Integer(low=0, high=MAX_DRAWS, what=f"a whole number from 0 to {MAX_DRAWS}"),
+                               "Monte Carlo runs per scenario on the held-out set")
+    diverged_cost: float = param(DEFAULT_DIVERGED_COST, Real(positive=True, what="a finite number > 0"),
+                                 "the cost of a diverged run (times 2 - t_fail / duration)")
+    objectives: tuple | None = param(None, Names(item="part", options=COST_PARTS, among="the cost", distinct=True, at_least=2,
+                                                 example='["tracking", "torque"]', optional=True,
+                                                 why="for a Pareto front (one part is tuning.cost with that weight)"),
+                                     "the cost's parts searched as separate objectives (optimizer nsga2); absent: one weighted cost")
+    torque_cap: float | None = param(None, Real(positive=True, optional=True,
+                                                what="a finite RMS torque > 0 in N m"),
+                                     "with objectives naming tracking and torque: the chosen point is the best tracking "
+                                     "with RMS torque <= it")
+
+    def __post_init__(self):
+        check_fields(self, "tuning")
 
 
-def _int(t, key, default, low, high, where):
-    v = t.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
-        raise ConfigError(f"{where}.{key} = {brief(v)} must be a whole number from {low} to {high}")
-    return v
+@dataclass(frozen=True)
+class CostWeights:
+    """The ``[tuning.cost]`` table: the weight of each part of the per-run cost; a part it does not name weighs 0."""
+
+    tracking: float | None = param(None, Real(nonnegative=True, optional=True, what="a finite weight >= 0"),
+                                   "RMS tracking error, rad (sum over joints)")
+    torque: float | None = param(None, Real(nonnegative=True, optional=True, what="a finite weight >= 0"),
+                                 "RMS torque, N m (sum over joints)")
+    torque_rate: float | None = param(None, Real(nonnegative=True, optional=True, what="a finite weight >= 0"),
+                                      "RMS torque rate, N m/s (sum over joints)")
+    saturation: float | None = param(None, Real(nonnegative=True, optional=True, what="a finite weight >= 0"),
+                                     "fraction of samples saturated (the larger of the joints)")
+
+    def __post_init__(self):
+        check_fields(self, "tuning.cost")
+
+
+def tuning_keys(t, where: str) -> TuningKeys:
+    """``[tuning]`` (the dict ``t``) checked by :class:`TuningKeys`; a message starts with ``where``."""
+    if not isinstance(t, dict):
+        raise ConfigError(f"{where}: tuning must be a table, got {kind_of(t)}")
+    return keys_from_table(TuningKeys, t, "tuning", where)
+
+
+def cost_weights(cost_t, where: str) -> dict:
+    """``{part: weight}`` of ``[tuning.cost]`` (``cost_t``, None: :data:`DEFAULT_WEIGHTS`), in the
+    file's order (the cost sums its parts in that order), checked by :class:`CostWeights`."""
+    if cost_t is None:
+        return dict(DEFAULT_WEIGHTS)
+    w = keys_from_table(CostWeights, cost_t, "tuning.cost", where, unknown="unknown cost part", allowed="the parts are")
+    weights = {k: getattr(w, k) for k in cost_t}
+    if not any(weights.values()):
+        raise ConfigError(f"{where}: every tuning.cost weight is 0; give at least one part a weight > 0")
+    return weights
 
 
 @dataclass
@@ -296,11 +351,7 @@ def problem_from_dict(d: dict, path) -> Problem:
             f"{where}: no [tuning] table; add one with the bounds to search, e.g.\n"
             "  [tuning]\n  bounds = { c1 = [1.0, 50.0], c2 = [1.0, 50.0], c3 = [1.0, 50.0], c4 = [1.0, 50.0] }"
         )
-    if not isinstance(t, dict):
-        raise ConfigError(f"{where}: tuning must be a table, got {kind_of(t)}")
-    for k in t:
-        if k not in TUNING_KEYS:
-            raise ConfigError(f"{where}: unknown key tuning.{printable_key(k)}; allowed keys: {', '.join(TUNING_KEYS)}")
+    keys = tuning_keys(t, where)
     suite_seeds = 1
     try:
         if "suite" in d:
@@ -332,52 +383,30 @@ def problem_from_dict(d: dict, path) -> Problem:
     if ctrl.type_name == "none":
         raise ConfigError(f"{where}: the scenario has no controller to tune; give a [controller] table")
     try:
-        space = SearchSpace(ctrl, t.get("bounds"))
+        space = SearchSpace(ctrl, keys.bounds)
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
-    cost_t = t.get("cost", None)
-    if cost_t is None:
-        weights = dict(DEFAULT_WEIGHTS)
-    else:
-        if not isinstance(cost_t, dict):
-            raise ConfigError(f"{where}: tuning.cost must be a table of part = weight, got {kind_of(cost_t)}")
-        weights = {}
-        for k, v in cost_t.items():
-            if k not in COST_PARTS:
-                raise ConfigError(f"{where}: unknown cost part tuning.cost.{printable_key(k)}; the parts are {', '.join(COST_PARTS)}")
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v) or v < 0:
-                raise ConfigError(f"{where}: tuning.cost.{k} = {brief(v)} must be a finite weight >= 0")
-            weights[k] = float(v)
-        if not any(weights.values()):
-            raise ConfigError(f"{where}: every tuning.cost weight is 0; give at least one part a weight > 0")
-    popsize = _int(t, "popsize", DEFAULT_POPSIZE, 4, 10_000, f"{where}: tuning")
-    draws = _int(t, "draws", suite_seeds, 1, MAX_DRAWS, f"{where}: tuning")
-    hdraws = _int(t, "holdout_draws", 10, 0, MAX_DRAWS, f"{where}: tuning")
-    dc = t.get("diverged_cost", DEFAULT_DIVERGED_COST)
-    if isinstance(dc, bool) or not isinstance(dc, (int, float)) or not (_finite(dc) and dc > 0):
-        raise ConfigError(f"{where}: tuning.diverged_cost = {brief(dc)} must be a finite number > 0")
-    objectives, cap = _objectives(t, where)
+    weights = cost_weights(keys.cost, where)
+    draws = keys.draws if keys.draws is not None else suite_seeds
+    objectives, cap = _objectives(keys, where)
     holdout = []
-    for f, sc in holdout_files(t, path, where, "kneelab tune", "walk-fast.toml"):
+    for f, sc in holdout_files(keys.holdout, path, where, "kneelab tune"):
         try:
             sc = sc.replace(controller=ctrl)
         except ConfigError as exc:
             raise ConfigError(f"{where}: held-out scenario {f!r} cannot run the tuned controller: {exc}") from None
         holdout.append((Path(f).stem, sc))
-    return Problem(str(path), training, holdout, space, weights, popsize, draws, hdraws, float(dc), objectives, cap)
+    return Problem(str(path), training, holdout, space, weights, keys.popsize, draws, keys.holdout_draws, keys.diverged_cost,
+                   objectives, cap)
 
 
-def holdout_files(t: dict, path, where: str, command: str, example: str) -> list:
-    """``[(name, Experiment)]``: the files ``tuning.holdout`` names (relative to ``path``'s folder),
-    each checked (a list of names, files that exist) and read, with no wrapper table but
-    ``[uncertainty]``; ``command`` names the reader in the refusal, ``example`` is a file name for
-    the fix."""
+def holdout_files(hold, path, where: str, command: str) -> list:
+    """``[(name, Experiment)]``: the files ``hold`` (``tuning.holdout``, checked by
+    :class:`TuningKeys`) names, relative to ``path``'s folder, each an existing file read with no
+    wrapper table but ``[uncertainty]``; ``command`` names the reader in the refusal."""
     from ..config import load_experiment
     from ..experiment import refuse_wrappers
 
-    hold = t.get("holdout", [])
-    if not isinstance(hold, list) or not all(isinstance(f, str) for f in hold):
-        raise ConfigError(f'{where}: tuning.holdout must be a list of scenario file names, e.g. ["{example}"]')
     out = []
     for f in hold:
         p = Path(f) if Path(f).is_absolute() else Path(path).parent / f
@@ -389,35 +418,19 @@ def holdout_files(t: dict, path, where: str, command: str, example: str) -> list
     return out
 
 
-def _objectives(t: dict, where: str):
+def _objectives(keys: TuningKeys, where: str):
     """``tuning.objectives`` (a tuple of two or more distinct cost parts, or () when absent) and
-    ``tuning.torque_cap`` (N m or None), checked."""
-    obj = t.get("objectives")
-    cap = t.get("torque_cap")
+    ``tuning.torque_cap`` (N m or None), each checked by :class:`TuningKeys`, checked together."""
+    obj, cap = keys.objectives, keys.torque_cap
     if obj is None:
         if cap is not None:
             raise ConfigError(f"{where}: tuning.torque_cap chooses a point of a Pareto front; give tuning.objectives = "
                               "[\"tracking\", \"torque\"] with it, or remove it")
         return (), None
-    if not isinstance(obj, list) or not all(isinstance(o, str) for o in obj):
-        raise ConfigError(f"{where}: tuning.objectives = {brief(obj)} must be a list of the cost's parts, e.g. [\"tracking\", \"torque\"]")
-    for o in obj:
-        if o not in COST_PARTS:
-            raise ConfigError(f"{where}: tuning.objectives names {brief(o)}, which is not a part of the cost; the parts are "
-                              f"{', '.join(COST_PARTS)}")
-    if len(set(obj)) != len(obj):
-        raise ConfigError(f"{where}: tuning.objectives = {brief(obj)} names a part twice; give each once")
-    if len(obj) < 2:
-        raise ConfigError(f"{where}: tuning.objectives = {brief(obj)} has one part; give two or more for a Pareto front "
-                          "(one part is tuning.cost with that weight)")
-    if cap is not None:
-        if isinstance(cap, bool) or not isinstance(cap, (int, float)) or not (_finite(cap) and cap > 0):
-            raise ConfigError(f"{where}: tuning.torque_cap = {brief(cap)} must be a finite RMS torque > 0 in N m")
-        if "torque" not in obj or "tracking" not in obj:
-            raise ConfigError(f"{where}: tuning.torque_cap chooses the best tracking under a torque cap; "
-                              "tuning.objectives must name both \"tracking\" and \"torque\"")
-        cap = float(cap)
-    return tuple(obj), cap
+    if cap is not None and ("torque" not in obj or "tracking" not in obj):
+        raise ConfigError(f"{where}: tuning.torque_cap chooses the best tracking under a torque cap; "
+                          "tuning.objectives must name both \"tracking\" and \"torque\"")
+    return obj, cap
 
 
 def fingerprint_diff(old: dict, new: dict) -> list[str]:
