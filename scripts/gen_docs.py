@@ -27,8 +27,10 @@ def blocks() -> list[tuple[str, str, object]]:
         ("docs/scenario-files.md", "fault-keys", fault_keys),
         ("docs/hardware.md", "supervisor-keys", keys_table),
         ("docs/tuning.md", "bound-names", bound_names_table),
+        ("docs/compare.md", "suite-keys", kneelab.keydocs.suite_tables),
         ("docs/tuning.md", "tuning-keys", kneelab.keydocs.tuning_tables),
         ("docs/tuning.md", "benchmark-tuning-keys", kneelab.keydocs.benchmark_tuning_table),
+        ("docs/tuning.md", "optimizer-options", kneelab.keydocs.optimizer_options_tables),
     ]
 
 

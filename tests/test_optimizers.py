@@ -509,7 +509,7 @@ def test_bad_input_raises_config_error(args, match):
 def test_bad_options():
     with pytest.raises(ConfigError, match=r"unknown option 'Fx' for de; allowed options: CR, F"):
         make_optimizer("de", 3, 10, 100, 0, Fx=0.5)
-    with pytest.raises(ConfigError, match=r"CR=1\.5"):
+    with pytest.raises(ConfigError, match=r"option CR = 1\.5 must be a number from 0 to 1"):
         make_optimizer("de", 3, 10, 100, 0, CR=1.5)
     with pytest.raises(ConfigError, match=r"alpha"):
         make_optimizer("bat", 3, 10, 100, 0, alpha=0.0)

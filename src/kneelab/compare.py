@@ -21,6 +21,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -31,12 +32,38 @@ from .experiment import refuse_wrappers
 from .errors import ConfigError
 from .model._kernels import PLANT_KEYS
 from .controllers.phase_reference import controller_from_table
+from .schema import REQUIRED, Integer, Names, Text, check_fields, keys_from_table, param, spec_fields
 from .text import kind_of, printable_key
 from .seeds import child_seeds
 from .uncertainty import Uncertainty
 
 SUITE_TOP = ("suite", "controller", "uncertainty")
-SUITE_KEYS = ("name", "scenarios", "seeds", "description")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SuiteKeys:
+    """The ``[suite]`` table of a suite file (kneelab compare, tune, benchmark), each key checked by
+    its Spec (:func:`kneelab.schema.check_fields`)."""
+
+    name: str | None = param(None, Text(optional=True), "the suite's name in the report (absent: the file's stem)")
+    scenarios: tuple = param(REQUIRED, Names(item="scenario file name", example='["walk-free.toml"]', at_least=1),
+                             "scenario files, relative to this file, each once")
+    seeds: int = param(1, Integer(low=1, high=100_000, what="a whole number from 1 to 100000"),
+                       "Monte Carlo runs per controller and scenario")
+    description: str | None = param(None, Text(optional=True), "free text on what the suite shows (kneelab does not use it)")
+
+    def __post_init__(self):
+        check_fields(self, "suite")
+
+
+@dataclass(frozen=True)
+class SuiteController:
+    """A suite's ``[[controller]]`` keys besides the controller's own (its ``type`` and fields)."""
+
+    label: str | None = param(None, Text(optional=True), "the controller's name in the outputs (absent: its type; labels must differ)")
+
+
+SUITE_KEYS = tuple(f.name for f in spec_fields(SuiteKeys))
 DEG = 180.0 / math.pi
 #: summary.csv's first columns (a contract: these names in this order)
 SUMMARY_BASE_COLUMNS = ("controller", "scenario", "runs", "diverged", "rms_q1_deg_p50", "rms_q1_deg_p95", "rms_q2_deg_p50",
@@ -99,18 +126,9 @@ def suite_from_dict(d: dict, path, extra_top=()):
     s = d.get("suite")
     if not isinstance(s, dict):
         raise ConfigError(f"{where}: [suite] is missing or not a table; give name, scenarios and seeds")
-    for k in s:
-        if k not in SUITE_KEYS:
-            raise ConfigError(f"{where}: unknown key suite.{printable_key(k)}; allowed keys: {', '.join(SUITE_KEYS)}")
-    name = s.get("name", path.stem)
-    if not isinstance(name, str):
-        raise ConfigError(f"{where}: suite.name = {name!r} must be a string")
-    files = s.get("scenarios")
-    if not isinstance(files, list) or not files or not all(isinstance(f, str) for f in files):
-        raise ConfigError(f"{where}: suite.scenarios must be a list of scenario file names, e.g. [\"walk-free.toml\"]")
-    seeds = s.get("seeds", 1)
-    if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= 100_000:
-        raise ConfigError(f"{where}: suite.seeds = {seeds!r} must be a whole number from 1 to 100000")
+    keys = keys_from_table(SuiteKeys, s, "suite", where)
+    name = keys.name if keys.name is not None else path.stem
+    files, seeds = list(keys.scenarios), keys.seeds
     scenarios, seen = [], {}
     for f in files:
         p = (path.parent / f) if not Path(f).is_absolute() else Path(f)
@@ -138,8 +156,13 @@ def suite_from_dict(d: dict, path, extra_top=()):
             raise ConfigError(f"{where}: controller[{i}] must be a table, got {kind_of(t)}")
         t = dict(t)
         label = t.pop("label", t.get("type"))
-        if not isinstance(label, str):
-            raise ConfigError(f"{where}: controller[{i}].label = {label!r} must be a string")
+        spec = spec_fields(SuiteController)[0].metadata["spec"]
+        try:
+            label = spec.check(label, f"controller[{i}].label")
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
+        if label is None:
+            raise ConfigError(f"{where}: controller[{i}] needs a type (or a label and a type)")
         if label in labels:
             raise ConfigError(f"{where}: two controllers are labelled {label!r}; give each a distinct label")
         labels.add(label)

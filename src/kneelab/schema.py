@@ -363,10 +363,13 @@ class Integer(Spec):
 
 @dataclass(frozen=True)
 class Text(Spec):
+    optional: bool = False  #: None (absent) allowed
     size = 0
     numeric = False
 
     def check(self, value, key):
+        if value is None and self.optional:
+            return None
         if not isinstance(value, str):
             raise ConfigError(f"{key} = {brief(value)} must be a string")
         return value
@@ -484,12 +487,12 @@ def spec_fields(cls_or_obj) -> list[dataclasses.Field]:
     return [f for f in dataclasses.fields(cls_or_obj) if "spec" in f.metadata]
 
 
-def check_fields(obj, where: str) -> None:
+def check_fields(obj, where: str, key: str = "{where}.{name}") -> None:
     """Check and normalise every :func:`param` field of the frozen dataclass ``obj`` in place, in
     order (``__post_init__`` of a component, of ``[simulation]``'s Scenario); an error names the
-    key as ``<where>.<field>``."""
+    key as ``key`` formatted (``<where>.<field>``; an optimizer's: ``"option {name}"``)."""
     for f in spec_fields(obj):
-        object.__setattr__(obj, f.name, f.metadata["spec"].check(getattr(obj, f.name), f"{where}.{f.name}"))
+        object.__setattr__(obj, f.name, f.metadata["spec"].check(getattr(obj, f.name), key.format(where=where, name=f.name)))
 
 
 def keys_from_table(cls, table, key: str, where: str | None = None, unknown: str = "unknown key", allowed: str = "allowed keys:", **extra):
@@ -505,6 +508,10 @@ def keys_from_table(cls, table, key: str, where: str | None = None, unknown: str
     for k in table:
         if k not in names:
             raise ConfigError(f"{pre}{unknown} {key}.{printable_key(k)}; {allowed} {', '.join(names)}")
+    for f in spec_fields(cls):
+        if f.default is dataclasses.MISSING and f.name not in table and f.name not in extra:
+            spec = f.metadata["spec"]
+            raise ConfigError(f"{pre}{key}.{f.name} is required: {spec.describe()}{', e.g. ' + spec.example if getattr(spec, 'example', '') else ''}")
     try:
         return cls(**{**extra, **table})
     except ConfigError as exc:

@@ -49,9 +49,13 @@ import json
 import math
 import numbers
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..errors import ConfigError
+from ..schema import Flag, Integer, Real, Spec, check_fields, param, spec_fields
+from ..text import brief
 
 __all__ = [
     "CMAES",
@@ -87,16 +91,89 @@ def _check_int(name, value, minimum, hint=""):
     return value
 
 
-def _check_real(name, value, lo, hi, lo_open=False, hi_open=False):
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(value):
-        raise ConfigError(f"option {name} must be a finite number, got {value!r}")
-    value = float(value)
-    bad_lo = value <= lo if lo_open else value < lo
-    bad_hi = value >= hi if hi_open else value > hi
-    if bad_lo or bad_hi:
-        interval = ("(" if lo_open else "[") + f"{lo:g}, {hi:g}" + (")" if hi_open else "]")
-        raise ConfigError(f"option {name}={value!r} is outside {interval}")
-    return value
+@dataclass(frozen=True)
+class NumberOrRange(Spec):
+    """A number in ``(0, high]``, or a pair ``[lo, hi]`` of them with ``lo <= hi`` (DE's ``F`` with dither)."""
+
+    high: float = 2.0
+    numeric = False
+
+    def check(self, value, key):
+        what = f"a number in (0, {self.high:g}] or a pair [lo, hi] of them with lo <= hi"
+        one = Real(positive=True, high=self.high)
+        try:
+            if isinstance(value, (list, tuple)):
+                if len(value) != 2:
+                    raise ConfigError("not a pair")
+                lo, hi = (one.check(v, key) for v in value)
+                if hi < lo:
+                    raise ConfigError("hi below lo")
+                return [lo, hi]
+            return one.check(value, key)
+        except ConfigError:
+            raise ConfigError(f"{key} = {brief(value)} must be {what}") from None
+
+    def to_toml(self, value):
+        return value
+
+    def describe(self):
+        return f"a number in (0, {self.high:g}] or a pair [lo, hi] of them"
+
+
+def _options(cls):
+    """``cls`` (a frozen dataclass of :func:`kneelab.schema.param` fields: an optimizer's options)
+    with a ``__post_init__`` checking each as ``option <name>``."""
+
+    def __post_init__(self):
+        check_fields(self, "option", key="option {name}")
+
+    cls.__post_init__ = __post_init__
+    return dataclass(frozen=True)(cls)
+
+
+@_options
+class NoOptions:
+    """No options."""
+
+
+@_options
+class BatOptions:
+    """The bat algorithm's options (:class:`BatAlgorithm`)."""
+
+    fmin: float = param(0.0, Real(what="a finite number"), "lowest pulse frequency")
+    fmax: float = param(2.0, Real(what="a finite number"), "highest pulse frequency (>= fmin)")
+    alpha: float = param(0.9, Real(positive=True, high=1.0, what="a number in (0, 1]"), "loudness decay on acceptance")
+    gamma: float = param(0.9, Real(positive=True, what="a finite number > 0"), "pulse-rate growth")
+    A0: float = param(1.0, Real(nonnegative=True, what="a finite number >= 0"), "initial loudness of every bat")
+    r0: float = param(0.5, Real(low=0.0, high=1.0, what="a number from 0 to 1"), "asymptotic pulse rate")
+    step: float = param(0.05, Real(positive=True, what="a finite number > 0"), "local-walk scale, in units of the box")
+    vmax: float | None = param(None, Real(positive=True, optional=True, what="a finite number > 0"),
+                               "the largest magnitude of a velocity component (absent: unclamped)")
+
+
+@_options
+class DEOptions:
+    """Differential evolution's options (:class:`DifferentialEvolution`)."""
+
+    F: float = param(0.5, NumberOrRange(high=2.0), "differential weight; a pair: dither, one F ~ U(lo, hi) per generation")
+    CR: float = param(0.9, Real(low=0.0, high=1.0, what="a number from 0 to 1"), "crossover probability")
+
+
+@_options
+class CMAESOptions:
+    """CMA-ES's options (:class:`CMAES`)."""
+
+    x0: float = param(0.5, Real(low=0.0, high=1.0, what="a number from 0 to 1"), "the start, every coordinate (unit box)")
+    sigma0: float = param(0.3, Real(positive=True, what="a finite number > 0"), "the initial step size (unit box)")
+    restarts: bool = param(True, Flag(), "a new strategy from a random x0 when cma's termination criteria fire")
+
+
+@_options
+class NSGA2Options:
+    """NSGA-II's options (:class:`NSGA2`)."""
+
+    n_obj: int = param(2, Integer(low=2, high=16, what="a whole number from 2 to 16 (the number of objectives)"),
+                       "the number of objectives")
 
 
 def _clean_costs(f, k):
@@ -271,8 +348,13 @@ class Optimizer(abc.ABC):
     name = "base"
     min_popsize = 1
     popsize_reason = ""
-    defaults: dict = {}
+    Options = NoOptions  #: the options, a dataclass of param() fields (checked by the schema)
+    defaults: dict = {}  #: {option: default}, from Options
     _state_spec: dict = {}
+
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        cls.defaults = {f.name: f.default for f in spec_fields(cls.Options)}
 
     def __init__(self, dim, popsize, budget, seed, **opts):
         self.dim = _check_int("dim", dim, 1)
@@ -299,10 +381,11 @@ class Optimizer(abc.ABC):
         if unknown:
             allowed = ", ".join(sorted(self.defaults)) or "none"
             raise ConfigError(f"unknown option {unknown[0]!r} for {self.name}; allowed options: {allowed}")
-        merged = {**self.defaults, **opts}
-        return self._validate_opts(merged)
+        checked = self.Options(**{**self.defaults, **opts})
+        return self._validate_opts({f.name: getattr(checked, f.name) for f in spec_fields(checked)})
 
     def _validate_opts(self, opts):
+        """Checks across the options (each is checked by :attr:`Options`); the options."""
         return opts
 
     # ---- subclass hooks ----------------------------------------------------------------------
@@ -558,23 +641,14 @@ class BatAlgorithm(Optimizer):
     name = "bat"
     min_popsize = 2
     popsize_reason = "a swarm needs at least 2 bats"
-    defaults = {"fmin": 0.0, "fmax": 2.0, "alpha": 0.9, "gamma": 0.9, "A0": 1.0, "r0": 0.5, "step": 0.05, "vmax": None}
+    Options = BatOptions
     _state_spec = {"positions": ("float64", ("n", "d")), "velocities": ("float64", ("n", "d")),
                    "fitness": ("float64", ("n",)), "loudness": ("float64", ("n",)), "pulse_rate": ("float64", ("n",)),
                    "r0_i": ("float64", ("n",)), "x_star": ("float64", ("d",)), "f_star": ("float", None)}
 
     def _validate_opts(self, o):
-        o["fmin"] = _check_real("fmin", o["fmin"], -np.inf, np.inf)
-        o["fmax"] = _check_real("fmax", o["fmax"], -np.inf, np.inf)
         if o["fmax"] < o["fmin"]:
-            raise ConfigError(f"option fmax={o['fmax']!r} is below fmin={o['fmin']!r}")
-        o["alpha"] = _check_real("alpha", o["alpha"], 0.0, 1.0, lo_open=True)
-        o["gamma"] = _check_real("gamma", o["gamma"], 0.0, np.inf, lo_open=True)
-        o["A0"] = _check_real("A0", o["A0"], 0.0, np.inf)
-        o["r0"] = _check_real("r0", o["r0"], 0.0, 1.0)
-        o["step"] = _check_real("step", o["step"], 0.0, np.inf, lo_open=True)
-        if o["vmax"] is not None:
-            o["vmax"] = _check_real("vmax", o["vmax"], 0.0, np.inf, lo_open=True)
+            raise ConfigError(f"option fmax = {o['fmax']!r} is below fmin = {o['fmin']!r}; give fmax >= fmin")
         return o
 
     def _setup(self):
@@ -732,22 +806,8 @@ class DifferentialEvolution(Optimizer):
     name = "de"
     min_popsize = 4
     popsize_reason = "DE/rand/1 needs the target and three distinct other points"
-    defaults = {"F": 0.5, "CR": 0.9}
+    Options = DEOptions
     _state_spec = {"population": ("float64", ("n", "d")), "fitness": ("float64", ("n",))}
-
-    def _validate_opts(self, o):
-        F = o["F"]
-        if isinstance(F, (list, tuple)):
-            if len(F) != 2:
-                raise ConfigError(f"option F={F!r} must be a number or a pair (lo, hi)")
-            lo, hi = (_check_real("F", v, 0.0, 2.0, lo_open=True) for v in F)
-            if hi < lo:
-                raise ConfigError(f"option F={F!r}: hi is below lo")
-            o["F"] = [lo, hi]
-        else:
-            o["F"] = _check_real("F", F, 0.0, 2.0, lo_open=True)
-        o["CR"] = _check_real("CR", o["CR"], 0.0, 1.0)
-        return o
 
     def _setup(self):
         self.population = np.zeros((self.popsize, self.dim))
@@ -831,14 +891,7 @@ class CMAES(Optimizer):
     name = "cmaes"
     min_popsize = 2
     popsize_reason = "CMA-ES needs at least 2 samples to rank"
-    defaults = {"x0": 0.5, "sigma0": 0.3, "restarts": True}
-
-    def _validate_opts(self, o):
-        o["x0"] = _check_real("x0", o["x0"], 0.0, 1.0)
-        o["sigma0"] = _check_real("sigma0", o["sigma0"], 0.0, np.inf, lo_open=True)
-        if not isinstance(o["restarts"], bool):
-            raise ConfigError(f"option restarts must be true or false, got {o['restarts']!r}")
-        return o
+    Options = CMAESOptions
 
     @contextlib.contextmanager
     def _isolated(self):
@@ -995,14 +1048,7 @@ class NSGA2(Optimizer):
     name = "nsga2"
     min_popsize = 4
     popsize_reason = "NSGA-II's binary tournaments and crossover pair its points"
-    defaults = {"n_obj": 2}
-
-    def _validate_opts(self, o):
-        v = o["n_obj"]
-        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or not 2 <= v <= 16:
-            raise ConfigError(f"option n_obj={v!r} of nsga2 must be a whole number from 2 to 16 (the number of objectives)")
-        o["n_obj"] = int(v)
-        return o
+    Options = NSGA2Options
 
     @property
     def n_obj(self):
