@@ -11,7 +11,6 @@ tables were described by Specs; a log written before that change must still resu
 
 from __future__ import annotations
 
-import copy
 import json
 import sys
 import tomllib
@@ -176,6 +175,15 @@ def test_what_makes_every_refusal_one_sentence_and_keeps_the_checks(value):
             assert str(err.value).startswith("k = ") and str(err.value).endswith(f"must be {spec.what}")
         else:
             assert spec.check(value, "k") == want
+
+
+def test_names_says_its_counts_in_words_and_digits():
+    with pytest.raises(ConfigError, match=r"^k = \['a'\] has one name; give two or more$"):
+        Names(at_least=2).check(["a"], "k")
+    with pytest.raises(ConfigError, match=r"^k = \['a'\] has one name; give 7 or more$"):
+        Names(at_least=7).check(["a"], "k")
+    assert Names(optional=True).check(None, "k") is None and Names().check(("a", "b"), "k") == ("a", "b")
+    assert Names(at_least=7).describe() == "a list of 7 or more names"
 
 
 def test_keys_from_table_refuses_a_non_table_and_prefixes_the_file():

@@ -387,8 +387,12 @@ class Text(Spec):
 _COUNT = ("no", "one", "two", "three", "four")
 
 
+def _word(n: int) -> str:
+    return _COUNT[n] if 0 <= n < len(_COUNT) else str(n)
+
+
 def _count(n: int, item: str) -> str:
-    return f"{_COUNT[n] if n < len(_COUNT) else n} {item}{'' if n == 1 else 's'}"
+    return f"{_word(n)} {item}{'' if n == 1 else 's'}"
 
 
 @dataclass(frozen=True)
@@ -425,7 +429,7 @@ class Names(Spec):
             raise ConfigError(f"{key} = {brief(value)} names a {self.item} twice; give each once")
         if len(value) < self.at_least:
             why = f" {self.why}" if self.why else ""
-            raise ConfigError(f"{key} = {brief(value)} has {_count(len(value), self.item)}; give {_COUNT[self.at_least]} or more{why}")
+            raise ConfigError(f"{key} = {brief(value)} has {_count(len(value), self.item)}; give {_word(self.at_least)} or more{why}")
         return tuple(value)
 
     def encode(self, value):
@@ -435,7 +439,7 @@ class Names(Spec):
         return list(value)
 
     def describe(self):
-        cond = f"{_COUNT[self.at_least]} or more " if self.at_least else ""
+        cond = f"{_word(self.at_least)} or more " if self.at_least else ""
         each = ", each once" if self.distinct else ""
         of = f" of {', '.join(map(repr, self.options))}" if self.options else ""
         return f"a list of {cond}{self.item}s{of}{each}"
@@ -495,12 +499,12 @@ def check_fields(obj, where: str, key: str = "{where}.{name}") -> None:
         object.__setattr__(obj, f.name, f.metadata["spec"].check(getattr(obj, f.name), key.format(where=where, name=f.name)))
 
 
-def keys_from_table(cls, table, key: str, where: str | None = None, unknown: str = "unknown key", allowed: str = "allowed keys:", **extra):
+def keys_from_table(cls, table, key: str, where: str | None = None, unknown: str = "unknown key", allowed: str = "allowed keys:"):
     """The :func:`param` dataclass ``cls`` built from the TOML table ``table`` found at ``key`` (e.g.
     ``"tuning"``), whose ``__post_init__`` checks its fields with :func:`check_fields` under ``key``:
     a key that is no field is refused (``"<unknown> <key>.<name>; <allowed> ..."``, the fields in
-    order), then each field by its Spec. ``where`` (a file) starts every message (``"<where>: ..."``);
-    ``extra`` are fields the reader sets (a default that depends on the file)."""
+    order), then a missing required field, then each field by its Spec. ``where`` (a file) starts
+    every message (``"<where>: ..."``)."""
     pre = f"{where}: " if where else ""
     names = [f.name for f in spec_fields(cls)]
     if not isinstance(table, dict):
@@ -509,11 +513,11 @@ def keys_from_table(cls, table, key: str, where: str | None = None, unknown: str
         if k not in names:
             raise ConfigError(f"{pre}{unknown} {key}.{printable_key(k)}; {allowed} {', '.join(names)}")
     for f in spec_fields(cls):
-        if f.default is dataclasses.MISSING and f.name not in table and f.name not in extra:
+        if f.default is dataclasses.MISSING and f.name not in table:
             spec = f.metadata["spec"]
             raise ConfigError(f"{pre}{key}.{f.name} is required: {spec.describe()}{', e.g. ' + spec.example if getattr(spec, 'example', '') else ''}")
     try:
-        return cls(**{**extra, **table})
+        return cls(**table)
     except ConfigError as exc:
         raise ConfigError(f"{pre}{exc}") from None
 
