@@ -1,7 +1,7 @@
 """The generated blocks of the docs, regenerated from the code.
 
 Each block sits between ``<!-- NAME -->`` and ``<!-- /NAME -->`` in a Markdown file and is the
-output of one function (the registry's key tables, the supervisor's keys, the tuning bound names).
+output of one function (the registry's key tables, the supervisor's keys, the tuning bound names, the suite, [tuning] and optimizer keys).
 ``python scripts/gen_docs.py`` lists the blocks that are stale (exit 1 if any), ``--write``
 rewrites them in place; ``tests/test_gen_docs.py`` fails while one is stale.
 """
@@ -18,8 +18,12 @@ ROOT = Path(__file__).resolve().parents[1]
 def blocks() -> list[tuple[str, str, object]]:
     """``[(file relative to the repository, block name, function giving the block's text)]``."""
     import kneelab
+    from kneelab.compare import keys_tables as suite_keys
     from kneelab.runtime.faults import keys_tables as fault_keys
     from kneelab.runtime.supervisor import keys_table
+    from kneelab.tuning.benchmark import keys_table as benchmark_tuning_keys
+    from kneelab.tuning.optimizers import options_tables
+    from kneelab.tuning.problem import keys_tables as tuning_keys
     from kneelab.tuning.space import bound_names_table
 
     return [
@@ -27,10 +31,10 @@ def blocks() -> list[tuple[str, str, object]]:
         ("docs/scenario-files.md", "fault-keys", fault_keys),
         ("docs/hardware.md", "supervisor-keys", keys_table),
         ("docs/tuning.md", "bound-names", bound_names_table),
-        ("docs/compare.md", "suite-keys", kneelab.keydocs.suite_tables),
-        ("docs/tuning.md", "tuning-keys", kneelab.keydocs.tuning_tables),
-        ("docs/tuning.md", "benchmark-tuning-keys", kneelab.keydocs.benchmark_tuning_table),
-        ("docs/tuning.md", "optimizer-options", kneelab.keydocs.optimizer_options_tables),
+        ("docs/compare.md", "suite-keys", suite_keys),
+        ("docs/tuning.md", "tuning-keys", tuning_keys),
+        ("docs/tuning.md", "benchmark-tuning-keys", benchmark_tuning_keys),
+        ("docs/tuning.md", "optimizer-options", options_tables),
     ]
 
 

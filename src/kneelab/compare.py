@@ -678,3 +678,11 @@ def add_intent_metrics(rows, results, meta) -> None:
 
 
 SUMMARY_COLUMNS = SUMMARY_COLUMNS + INTENT_COLUMNS
+
+
+def keys_tables() -> str:
+    """The keys of a suite's ``[suite]`` and its ``[[controller]]``'s own as Markdown (``docs/compare.md``'s ``<!-- suite-keys -->``)."""
+    from .schema import keys_markdown
+
+    return (f"### `[suite]`\n\n{keys_markdown(SuiteKeys)}\n\n"
+            f"### `[[controller]]` (besides the controller's `type` and keys)\n\n{keys_markdown(SuiteController)}\n")

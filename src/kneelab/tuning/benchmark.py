@@ -335,3 +335,10 @@ def run(args, say) -> int:
     say(f"wrote summary.csv, pairs.csv, gains.csv, report.md and tune/ to {args.out}/")
     say(f"total time {res['seconds']:.1f} s")
     return 0
+
+
+def keys_table() -> str:
+    """The keys of a benchmark suite's ``[tuning]`` as Markdown (``docs/tuning.md``'s ``<!-- benchmark-tuning-keys -->``)."""
+    from ..schema import keys_markdown
+
+    return keys_markdown(BenchmarkTuning) + "\n"

@@ -1248,3 +1248,15 @@ def state_from_json(text):
     if type(v) is not dict:
         raise StateError(f"its JSON is {_kind(v)}, not a table")
     return v
+
+
+def options_tables() -> str:
+    """The options of every optimizer (``make_optimizer(name, ..., **options)``, ``minimize``) as
+    Markdown, from each optimizer's ``Options`` (``docs/tuning.md``'s ``<!-- optimizer-options -->``)."""
+    from ..schema import keys_markdown
+
+    out = []
+    for name, cls in {**OPTIMIZERS, **MULTI_OBJECTIVE}.items():
+        out.append(f"#### `{name}`\n")
+        out.append((keys_markdown(cls.Options) if spec_fields(cls.Options) else "(no options)") + "\n")
+    return "\n".join(out)

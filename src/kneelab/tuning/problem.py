@@ -436,3 +436,12 @@ def fingerprint_diff(old: dict, new: dict) -> list[str]:
     """The top-level keys whose values differ, e.g. ``["bounds", "optimizers"]``."""
     keys = sorted(set(old) | set(new))
     return [k for k in keys if json.dumps(old.get(k), sort_keys=True) != json.dumps(new.get(k), sort_keys=True)]
+
+
+def keys_tables() -> str:
+    """The keys of ``[tuning]`` and ``[tuning.cost]`` as Markdown (``docs/tuning.md``'s ``<!-- tuning-keys -->``)."""
+    from ..schema import keys_markdown
+
+    return (f"### `[tuning]`\n\n{keys_markdown(TuningKeys)}\n\n"
+            f"### `[tuning.cost]`\n\n(no table: `tracking = 1`; a part the table does not name weighs 0; at least one "
+            f"weight must be > 0)\n\n{keys_markdown(CostWeights)}\n")
