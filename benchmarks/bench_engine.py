@@ -2,7 +2,7 @@
 
     python benchmarks/bench_engine.py [--rounds 60] [--quick] [--check]
 
-The baseline is benchmarks/c/loop.c: the engine's loop (src/kneelab/engine/template.py) for one
+The baseline is benchmarks/c/loop.c: the engine's loop (src/kneelab/engine/loop_template.py) for one
 10 s run at 1 kHz (RK4 at dt = 1 ms, controller sampled every step with zero-order hold,
 saturation at 100 N m, constant load, sine reference, Table I leg), with a C twin of every
 built-in controller at its default parameters (C_TWINS) and of the paper's per-link form,
@@ -86,7 +86,7 @@ SWEEP_LOW, SWEEP_HIGH = 0.5, 1.5
 #: -ffp-contract=off, so that a compiler that would fuse a multiply and an add (gcc on a CPU with FMA)
 #: rounds as numba does.
 SAME = 0.0
-NACC_C = 14  #: the C loop's accumulator: kneelab's (engine.template.NACC), in the same order
+NACC_C = 14  #: the C loop's accumulator: kneelab's (kneelab.layout.NACC), in the same order
 TARGET_SINGLE = 1.1  #: simulate() / C, the paper's per-link form
 TARGET_SINGLE_VECTOR = 1.05  #: simulate() / C, the vector form
 TARGET_BATCH = 1.0

@@ -90,7 +90,7 @@ def test_compare_summary_percentiles_are_the_runs_percentiles(tmp_path):
 
 def test_knee_only_rk4_takes_the_wearer_load_at_each_stage_time():
     """Kills the knee-only step's last RK4 stage taking the stance load at ``t + h`` instead of
-    ``t + dt`` (``engine/template.py``): one RK4 step of the shank's equation written here in numpy
+    ``t + dt`` (``engine/loop_template.py``): one RK4 step of the shank's equation written here in numpy
     (M22 qdd2 = tau2 - F2(t) - n2 - M12 qdd1, the thigh on the reference), from each logged state
     with the logged knee torque and the load evaluated at the stage times, gives the next logged
     knee state to round-off. Shifting one stage's load time by h moves it by about dt h |dF/dt| / M22."""
