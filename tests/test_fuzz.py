@@ -284,7 +284,7 @@ def valid_value(spec):
         return st.floats(lo, min(5.0, spec.high) if spec.high is not None else 5.0)
     if isinstance(spec, Vector):
         lo = 0.1 if spec.positive else (0.0 if spec.nonnegative else -1.0)
-        values = st.lists(st.floats(lo, 5.0), min_size=spec.n, max_size=spec.n)
+        values = st.lists(st.floats(lo, 5.0 if spec.high is None else min(5.0, spec.high)), min_size=spec.n, max_size=spec.n)
         if spec.increasing:  # a range: distinct values in order
             values = values.filter(lambda v: len(set(v)) == len(v)).map(sorted)
         return values
@@ -329,6 +329,11 @@ def test_valid_files_from_the_schema_run(tmp_path_factory, data, engine):
     if d["reference"]["type"] == "gait" and "speed_profile" not in d["reference"]:
         for k in ("seed", "stride_variability"):  # a walk's stride seed and variability apply with speed_profile only
             d["reference"].pop(k, None)
+    if d["controller"].get("transitions") == "phase":  # the FSM switched on the phase needs its estimate
+        if d["reference"]["type"] in ("gait", "csv"):
+            d["controller"]["reference"] = "phase"
+        else:
+            d["controller"].pop("transitions")
     tmp = tmp_path_factory.mktemp("valid")
     code, err, out = _run_quiet(tmp, tomli_w.dumps(d), engine)
     assert code in (0, 1), err  # 1: the run diverged, said so, and still wrote its files

@@ -314,11 +314,10 @@ def test_phase_transitions_need_a_phase_estimate_and_ordered_boundaries():
         Scenario(model=KNEE_LEG, controller=wrap(ImpedanceFSM(transitions="phase"), "intent"), reference=GAIT, duration=0.2)
     with pytest.raises(kneelab.ConfigError, match="transitions"):
         ImpedanceFSM(transitions="phases")
-    with pytest.raises(kneelab.ConfigError, match=r"phase_boundaries = \[0.0, 0.5, 0.3, 0.7\] must follow each other"):
+    with pytest.raises(kneelab.ConfigError, match=r"phase_boundaries = \[0, 0.5, 0.3, 0.7\] must be increasing"):
         ImpedanceFSM(phase_boundaries=[0.0, 0.5, 0.3, 0.7])
-    with pytest.raises(kneelab.ConfigError, match="below 1"):
+    with pytest.raises(kneelab.ConfigError, match=r"phase_boundaries .* beyond \+-0.99"):
         ImpedanceFSM(phase_boundaries=[0.0, 0.3, 0.6, 1.0])
-    ImpedanceFSM(phase_boundaries=[0.95, 0.3, 0.55, 0.71])  # around the cycle: early stance before heel strike
     # the file's keys round-trip, with the wrapper's reference
     c = controller_from_table({"type": "impedance-fsm", "transitions": "phase", "phase_boundaries": [0.02, 0.3, 0.55, 0.7],
                                "reference": "phase"})
@@ -331,6 +330,6 @@ def test_phase_transitions_need_a_phase_estimate_and_ordered_boundaries():
 def test_phase_of_maps_each_interval_to_its_phase():
     from kneelab.controllers.impedance_fsm import phase_of
 
-    p = ImpedanceFSM(phase_boundaries=[0.95, 0.3, 0.55, 0.71]).bind(KNEE_LEG).pack()
-    for ph, k in [(0.96, 0), (0.0, 0), (0.29, 0), (0.30, 1), (0.54, 1), (0.55, 2), (0.70, 2), (0.71, 3), (0.94, 3)]:
+    p = ImpedanceFSM(phase_boundaries=[0.02, 0.3, 0.55, 0.71]).bind(KNEE_LEG).pack()
+    for ph, k in [(0.01, 3), (0.02, 0), (0.29, 0), (0.30, 1), (0.54, 1), (0.55, 2), (0.70, 2), (0.71, 3), (0.99, 3)]:
         assert phase_of.py_func(p, ph) == k, (ph, k)

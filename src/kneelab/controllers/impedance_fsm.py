@@ -148,7 +148,6 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..errors import ConfigError
 from ..schema import Choice, Real, Vector, param, register
 from .base import Controller
 
@@ -200,8 +199,9 @@ class ImpedanceFSM(Controller):
                              '"events" (the measured gait events above) or "phase" (the estimated gait phase crosses phase_boundaries; '
                              'needs [controller] reference = "phase")')
     phase_boundaries: np.ndarray = param(
-        PHASE_BOUNDARIES, Vector(n=4, broadcast=False, nonnegative=True, high=1.0, unit="cycle", names=_PHASE_NAMES),
-        'with transitions = "phase": the gait phase (fraction of the cycle from heel strike) at which each phase begins')
+        PHASE_BOUNDARIES, Vector(n=4, broadcast=False, nonnegative=True, high=0.99, increasing=True, unit="cycle", names=_PHASE_NAMES),
+        'with transitions = "phase": the gait phase (fraction of the cycle from heel strike) at which each phase begins; '
+        'late swing lasts to the next cycle\'s early-stance boundary')
 
     state_names = ("phase", "phase_start")
 
@@ -212,15 +212,6 @@ class ImpedanceFSM(Controller):
         if getattr(scenario.reference, "cycle_period", None) is None and getattr(scenario.reference, "speed_profile", None) is None:
             out.append("controller impedance-fsm switches on gait events, but the reference is not a gait cycle: its phases may never advance")
         return out
-
-    def validate(self):
-        b = np.asarray(self.phase_boundaries, dtype=float)
-        if np.any(b >= 1.0):
-            raise ConfigError(f"controller.phase_boundaries = {b.tolist()} must each be below 1 (a fraction of the gait cycle, 0 = heel strike)")
-        rel = (b - b[0]) % 1.0
-        if not np.all(np.diff(rel) > 0):
-            raise ConfigError(f"controller.phase_boundaries = {b.tolist()} must follow each other around the cycle "
-                              f"({_PHASE_NAMES}), e.g. [0.0, 0.30, 0.55, 0.71]")
 
 
 _L = ImpedanceFSM.layout()

@@ -164,18 +164,18 @@ def render(data: dict, fmt: str = "png") -> dict:
     files["table3.json"] = json.dumps(provenance.stamped(payload, block), indent=2) + "\n"
 
     res = {"BC (9/9/9/9)": t["results"]["bc"], "ABC (11/12/15/20)": t["results"]["abc"]}
-    figs = {
-        "fig3_open_loop.png": figures.open_loop(data["open_loop_up"], data["open_loop_down"]),
-        "fig6_torque_link1.png": figures.torque(res, 0, 100.0),
-        "fig7_torque_link2.png": figures.torque(res, 1, 100.0),
-        "fig8_position_link1.png": figures.tracking(res, 0, "position"),
-        "fig9_position_link2.png": figures.tracking(res, 1, "position"),
-        "fig10_velocity_link1.png": figures.tracking(res, 0, "velocity"),
-        "fig11_velocity_link2.png": figures.tracking(res, 1, "velocity"),
-        "fig_disturbance_estimate.png": figures.estimate(t["results"]["abc"]),
+    figs = {  # drawn and saved one at a time (each closed before the next is made)
+        "fig3_open_loop.png": lambda: figures.open_loop(data["open_loop_up"], data["open_loop_down"]),
+        "fig6_torque_link1.png": lambda: figures.torque(res, 0, 100.0),
+        "fig7_torque_link2.png": lambda: figures.torque(res, 1, 100.0),
+        "fig8_position_link1.png": lambda: figures.tracking(res, 0, "position"),
+        "fig9_position_link2.png": lambda: figures.tracking(res, 1, "position"),
+        "fig10_velocity_link1.png": lambda: figures.tracking(res, 0, "velocity"),
+        "fig11_velocity_link2.png": lambda: figures.tracking(res, 1, "velocity"),
+        "fig_disturbance_estimate.png": lambda: figures.estimate(t["results"]["abc"]),
     }
-    for name, fig in figs.items():
-        files[figures.figure_name(name, fmt)] = figures.save(fig, fmt)
+    for name, draw in figs.items():
+        files[figures.figure_name(name, fmt)] = figures.save(draw(), fmt)
     files["report.md"] = provenance.with_line(_report_md(data, fmt), block)
     files["report.html"] = html.reproduce_page(data, files["report.md"], provenance=block).write
     return files
