@@ -9,6 +9,14 @@ import kneelab
 settings.register_profile("ci", max_examples=60, deadline=None)
 settings.load_profile("ci")
 
+# Ctrl-C and hang-up are what several tests send (to this process or to a child): a harness that
+# starts the suite with them ignored (nohup, a background job of a non-interactive shell) would
+# leave them ignored here and in every child, so give this process the defaults back (a child then
+# starts with SIG_DFL, as under a terminal or CI).
+for _sig, _handler in ((signal.SIGINT, signal.default_int_handler), (signal.SIGHUP, signal.SIG_DFL)):
+    if signal.getsignal(_sig) is signal.SIG_IGN:
+        signal.signal(_sig, _handler)
+
 
 def pytest_addoption(parser):
     parser.addoption("--runslow", action="store_true", help="also run the tests marked slow (the long campaigns; CI runs them)")
