@@ -44,7 +44,7 @@ def _cmd_reproduce(args) -> int:
     check_out_dir(args.out)
     data = reproduce(args.out, args.format)
     _say("\n".join(summary_lines(data)))
-    _say(f"wrote Table III, figures ({args.format}) and report.md to {Path(args.out)}/")
+    _say(f"wrote Table III, figures ({args.format}), report.md and report.html to {Path(args.out)}/")
     return 0
 
 
