@@ -94,11 +94,9 @@ def _checkout(start: Path) -> Path | None:
     the folder two levels up must have a ``.git`` and kneelab's ``pyproject.toml``."""
     try:
         root = start.resolve().parents[1]
-        if (root / ".git").exists() and (root / "pyproject.toml").is_file():
-            return root
+        return root if (root / ".git").exists() and (root / "pyproject.toml").is_file() else None
     except (OSError, IndexError, RuntimeError):
-        pass
-    return None
+        return None
 
 
 def _git_dir(root: Path) -> tuple[Path, Path] | None:
@@ -238,6 +236,14 @@ def json_text(block: dict | None = None) -> str:
     return json.dumps(stamped({}, block), indent=2) + "\n"
 
 
+def _json(text: str):
+    """``json.loads(text)``, or None for text that is not JSON."""
+    try:
+        return json.loads(text)
+    except ValueError:
+        return None
+
+
 def without(text) -> str:
     """``text`` (a JSON file's or a report.md's, str or bytes) with its provenance removed: the
     JSON's top-level ``provenance`` key, the last one as kneelab writes it, cut out of the text so
@@ -247,12 +253,7 @@ def without(text) -> str:
     returned as it is."""
     if isinstance(text, bytes):
         text = text.decode("utf-8")
-    obj = None
-    if text.lstrip().startswith("{"):
-        try:
-            obj = json.loads(text)
-        except ValueError:  # not JSON: a report
-            obj = None
+    obj = _json(text) if text.lstrip().startswith("{") else None  # None: not JSON, a report
     if obj is None:
         return re.sub(r"\n\n" + re.escape(LINE_PREFIX) + r"[^\n]*\n?\Z", "\n", text)
     if not isinstance(obj, dict) or KEY not in obj:
@@ -260,12 +261,9 @@ def without(text) -> str:
     rest = [k for k in obj if k != KEY]
     i = text.rfind(f',\n  "{KEY}": ')
     cut = (text[:i] + "\n}\n") if i >= 0 else ("{}\n" if not rest else None)
-    if cut is not None:
-        try:
-            if list(json.loads(cut)) == rest:
-                return cut
-        except ValueError:
-            pass
+    back = None if cut is None else _json(cut)
+    if isinstance(back, dict) and list(back) == rest:
+        return cut
     obj.pop(KEY)
     return json.dumps(obj, indent=2) + "\n"
 

@@ -218,8 +218,8 @@ class _StderrHandler(logging.Handler):
             clear = "\r\033[K" if s.isatty() else ""  # on a terminal, not after a progress bar's text
             s.write(f"{clear}kneelab: {record.getMessage()}\n")
             s.flush()
-        except Exception:  # noqa: BLE001 - a closed terminal must not stop the command
-            pass
+        except (OSError, ValueError):  # a closed or broken stderr must not stop the command
+            return
 
 
 def cli_start(folder=None):
